@@ -257,11 +257,28 @@ def test_fast_orbit_matches_reference_orbit() -> None:
     b_hn, dist, omega_rn = sur._orbit_soa(np, el, t0, times, p, tuple(s_n.T))
     r_n, h_hat, hill, f_dot = sur._orbit(np, el, t0[:, None] + times[None, :], p)
     hill_fast = sur.quat_to_dcm(np, np.stack(b_hn, axis=-1)).swapaxes(0, 1)
-    np.testing.assert_allclose(hill_fast, hill, atol=1e-12)
+    # Kepler's equation is interpolated between knots (cubic Hermite): the error bound is
+    # e n^4 h^4 / 384 to leading order in e; allow 5x for e = 0.2 (measured 4.1x).
+    n = math.sqrt(p.mu_earth_m3_s2 / (p.sma_km * 1e3) ** 3)
+    h = float(times[-1] - times[0]) / (sur.KEPLER_KNOTS - 1)
+    bound = 5.0 * 0.2 * n**4 * h**4 / 384  # rad
+    assert bound < 1e-7  # 60 cm at 9,000 km
+    np.testing.assert_allclose(hill_fast, hill, atol=bound)
     ref = sur._shadow_distance_m(np, r_n, s_n[:, None, :], p.earth_radius_km * 1e3)
-    np.testing.assert_allclose(dist.T, ref, rtol=0, atol=1e-5)  # metres, of ~7e6
+    np.testing.assert_allclose(dist.T, ref, rtol=0, atol=p.sma_km * 1e3 * bound)  # metres
     np.testing.assert_allclose(np.stack(omega_rn, -1).swapaxes(0, 1), f_dot[..., None] * h_hat,
-                               rtol=0, atol=1e-16)  # fmt: skip
+                               rtol=0, atol=n * bound)  # fmt: skip
+
+
+def test_hermite_weights_reproduce_cubics() -> None:
+    knots = np.array([0.0, 90.0, 180.0])
+    tau = sur.sample_times_s(LEOParams())
+    alpha, beta = sur._hermite_weights(tau, knots)
+    for coeffs in ((1.0, 0.0, 0.0, 0.0), (0.3, -2.0, 0.01, 1e-4), (0.0, 0.0, 0.0, -3e-6)):
+        f = np.polynomial.Polynomial(coeffs)
+        df = f.deriv()
+        np.testing.assert_allclose(alpha @ f(knots) + beta @ df(knots), f(tau), rtol=1e-12,
+                                   atol=1e-12)  # fmt: skip
 
 
 def test_jax_step_traces_each_loop_once() -> None:

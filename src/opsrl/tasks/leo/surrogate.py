@@ -612,18 +612,44 @@ def _scan(xp: Any, body: Any, carry: Any, xs: tuple[Any, ...], unroll: int = 1) 
     return carry
 
 
-def _map_samples(xp: Any, fn: Any, consts: tuple[Any, ...], tau: np.ndarray) -> tuple[Any, ...]:
-    """fn(consts, tau_k) for every sample time, stacked as (K, N) arrays.
+def _map_samples(
+    xp: Any, fn: Any, consts: tuple[Any, ...], per_sample: Sequence[np.ndarray]
+) -> tuple[Any, ...]:
+    """fn(consts, x_k) for every sample k, x_k = tuple(a[k] for a in per_sample) (numpy (K,)
+    arrays of sample constants), stacked as (K, N) arrays.
 
     Under JAX a ``lax.scan`` over the samples: XLA's CPU fusion otherwise re-evaluates the
     per-spacecraft sin/cos/sqrt inside every per-sample kernel that broadcasts them (several
-    times slower); loop operands and outputs are materialised. numpy broadcasts tau as (K, 1).
+    times slower); loop operands and outputs are materialised. numpy broadcasts as (K, 1).
     """
     if _is_jax(xp):
         import jax
 
-        return jax.lax.scan(lambda c, t: (c, fn(c, t)), consts, xp.asarray(tau))[1]
-    return fn(consts, np.asarray(tau, dtype=float)[:, None])
+        xs = tuple(xp.asarray(a) for a in per_sample)
+        return jax.lax.scan(lambda c, x: (c, fn(c, x)), consts, xs)[1]
+    return fn(consts, tuple(np.asarray(a, dtype=float)[:, None] for a in per_sample))
+
+
+# Kepler's equation is solved exactly (Newton) at KEPLER_KNOTS evenly spaced times of a decision
+# and d = E - M is interpolated between them by cubic Hermite polynomials (d' is exact at the
+# knots). The interpolation error is below h^4 / 384 max|d''''| ~ e n^4 h^4 / 384: for LEO
+# (n = 1.1e-3 rad/s), e = 0.05 and knots 90 s apart, 1.3e-8 rad (9 cm along track).
+KEPLER_KNOTS = 3
+
+
+def _hermite_weights(tau: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(alpha, beta), each (K, J): d(tau_k) = sum_j alpha_kj d_j + beta_kj d'_j."""
+    alpha = np.zeros((len(tau), len(knots)))
+    beta = np.zeros((len(tau), len(knots)))
+    for k, t in enumerate(tau):
+        j = int(np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(knots) - 2))
+        h = knots[j + 1] - knots[j]
+        s = (t - knots[j]) / h
+        alpha[k, j] = 2 * s**3 - 3 * s**2 + 1
+        beta[k, j] = h * (s**3 - 2 * s**2 + s)
+        alpha[k, j + 1] = -2 * s**3 + 3 * s**2
+        beta[k, j + 1] = h * (s**3 - s**2)
+    return alpha, beta
 
 
 def _orbit_soa(
@@ -661,20 +687,43 @@ def _orbit_soa(
     span = 0.5 * float(np.max(np.abs(tau))) if len(tau) else 0.0
     m_tay, j2_tay = _taylor_terms(0.0013 * span), _taylor_terms(1e-4 * span)
 
-    def sample(c: tuple[Any, ...], t: Any) -> tuple[Any, ...]:
-        a, ek, raan_rate, argp_rate, m_rate = c[0:5]
-        sq_1me, sq_1pe, ci2, si2, sq_mup = c[11:16]
-        om2 = _rotate(c[5:7], _cos_sin(0.5 * raan_rate * t, *j2_tay))  # RAAN / 2
-        w2 = _rotate(c[7:9], _cos_sin(0.5 * argp_rate * t, *j2_tay))  # argp / 2
-        mm2 = _rotate(c[9:11], _cos_sin(0.5 * m_rate * t, *m_tay))  # M / 2
+    def mean_half(c: tuple[Any, ...], t: Any) -> tuple[Any, Any]:
+        return _rotate(c[9:11], _cos_sin(0.5 * c[4] * t, *m_tay))  # (cos, sin) of M / 2
+
+    # Kepler's equation at the knots (Newton on d - e sin(M + d) = 0, d = E - M, |d| <= e):
+    # d and d' = M' e cos E / (1 - e cos E).
+    knots = np.linspace(float(np.min(tau)), float(np.max(tau)), KEPLER_KNOTS)
+    ek, m_rate = per_sc[1], per_sc[4]
+    d_knots, dd_knots = [], []
+    for t_j in knots:
+        mm2 = mean_half(per_sc, float(t_j))
         cos_m = (mm2[0] - mm2[1]) * (mm2[0] + mm2[1])
         sin_m = 2.0 * mm2[0] * mm2[1]
         d = ek * sin_m / (1.0 - ek * cos_m)
-        for _ in range(3):  # Newton on d - e sin(M + d) = 0: < 1e-17 for e <= 0.3
+        for _ in range(3):  # < 1e-17 for e <= 0.3
             cd, sd = _cos_sin(d, 1)  # |d| <= e < 1
             sin_e = sin_m * cd + cos_m * sd
             cos_e = cos_m * cd - sin_m * sd
             d = d - (d - ek * sin_e) / (1.0 - ek * cos_e)
+        cd, sd = _cos_sin(d, 1)
+        ecos = ek * (cos_m * cd - sin_m * sd)
+        d_knots.append(d)
+        dd_knots.append(m_rate * ecos / (1.0 - ecos))
+    n_k = len(knots)
+    per_sc = (*per_sc, *d_knots, *dd_knots)
+    alpha, beta = _hermite_weights(np.asarray(tau, dtype=float), knots)
+
+    def sample(c: tuple[Any, ...], x: tuple[Any, ...]) -> tuple[Any, ...]:
+        t, w_a, w_b = x[0], x[1 : 1 + n_k], x[1 + n_k :]
+        a, ek, raan_rate, argp_rate, _ = c[0:5]
+        sq_1me, sq_1pe, ci2, si2, sq_mup = c[11:16]
+        dk, ddk = c[19 : 19 + n_k], c[19 + n_k :]
+        om2 = _rotate(c[5:7], _cos_sin(0.5 * raan_rate * t, *j2_tay))  # RAAN / 2
+        w2 = _rotate(c[7:9], _cos_sin(0.5 * argp_rate * t, *j2_tay))  # argp / 2
+        mm2 = mean_half(c, t)
+        d = w_a[0] * dk[0] + w_b[0] * ddk[0]
+        for j in range(1, n_k):
+            d = d + w_a[j] * dk[j] + w_b[j] * ddk[j]
         e2 = _rotate(mm2, _cos_sin(0.5 * d, 1))  # (cos, sin) of E / 2
         cos_e = (e2[0] - e2[1]) * (e2[0] + e2[1])
         r = a * (1.0 - ek * cos_e)
@@ -695,7 +744,7 @@ def _orbit_soa(
         dist = xp.where(along >= 0, r, perp) - radius_m
         return (*b_hn, dist, f_dot * c_hn[6], f_dot * c_hn[7], f_dot * c_hn[8])
 
-    out = _map_samples(xp, sample, per_sc, tau)
+    out = _map_samples(xp, sample, per_sc, (tau, *alpha.T, *beta.T))
     return out[0:4], out[4], out[5:8]
 
 
