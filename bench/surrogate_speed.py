@@ -5,8 +5,10 @@ The process is pinned to one core before JAX is imported (``os.sched_setaffinity
 Eigen thread pool is turned off, so every figure is single-core. Each figure is the median of
 ``--repeats`` timings of a batch of decisions (random modes) after a warm-up (and, for JAX,
 after compilation, whose time is printed separately: a cold compile, the persistent cache is
-off unless OPSRL_JAX_CACHE is set). The Basilisk backend's decisions/s is measured in the same
-process for the ratio. Targets (issue): >= 1,000,000 decisions/s at
+off unless OPSRL_JAX_CACHE is set). Three implementations: the reference program under numpy
+and jitted by JAX, and the compiled numba kernel (``surrogate_kernel``; its load-or-compile
+time is printed, compiled once then cached on disk). The Basilisk backend's decisions/s is
+measured in the same process for the ratio. Targets (issue): >= 1,000,000 decisions/s at
 N = 4096 and >= 1,000x Basilisk per decision.
 """
 
@@ -79,6 +81,27 @@ def bench_jax(params, consts, n: int, repeats: int, steps: int) -> tuple[float, 
     return n / statistics.median(times), compile_s
 
 
+def bench_numba(params, consts, n: int, repeats: int, steps: int) -> tuple[float, float] | None:
+    t0 = time.perf_counter()
+    try:
+        from opsrl.tasks.leo import surrogate_kernel as sk
+    except ImportError:
+        return None
+    state = sur.initial_state(_ics(params, n), params, consts)
+    rng = np.random.default_rng(1)
+    modes = [rng.integers(0, 3, n) for _ in range(steps)]
+    sk.step(state, modes[0], params, consts)
+    load_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        s = state
+        t0 = time.perf_counter()
+        for m in modes:
+            s, *_ = sk.step(s, m, params, consts)
+        times.append((time.perf_counter() - t0) / steps)
+    return n / statistics.median(times), load_s
+
+
 def bench_basilisk(params, repeats: int, steps: int) -> float | None:
     try:
         from opsrl.tasks.leo.basilisk import BasiliskLEOSim
@@ -111,13 +134,16 @@ def main() -> None:
         print(f"basilisk: {bsk:,.0f} decisions/s (one simulator)")
     for n in args.n:
         npy = bench_numpy(params, consts, n, args.repeats, args.steps)
-        line = f"N={n:5d}  numpy {npy:13,.0f} decisions/s"
+        line = f"N={n:5d}  numpy {npy:11,.0f}/s"
+        best = npy
         if jax_numpy() is not None:
             jx, comp = bench_jax(params, consts, n, args.repeats, args.steps)
-            line += f"  jax.jit {jx:13,.0f} decisions/s (compile {comp:.1f} s)"
-            best = max(npy, jx)
-        else:
-            best = npy
+            line += f"  jax.jit {jx:11,.0f}/s (compile {comp:.1f} s)"
+            best = max(best, jx)
+        nb = bench_numba(params, consts, n, args.repeats, args.steps)
+        if nb is not None:
+            line += f"  numba kernel {nb[0]:11,.0f}/s (load/compile {nb[1]:.1f} s)"
+            best = max(best, nb[0])
         if bsk:
             line += f"  best/basilisk {best / bsk:9,.0f}x"
         print(line)

@@ -144,7 +144,14 @@ class BasiliskBackend:
 
 
 class SurrogateBackend:
-    """The calibrated mode-level surrogate (:mod:`.surrogate`), batched, numpy or jitted JAX."""
+    """The calibrated mode-level surrogate (:mod:`.surrogate`), batched.
+
+    ``array`` picks the implementation: ``"numba"`` (the compiled CPU kernel of
+    :mod:`.surrogate_kernel`, fastest on CPU), ``"jax"`` (the reference program jitted by XLA),
+    ``"numpy"`` (the reference program, slowest) or ``"auto"`` (numba when installed and the
+    parameters are within its compiled limits, else jax, else numpy). All three give the same
+    numbers to rounding (tests).
+    """
 
     def __init__(self, params: LEOParams, n_envs: int, array: str = "auto") -> None:
         from opsrl.tasks.leo import surrogate
@@ -153,7 +160,7 @@ class SurrogateBackend:
         self.n_envs = n_envs
         self.consts = surrogate.SurrogateConstants.load()
         if array == "auto":
-            array = "jax" if jax_numpy() is not None else "numpy"
+            array = _auto_array(params, self.consts)
         self.array = array
         if array == "jax":
             self._step = _jitted_surrogate_step(params, self.consts)
@@ -161,8 +168,15 @@ class SurrogateBackend:
             self._step = functools.partial(
                 _surrogate_step, params=params, consts=self.consts, xp=np
             )
+        elif array == "numba":
+            from opsrl.tasks.leo import surrogate_kernel
+
+            surrogate_kernel.check_supported(params)
+            self._step = functools.partial(
+                _kernel_surrogate_step, params=params, consts=self.consts
+            )
         else:
-            raise ValueError(f"array={array!r}: expected 'auto', 'numpy' or 'jax'")
+            raise ValueError(f"array={array!r}: expected 'auto', 'numba', 'jax' or 'numpy'")
 
     def initial_state(self, ics: Sequence[LEOInitialCondition]) -> Any:
         from opsrl.tasks.leo import surrogate
@@ -213,6 +227,33 @@ def _surrogate_step(
     return new, reward, failure, info, LEOSummary(*(d[k] for k in LEOSummary._fields))
 
 
+def _kernel_surrogate_step(
+    state: Any, modes: Any, params: LEOParams, consts: Any
+) -> tuple[Any, ...]:
+    """_surrogate_step through the compiled kernel."""
+    from opsrl.tasks.leo import surrogate, surrogate_kernel
+
+    new, reward, failure, info = surrogate_kernel.step(state, modes, params, consts)
+    d = surrogate.summary(new, np)
+    return new, reward, failure, info, LEOSummary(*(d[k] for k in LEOSummary._fields))
+
+
+def _auto_array(params: LEOParams, consts: Any) -> str:
+    """numba if importable and supported for ``params``, else jax if installed, else numpy."""
+    try:
+        from opsrl.tasks.leo import surrogate_kernel
+    except ImportError:
+        pass
+    else:
+        try:
+            surrogate_kernel.check_supported(params)
+        except ValueError:
+            pass
+        else:
+            return "numba"
+    return "jax" if jax_numpy() is not None else "numpy"
+
+
 @functools.lru_cache(maxsize=64)
 def _jitted_surrogate_step(params: LEOParams, consts: Any) -> Any:
     jnp = jax_numpy()
@@ -234,6 +275,7 @@ def make_task() -> Task:
             "surrogate": SurrogateBackend,
             "numpy": functools.partial(SurrogateBackend, array="numpy"),
             "jax": functools.partial(SurrogateBackend, array="jax"),
+            "numba": functools.partial(SurrogateBackend, array="numba"),
             "basilisk": BasiliskBackend,
         },
         default_backend="surrogate",

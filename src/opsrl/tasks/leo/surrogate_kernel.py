@@ -1,0 +1,794 @@
+"""The LEO surrogate's decision step as one compiled CPU kernel (numba), for speed.
+
+:func:`opsrl.tasks.leo.surrogate.step` is the reference: a pure ``xp`` program (numpy, or jitted
+JAX) that documents the model. XLA splits its attitude loop into ~30 kernels per sub-step that
+pass their intermediates through memory, so it spends ~2.6 us per decision on one core. This
+module computes the same numbers, sample by sample, as loops over the spacecraft whose bodies are
+straight-line float64 code (selects instead of branches, polynomial trigonometry, no calls), so
+LLVM keeps every intermediate in registers and vectorises across spacecraft; the batch is
+processed in chunks of :data:`CHUNK` that stay in the L2 cache.
+
+Same equations, same sample times, same Taylor polynomials and the same Hermite interpolation of
+Kepler's equation as the reference; the results agree to rounding (tests: 1e-10 over a full
+episode). The only differences are in how the initial angles' cos/sin are computed (here a
+Cody-Waite range reduction and the polynomial, there libm), at the 1e-16 level.
+
+Import this module only where the kernel is used (``SurrogateBackend(array="numba")``): it
+imports numba. The compiled machine code is cached on disk (numba's ``cache=True``, in
+``__pycache__`` or NUMBA_CACHE_DIR), so a new process loads it instead of compiling again.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from datetime import datetime
+from typing import Any, TypeVar, cast
+
+import numba
+import numpy as np
+
+from opsrl.tasks.leo import surrogate as ref
+from opsrl.tasks.leo.params import LEOParams
+
+FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
+CHUNK = 512  # spacecraft per chunk: ~100 work rows x 4 KiB stay in L2
+C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
+# Per-spacecraft work rows (see _setup): orbit constants, Sun, dump, carried sample, carried
+# attitude and accumulators. Indices into the (N_ROWS, chunk) work array.
+(
+    R_A, R_E, R_RAANR, R_ARGPR, R_MR, R_OMC, R_OMS, R_WC, R_WS, R_MC, R_MS,
+    R_SQ1ME, R_SQ1PE, R_CI2, R_SI2, R_SQMUP, R_SX, R_SY, R_SZ, R_PMAX,
+    R_DTOT, R_DDX, R_DDY, R_DDZ,
+    R_H0, R_H1, R_H2, R_H3, R_ORX, R_ORY, R_ORZ, R_DIST,
+    R_Q0, R_Q1, R_Q2, R_Q3, R_WX, R_WY, R_WZ, R_HX, R_HY, R_HZ,
+    R_CHG, R_CHGMIN, R_WMAX, R_PEAK2, R_PSUM, R_COSP, R_LIT,
+    R_AX, R_AY, R_AZ, R_THETA, R_DECAY, R_RS0, R_RS1, R_RS2, R_RS3,
+    R_K0, R_K1, R_K2, R_K3, R_K4, R_K5, R_K6, R_K7,
+    R_C0, R_C1, R_C2, R_C3, R_C4, R_C5, R_C6, R_C7, R_C8,
+    R_T0, R_EL0, R_EL1, R_EL2, R_EL3, R_EL4, R_EL5, R_WH0, R_WH1, R_WH2, R_SCI, R_DES,
+    R_WT0, R_WT1, R_WT2, R_X0, R_X1, R_X2, R_X3, R_X4, R_X5, R_X6, R_X7,
+    N_ROWS,
+) = range(99)  # fmt: skip
+MAX_KNOTS = 8
+NK_D = MAX_KNOTS // 2  # row offset of the knots' d' after their d
+# Compile-time constants of the inner loops (constant trip counts let LLVM unroll them and
+# vectorise the loop over spacecraft): knots of Kepler's equation, angle doublings of the mean
+# anomaly and J2-drift offsets (exact to rounding for |offset / 2| <= 4 and 0.5 rad, i.e.
+# decisions up to ~6,000 s; checked in _constants).
+NK = 3
+MDBL = 3
+JDBL = 0
+MAX_DECISION_S = 6000.0
+
+# Scalars passed in one float64 vector (index names).
+(
+    P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DRATE, P_DEFF, P_DECAYS,
+    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, N_P,
+) = range(19)  # fmt: skip
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _inline(fn: F) -> F:
+    """Compile ``fn`` for inlining into the kernels (numba IR-level inlining)."""
+    return cast(
+        F, numba.njit(inline="always", error_model="numpy", cache=True, fastmath=FASTMATH)(fn)
+    )
+
+
+def _compiled(fn: F) -> F:
+    """Compile ``fn`` (cached on disk; error_model="numpy": no division checks, which would
+    stop vectorisation)."""
+    return cast(F, numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn))
+
+
+cos_c = tuple(float(c) for c in ref._COS_C)
+sinc_c = tuple(float(c) for c in ref._SINC_C)
+two_pi_hi = 6.28318530717958623200e00  # 2 pi = hi + lo (Cody-Waite)
+two_pi_lo = 2.44929359829470635445e-16
+inv_two_pi = 1.0 / (2.0 * math.pi)
+
+
+@_inline
+def cos_sinc(x2: float, doublings: int) -> tuple[float, float]:
+    y2 = x2
+    for _ in range(doublings):
+        y2 = y2 * 0.25
+    # Horner, written out: a runtime index into a tuple would compile to a switch, which stops
+    # LLVM from vectorising the enclosing loop.
+    c = ((((((cos_c[7] * y2 + cos_c[6]) * y2 + cos_c[5]) * y2 + cos_c[4]) * y2 + cos_c[3])
+          * y2 + cos_c[2]) * y2 + cos_c[1]) * y2 + cos_c[0]  # fmt: skip
+    s = ((((((sinc_c[7] * y2 + sinc_c[6]) * y2 + sinc_c[5]) * y2 + sinc_c[4]) * y2
+           + sinc_c[3]) * y2 + sinc_c[2]) * y2 + sinc_c[1]) * y2 + sinc_c[0]  # fmt: skip
+    for _ in range(doublings):
+        s = s * c
+        c = 2.0 * c * c - 1.0
+    return c, s
+
+
+@_inline
+def cos_sin(x: float, doublings: int) -> tuple[float, float]:
+    c, s = cos_sinc(x * x, doublings)
+    return c, s * x
+
+
+@_inline
+def cos_sin_any(x: float) -> tuple[float, float]:
+    k = math.floor(x * inv_two_pi + 0.5)
+    r = (x - k * two_pi_hi) - k * two_pi_lo  # |r| <= pi
+    return cos_sin(r, 3)
+
+
+@_inline
+def rot(a0: float, a1: float, b0: float, b1: float) -> tuple[float, float]:
+    return a0 * b0 - a1 * b1, a1 * b0 + a0 * b1
+
+
+@_inline
+def rot2(a0: float, a1: float, b: Any) -> tuple[float, float]:
+    return a0 * b[0] - a1 * b[1], a1 * b[0] + a0 * b[1]
+
+
+@_inline
+def qdcm(b0: float, b1: float, b2: float, b3: float) -> Any:
+    return (
+        b0 * b0 + b1 * b1 - b2 * b2 - b3 * b3,
+        2 * (b1 * b2 + b0 * b3),
+        2 * (b1 * b3 - b0 * b2),
+        2 * (b1 * b2 - b0 * b3),
+        b0 * b0 - b1 * b1 + b2 * b2 - b3 * b3,
+        2 * (b2 * b3 + b0 * b1),
+        2 * (b1 * b3 + b0 * b2),
+        2 * (b2 * b3 - b0 * b1),
+        b0 * b0 - b1 * b1 - b2 * b2 + b3 * b3,
+    )
+
+
+@_inline
+def qmul(b: Any, a: Any) -> Any:  # Euler parameters of [b][a] (outer b, inner a)
+    return (
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[1] * b[0] + a[0] * b[1] - a[3] * b[2] + a[2] * b[3],
+        a[2] * b[0] + a[3] * b[1] + a[0] * b[2] - a[1] * b[3],
+        a[3] * b[0] - a[2] * b[1] + a[1] * b[2] + a[0] * b[3],
+    )
+
+
+@_inline
+def q_to_mrp(b: Any) -> tuple[float, float, float]:
+    f = (-1.0 if b[0] < 0 else 1.0) / (1.0 + abs(b[0]))
+    return b[1] * f, b[2] * f, b[3] * f
+
+
+@_inline
+def sun_error(p: Any, perp: Any, s0: float, s1: float, s2: float) -> Any:
+    c = p[0] * s0 + p[1] * s1 + p[2] * s2
+    k0 = p[1] * s2 - p[2] * s1
+    k1 = p[2] * s0 - p[0] * s2
+    k2 = p[0] * s1 - p[1] * s0
+    ch = math.sqrt(max(0.5 * (1.0 + c), 0.0))
+    sh = math.sqrt(max(0.5 * (1.0 - c), 0.0))
+    kn = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+    near = ch > 0.5
+    deg = kn <= 1e-12
+    fac_near = 1.0 / (2.0 * (ch if near else 1.0) * (1.0 + ch))
+    fac_far = sh / ((1.0 + ch) * (1.0 if deg else kn))
+    fac = fac_near if near else fac_far
+    fd = deg and not near
+    return (
+        -perp[0] if fd else -fac * k0,
+        -perp[1] if fd else -fac * k1,
+        -perp[2] if fd else -fac * k2,
+    )
+
+
+@_inline
+def orbit_sample(w: Any, i: int, t: float, wa: Any, wb: Any, rad: float) -> Any:
+    """Hill quaternion, shadow distance and f' h_hat at decision time t (the reference's
+    ``_orbit_soa`` sample); wa, wb: the Hermite weights of the NK knots at t."""
+    om = rot2(w[R_OMC * C + i], w[R_OMS * C + i],
+              cos_sin(0.5 * w[R_RAANR * C + i] * t, JDBL))  # fmt: skip
+    wp = rot2(w[R_WC * C + i], w[R_WS * C + i],
+              cos_sin(0.5 * w[R_ARGPR * C + i] * t, JDBL))  # fmt: skip
+    mm = rot2(w[R_MC * C + i], w[R_MS * C + i],
+              cos_sin(0.5 * w[R_MR * C + i] * t, MDBL))  # fmt: skip
+    d = 0.0
+    d += wa[0] * w[R_K0 * C + i] + wb[0] * w[(R_K0 + NK_D) * C + i]
+    d += wa[1] * w[(R_K0 + 1) * C + i] + wb[1] * w[(R_K0 + NK_D + 1) * C + i]
+    d += wa[2] * w[(R_K0 + 2) * C + i] + wb[2] * w[(R_K0 + NK_D + 2) * C + i]
+    e2 = rot2(mm[0], mm[1], cos_sin(0.5 * d, 1))
+    cos_e = (e2[0] - e2[1]) * (e2[0] + e2[1])
+    r = w[R_A * C + i] * (1.0 - w[R_E * C + i] * cos_e)
+    fa = w[R_SQ1ME * C + i] * e2[0]
+    fb = w[R_SQ1PE * C + i] * e2[1]
+    inv = 1.0 / math.sqrt(fa * fa + fb * fb)
+    u2 = rot(wp[0], wp[1], fa * inv, fb * inv)
+    cp = om[0] * u2[0] - om[1] * u2[1]
+    sp = om[1] * u2[0] + om[0] * u2[1]
+    cm = om[0] * u2[0] + om[1] * u2[1]
+    sm = om[1] * u2[0] - om[0] * u2[1]
+    ci2, si2 = w[R_CI2 * C + i], w[R_SI2 * C + i]
+    b = (ci2 * cp, si2 * cm, si2 * sm, ci2 * sp)
+    c = qdcm(b[0], b[1], b[2], b[3])
+    f_dot = w[R_SQMUP * C + i] / (r * r)
+    along = c[0] * w[R_SX * C + i] + c[1] * w[R_SY * C + i] + c[2] * w[R_SZ * C + i]
+    perp = r * math.sqrt(max(1.0 - along * along, 0.0))
+    dist = (r if along >= 0 else perp) - rad
+    return b, dist, (f_dot * c[6], f_dot * c[7], f_dot * c[8])
+
+
+@_inline
+def newton(d: float, e: float, cos_m: float, sin_m: float) -> float:
+    cd, sd = cos_sin(d, 1)  # |d| <= e < 1
+    sin_e = sin_m * cd + cos_m * sd
+    cos_e = cos_m * cd - sin_m * sd
+    return d - (d - e * sin_e) / (1.0 - e * cos_e)
+
+
+@_inline
+def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
+    """d = E - M and d' = M' e cos E / (1 - e cos E) from (cos, sin) of M / 2 (three Newton
+    steps, as the reference's ``_orbit_soa``)."""
+    cos_m = (mm[0] - mm[1]) * (mm[0] + mm[1])
+    sin_m = 2.0 * mm[0] * mm[1]
+    d = e * sin_m / (1.0 - e * cos_m)
+    d = newton(newton(newton(d, e, cos_m, sin_m), e, cos_m, sin_m), e, cos_m, sin_m)
+    cd, sd = cos_sin(d, 1)
+    ecos = e * (cos_m * cd - sin_m * sd)
+    return d, m_rate * ecos / (1.0 - ecos)
+
+
+@_inline
+def lit_fraction(d0: float, d1: float) -> float:
+    cross = abs(d0) / max(abs(d0 - d1), 1e-9)
+    both_lit = d0 > 0 and d1 > 0
+    both_dark = d0 <= 0 and d1 <= 0
+    v = 1.0 if both_lit else (0.0 if both_dark else (cross if d0 > 0 else 1.0 - cross))
+    return min(max(v, 0.0), 1.0)
+
+
+@_compiled
+def _load(st: Any, w: Any, lo: int, m: int) -> None:
+    """Copy chunk [lo, lo + m) of the state into the work rows (the compute loops then touch one
+    array at constant row offsets, so LLVM can prove them independent and vectorise)."""
+    t_el, el, quat, omega, h_tot, charge, wheel, modes = st
+    for i in range(m):
+        g = lo + i
+        w[R_T0 * C + i] = t_el[g]
+        w[R_EL0 * C + i], w[R_EL1 * C + i], w[R_EL2 * C + i] = el[g, 0], el[g, 1], el[g, 2]
+        w[R_EL3 * C + i], w[R_EL4 * C + i], w[R_EL5 * C + i] = el[g, 3], el[g, 4], el[g, 5]
+        w[R_Q0 * C + i], w[R_Q1 * C + i] = quat[g, 0], quat[g, 1]
+        w[R_Q2 * C + i], w[R_Q3 * C + i] = quat[g, 2], quat[g, 3]
+        w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i] = omega[g, 0], omega[g, 1], omega[g, 2]
+        w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i] = h_tot[g, 0], h_tot[g, 1], h_tot[g, 2]
+        w[R_CHG * C + i] = charge[g]
+        w[R_WH0 * C + i], w[R_WH1 * C + i], w[R_WH2 * C + i] = wheel[g, 0], wheel[g, 1], wheel[g, 2]
+        w[R_SCI * C + i] = 1.0 if modes[g] == ref.SCIENCE else 0.0
+        w[R_DES * C + i] = 1.0 if modes[g] == ref.DESATURATION else 0.0
+
+
+@_compiled
+def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
+    """Write the chunk's results (new state, reward, failure, info) from the work rows."""
+    for i in range(m):
+        g = lo + i
+        out[0][g] = w[R_T0 * C + i] + t_end
+        out[1][g, 0], out[1][g, 1] = w[R_Q0 * C + i], w[R_Q1 * C + i]
+        out[1][g, 2], out[1][g, 3] = w[R_Q2 * C + i], w[R_Q3 * C + i]
+        out[2][g, 0], out[2][g, 1], out[2][g, 2] = w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i]
+        out[3][g, 0], out[3][g, 1], out[3][g, 2] = w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i]
+        out[4][g] = w[R_CHG * C + i]
+        out[5][g, 0], out[5][g, 1], out[5][g, 2] = w[R_X0 * C + i], w[R_X1 * C + i], w[R_X2 * C + i]
+        out[6][g, 0], out[6][g, 1], out[6][g, 2] = (
+            w[R_WT0 * C + i],
+            w[R_WT1 * C + i],
+            w[R_WT2 * C + i],
+        )
+        out[7][g] = 1.0 if w[R_DIST * C + i] < 0 else 0.0
+        out[8][g] = w[R_X3 * C + i]
+        out[9][g] = int(w[R_X4 * C + i])
+        info[0][g] = w[R_PSUM * C + i] / t_end
+        info[1][g] = w[R_LIT * C + i] / t_end
+        info[2][g] = w[R_WMAX * C + i]
+        info[3][g] = w[R_CHGMIN * C + i]
+        info[4][g] = w[R_DTOT * C + i]
+        info[5][g] = math.sqrt(w[R_PEAK2 * C + i])
+
+
+@_compiled
+def _setup(w: Any, m: int, pr: Any, knots: Any) -> None:
+    """Per-spacecraft constants of the decision (the reference's prologue): Sun, orbit, Kepler
+    at the knots, dump request."""
+    mu, js, rad, j2c = pr[P_MU], pr[P_JS], pr[P_RAD], pr[P_J2]
+    epoch, panel, hs_min, d_eff = pr[P_EPOCH], pr[P_PANEL], pr[P_HSMIN], pr[P_DEFF]
+    k0, k1, k2 = knots[0], knots[1], knots[2]
+    for i in range(m):
+        t0 = w[R_T0 * C + i]
+        # Sun at the decision start (Astronomical Almanac, as ref.sun_position_m).
+        nd = epoch + t0 / 86400.0 - 2451545.0
+        x_l = 280.460 + 0.9856474 * nd
+        x_g = 357.528 + 0.9856003 * nd
+        mean_lon = math.radians(x_l - 360.0 * math.floor(x_l / 360.0))
+        gg = math.radians(x_g - 360.0 * math.floor(x_g / 360.0))
+        cg, sg = cos_sin_any(gg)
+        s2g, c2g = 2.0 * sg * cg, 2.0 * cg * cg - 1.0
+        lam = mean_lon + math.radians(1.915) * sg + math.radians(0.020) * s2g
+        cl, sl = cos_sin_any(lam)
+        ce, se = cos_sin_any(math.radians(23.439 - 4e-7 * nd))
+        r_au = 1.00014 - 0.01671 * cg - 0.00014 * c2g
+        w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i] = cl, ce * sl, se * sl  # unit
+        w[R_PMAX * C + i] = panel / (r_au * r_au)
+        # Orbit constants (ref._orbit_soa).
+        a, e, inc = w[R_EL0 * C + i], w[R_EL1 * C + i], w[R_EL2 * C + i]
+        n = math.sqrt(mu / (a * a * a))
+        p_m = a * (1 - e * e)
+        ci = cos_sin_any(inc)[0]
+        rp = rad / p_m
+        j2 = j2c * rp * rp * n
+        raan_rate = -1.5 * j2 * ci
+        argp_rate = 0.75 * j2 * (5 * ci * ci - 1)
+        m_rate = n + 0.75 * j2 * math.sqrt(1 - e * e) * (3 * ci * ci - 1)
+        w[R_A * C + i], w[R_E * C + i] = a, e
+        w[R_RAANR * C + i], w[R_ARGPR * C + i], w[R_MR * C + i] = raan_rate, argp_rate, m_rate
+        w[R_OMC * C + i], w[R_OMS * C + i] = cos_sin_any(0.5 * (w[R_EL3 * C + i] + raan_rate * t0))
+        w[R_WC * C + i], w[R_WS * C + i] = cos_sin_any(0.5 * (w[R_EL4 * C + i] + argp_rate * t0))
+        mc, ms = cos_sin_any(0.5 * (w[R_EL5 * C + i] + m_rate * t0))
+        w[R_MC * C + i], w[R_MS * C + i] = mc, ms
+        w[R_SQ1ME * C + i], w[R_SQ1PE * C + i] = math.sqrt(1.0 - e), math.sqrt(1.0 + e)
+        w[R_CI2 * C + i], w[R_SI2 * C + i] = cos_sin_any(0.5 * inc)
+        w[R_SQMUP * C + i] = math.sqrt(mu * p_m)
+        # Kepler at the knots: d = E - M and d' (written out per knot: loops this long are
+        # not unrolled by LLVM, and an inner loop stops it vectorising this one).
+        mm = rot2(mc, ms, cos_sin(0.5 * m_rate * k0, MDBL))
+        w[R_K0 * C + i], w[(R_K0 + NK_D) * C + i] = kepler_d(e, m_rate, mm)
+        mm = rot2(mc, ms, cos_sin(0.5 * m_rate * k1, MDBL))
+        w[(R_K0 + 1) * C + i], w[(R_K0 + NK_D + 1) * C + i] = kepler_d(e, m_rate, mm)
+        mm = rot2(mc, ms, cos_sin(0.5 * m_rate * k2, MDBL))
+        w[(R_K0 + 2) * C + i], w[(R_K0 + NK_D + 2) * C + i] = kepler_d(e, m_rate, mm)
+        # Desaturation request (thrMomentumManagement at the decision start).
+        f = js * ref.RPM_TO_RAD_S
+        h0, h1, h2 = w[R_WH0 * C + i] * f, w[R_WH1 * C + i] * f, w[R_WH2 * C + i] * f
+        hm = math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+        ex = hm - hs_min if (w[R_DES * C + i] > 0.5 and hm > hs_min) else 0.0
+        w[R_DTOT * C + i] = d_eff * ex
+        inv_hs = -1.0 / (hm if hm > 0 else 1.0)
+        w[R_DDX * C + i], w[R_DDY * C + i], w[R_DDZ * C + i] = h0 * inv_hs, h1 * inv_hs, h2 * inv_hs
+
+
+@_compiled
+def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times: Any,
+          alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
+    """Sample 0, then the slew window: explicit attitude steps (ref.step's ``body``)."""
+    rad, dt, drate, load, cap = pr[P_RAD], pr[P_DT], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
+    inv_js = 1.0 / pr[P_JS]
+    umax, kg, pg = pr[P_UMAX], pr[P_K], pr[P_P]
+    iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
+    pb = (p_b[0], p_b[1], p_b[2])
+    pp = (perp[0], perp[1], perp[2])
+    tb = (tq[0], tq[1], tq[2])
+    wa = (alpha[0, 0], alpha[0, 1], alpha[0, 2])
+    wb = (beta[0, 0], beta[0, 1], beta[0, 2])
+    t_s = times[0]
+    for i in range(m):
+        b, dist, om = orbit_sample(w, i, t_s, wa, wb, rad)
+        w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b
+        w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i] = om
+        w[R_DIST * C + i] = dist
+        w[R_CHGMIN * C + i] = w[R_CHG * C + i]
+        w[R_WMAX * C + i] = 0.0
+        w[R_PEAK2 * C + i] = 0.0
+        w[R_PSUM * C + i] = 0.0
+        w[R_LIT * C + i] = 0.0
+        c = qdcm(w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
+        sx, sy, sz = w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i]
+        sb0 = c[0] * sx + c[1] * sy + c[2] * sz
+        sb1 = c[3] * sx + c[4] * sy + c[5] * sz
+        sb2 = c[6] * sx + c[7] * sy + c[8] * sz
+        w[R_COSP * C + i] = max(pb[0] * sb0 + pb[1] * sb1 + pb[2] * sb2, 0.0)
+    for k in range(n_ode):
+        t_a, t_b = times[k], times[k + 1]
+        wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
+        wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
+        for i in range(m):
+            sci = w[R_SCI * C + i] > 0.5
+            quat_k = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
+            hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
+            wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
+            hn = (w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i])
+            sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
+            b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
+            lit_k = lit_fraction(w[R_DIST * C + i], dist1)
+            dtot = w[R_DTOT * C + i]
+            d_k = min(drate * t_b, dtot) - min(drate * t_a, dtot)
+            c = qdcm(quat_k[0], quat_k[1], quat_k[2], quat_k[3])
+            sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
+            sb = (
+                c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2],
+                c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2],
+                c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2],
+            )
+            sg_s = sun_error(pb, pp, sb[0], sb[1], sb[2])
+            orx, ory, orz = w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i]
+            wr0 = c[0] * orx + c[1] * ory + c[2] * orz
+            wr1 = c[3] * orx + c[4] * ory + c[5] * orz
+            wr2 = c[6] * orx + c[7] * ory + c[8] * orz
+            hb0 = c[0] * hn[0] + c[1] * hn[1] + c[2] * hn[2]
+            hb1 = c[3] * hn[0] + c[4] * hn[1] + c[5] * hn[2]
+            hb2 = c[6] * hn[0] + c[7] * hn[1] + c[8] * hn[2]
+            x0 = wv[1] * hb2 - wv[2] * hb1
+            x1 = wv[2] * hb0 - wv[0] * hb2
+            x2 = wv[0] * hb1 - wv[1] * hb0
+            e0 = sg_n[0] if sci else sg_s[0]
+            e1 = sg_n[1] if sci else sg_s[1]
+            e2 = sg_n[2] if sci else sg_s[2]
+            u0 = -kg * e0 - pg * (wv[0] - (wr0 if sci else 0.0)) + x0
+            u1 = -kg * e1 - pg * (wv[1] - (wr1 if sci else 0.0)) + x1
+            u2 = -kg * e2 - pg * (wv[2] - (wr2 if sci else 0.0)) + x2
+            u0 = min(max(u0, -umax), umax)
+            u1 = min(max(u1, -umax), umax)
+            u2 = min(max(u2, -umax), umax)
+            db0 = tb[0] * dt + w[R_DDX * C + i] * d_k
+            db1 = tb[1] * dt + w[R_DDY * C + i] * d_k
+            db2 = tb[2] * dt + w[R_DDZ * C + i] * d_k
+            iw0 = iq[0] * wv[0] + iq[1] * wv[1] + iq[2] * wv[2]
+            iw1 = iq[3] * wv[0] + iq[4] * wv[1] + iq[5] * wv[2]
+            iw2 = iq[6] * wv[0] + iq[7] * wv[1] + iq[8] * wv[2]
+            rh0 = iw0 - 0.5 * dt * x0 + u0 * dt + db0
+            rh1 = iw1 - 0.5 * dt * x1 + u1 * dt + db1
+            rh2 = iw2 - 0.5 * dt * x2 + u2 * dt + db2
+            gh = 0.5 * dt
+            m0, m1, m2 = iq[0], iq[1] + gh * hb2, iq[2] - gh * hb1
+            m3, m4, m5 = iq[3] - gh * hb2, iq[4], iq[5] + gh * hb0
+            m6, m7, m8 = iq[6] + gh * hb1, iq[7] - gh * hb0, iq[8]
+            # Adjugate columns a0 = r1 x r2, a1 = r2 x r0, a2 = r0 x r1.
+            a00, a01, a02 = m4 * m8 - m5 * m7, m5 * m6 - m3 * m8, m3 * m7 - m4 * m6
+            a10, a11, a12 = m7 * m2 - m8 * m1, m8 * m0 - m6 * m2, m6 * m1 - m7 * m0
+            a20, a21, a22 = m1 * m5 - m2 * m4, m2 * m3 - m0 * m5, m0 * m4 - m1 * m3
+            inv_det = 1.0 / (m0 * a00 + m1 * a01 + m2 * a02)
+            v0 = (a00 * rh0 + a10 * rh1 + a20 * rh2) * inv_det
+            v1 = (a01 * rh0 + a11 * rh1 + a21 * rh2) * inv_det
+            v2 = (a02 * rh0 + a12 * rh1 + a22 * rh2) * inv_det
+            hx = hn[0] + c[0] * db0 + c[3] * db1 + c[6] * db2
+            hy = hn[1] + c[1] * db0 + c[4] * db1 + c[7] * db2
+            hz = hn[2] + c[2] * db0 + c[5] * db1 + c[8] * db2
+            wn2 = v0 * v0 + v1 * v1 + v2 * v2
+            ch, sc = cos_sinc(wn2 * (0.25 * dt * dt), 4)
+            sc = sc * (0.5 * dt)
+            bq0, bq1, bq2, bq3 = quat_k
+            n0 = ch * bq0 + sc * (-bq1 * v0 - bq2 * v1 - bq3 * v2)
+            n1 = ch * bq1 + sc * (bq0 * v0 - bq3 * v1 + bq2 * v2)
+            n2 = ch * bq2 + sc * (bq3 * v0 + bq0 * v1 - bq1 * v2)
+            n3 = ch * bq3 + sc * (-bq2 * v0 + bq1 * v1 + bq0 * v2)
+            inv_n = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+            n0, n1, n2, n3 = n0 * inv_n, n1 * inv_n, n2 * inv_n, n3 * inv_n
+            c = qdcm(n0, n1, n2, n3)
+            hb0 = c[0] * hx + c[1] * hy + c[2] * hz
+            hb1 = c[3] * hx + c[4] * hy + c[5] * hz
+            hb2 = c[6] * hx + c[7] * hy + c[8] * hz
+            iw0 = iq[0] * v0 + iq[1] * v1 + iq[2] * v2
+            iw1 = iq[3] * v0 + iq[4] * v1 + iq[5] * v2
+            iw2 = iq[6] * v0 + iq[7] * v1 + iq[8] * v2
+            sp0 = abs((hb0 - iw0) * inv_js - v0)
+            sp1 = abs((hb1 - iw1) * inv_js - v1)
+            sp2 = abs((hb2 - iw2) * inv_js - v2)
+            w[R_WMAX * C + i] = max(w[R_WMAX * C + i], max(sp0, max(sp1, sp2)))
+            w[R_PEAK2 * C + i] = max(w[R_PEAK2 * C + i], wn2)
+            cos_now = max(
+                pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
+                + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
+                + pb[2] * (c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2]),
+                0.0,
+            )
+            power = w[R_PMAX * C + i] * 0.5 * (w[R_COSP * C + i] + cos_now) * lit_k
+            w[R_PSUM * C + i] += power * dt
+            q = min(max(w[R_CHG * C + i] + (power - load) * (dt / 3600.0), 0.0), cap)
+            w[R_CHG * C + i] = q
+            w[R_CHGMIN * C + i] = min(w[R_CHGMIN * C + i], q)
+            w[R_COSP * C + i] = cos_now
+            w[R_LIT * C + i] += lit_k * (t_b - t_a)
+            w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i] = n0, n1, n2, n3
+            w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i] = v0, v1, v2
+            w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i] = hx, hy, hz
+            w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b1
+            w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i] = om1
+            w[R_DIST * C + i] = dist1
+
+
+@_compiled
+def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times: Any,
+          alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
+    """The settled tail (ref.step's ``tail_body``), then failure and reward."""
+    rad, drate, load, cap = pr[P_RAD], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
+    inv_js = 1.0 / pr[P_JS]
+    kg, pg, decay_s, w_lim, n_dec = pr[P_K], pr[P_P], pr[P_DECAYS], pr[P_WLIM], pr[P_NDEC]
+    iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
+    pb = (p_b[0], p_b[1], p_b[2])
+    pp = (perp[0], perp[1], perp[2])
+    tb = (tq[0], tq[1], tq[2])
+    n_t = times.shape[0]
+    t_k0 = times[n_ode]
+    # The error left at the end of the window, its axis and decay rate (math.atan and math.exp
+    # are library calls: this loop stays scalar, the sample loop below is vectorised).
+    for i in range(m):
+        sci = w[R_SCI * C + i] > 0.5
+        quat_k = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
+        hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
+        c = qdcm(quat_k[0], quat_k[1], quat_k[2], quat_k[3])
+        sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
+        sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
+        sb0 = c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2]
+        sb1 = c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2]
+        sb2 = c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2]
+        sg_s = sun_error(pb, pp, sb0, sb1, sb2)
+        s0 = sg_n[0] if sci else sg_s[0]
+        s1 = sg_n[1] if sci else sg_s[1]
+        s2 = sg_n[2] if sci else sg_s[2]
+        # [RN] = [BR]^T [BN] for the sun-pointing reference reached.
+        ss = sg_s[0] * sg_s[0] + sg_s[1] * sg_s[1] + sg_s[2] * sg_s[2]
+        fq = 1.0 / (1.0 + ss)
+        br = ((1.0 - ss) * fq, -2.0 * sg_s[0] * fq, -2.0 * sg_s[1] * fq, -2.0 * sg_s[2] * fq)
+        rs = qmul(br, quat_k)
+        w[R_RS0 * C + i], w[R_RS1 * C + i], w[R_RS2 * C + i], w[R_RS3 * C + i] = rs
+        an = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        ok = an > 1e-15
+        inv_ax = 1.0 / (an if ok else 1.0)
+        ax0 = s0 * inv_ax if ok else pb[0]
+        ax1 = s1 * inv_ax if ok else pb[1]
+        ax2 = s2 * inv_ax if ok else pb[2]
+        i_e = (
+            ax0 * (iq[0] * ax0 + iq[1] * ax1 + iq[2] * ax2)
+            + ax1 * (iq[3] * ax0 + iq[4] * ax1 + iq[5] * ax2)
+            + ax2 * (iq[6] * ax0 + iq[7] * ax1 + iq[8] * ax2)
+        )
+        bb, kk = pg / i_e, kg / (4.0 * i_e)
+        decay = decay_s * 0.5 * (bb - math.sqrt(max(bb * bb - 4 * kk, 0.0)))
+        theta_w = 4.0 * math.atan(an)
+        w[R_DECAY * C + i] = decay
+        w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i] = ax0, ax1, ax2
+        for j in range(n_t - 1 - n_ode):  # theta at each tail sample
+            w[(R_X0 + j) * C + i] = theta_w * math.exp(-decay * (times[n_ode + 1 + j] - t_k0))
+        w[R_WMAX * C + i] = w[R_WMAX * C + i] / ref.RPM_TO_RAD_S
+        # The attitude DCM of the previous sample (trapezoidal disturbance impulse).
+        w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i] = c[0], c[1], c[2]
+        w[R_C3 * C + i], w[R_C4 * C + i], w[R_C5 * C + i] = c[3], c[4], c[5]
+        w[R_C6 * C + i], w[R_C7 * C + i], w[R_C8 * C + i] = c[6], c[7], c[8]
+        w[R_COSP * C + i] = max(pb[0] * sb0 + pb[1] * sb1 + pb[2] * sb2, 0.0)
+    k2r = 1.0 / ref.RPM_TO_RAD_S
+    for k in range(n_ode, n_t - 1):
+        t_a, t_b = times[k], times[k + 1]
+        dt_k = t_b - t_a
+        row_theta = R_X0 + (k - n_ode)
+        for i in range(m):  # to a fixed row: a runtime row offset would block vectorisation
+            w[R_THETA * C + i] = w[row_theta * C + i]
+        wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
+        wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
+        for i in range(m):
+            sci = w[R_SCI * C + i] > 0.5
+            b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
+            lit_k = lit_fraction(w[R_DIST * C + i], dist1)
+            dtot = w[R_DTOT * C + i]
+            d_k = min(drate * t_b, dtot) - min(drate * t_a, dtot)
+            theta = w[R_THETA * C + i]
+            decay = w[R_DECAY * C + i]
+            cth, sth = cos_sin(0.5 * theta, 2)
+            ax = (w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i])
+            e_t = (cth, sth * ax[0], sth * ax[1], sth * ax[2])
+            b_rn = (
+                b1[0] if sci else w[R_RS0 * C + i],
+                b1[1] if sci else w[R_RS1 * C + i],
+                b1[2] if sci else w[R_RS2 * C + i],
+                b1[3] if sci else w[R_RS3 * C + i],
+            )
+            qt = qmul(e_t, b_rn)
+            c = qdcm(qt[0], qt[1], qt[2], qt[3])
+            wr0 = c[0] * om1[0] + c[1] * om1[1] + c[2] * om1[2]
+            wr1 = c[3] * om1[0] + c[4] * om1[1] + c[5] * om1[2]
+            wr2 = c[6] * om1[0] + c[7] * om1[1] + c[8] * om1[2]
+            rate = -(decay * theta)
+            v0 = rate * ax[0] + (wr0 if sci else 0.0)
+            v1 = rate * ax[1] + (wr1 if sci else 0.0)
+            v2 = rate * ax[2] + (wr2 if sci else 0.0)
+            cp = (w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i], w[R_C3 * C + i],
+                  w[R_C4 * C + i], w[R_C5 * C + i], w[R_C6 * C + i], w[R_C7 * C + i],
+                  w[R_C8 * C + i])  # fmt: skip
+            tp0 = cp[0] * tb[0] + cp[3] * tb[1] + cp[6] * tb[2]
+            tp1 = cp[1] * tb[0] + cp[4] * tb[1] + cp[7] * tb[2]
+            tp2 = cp[2] * tb[0] + cp[5] * tb[1] + cp[8] * tb[2]
+            tn0 = c[0] * tb[0] + c[3] * tb[1] + c[6] * tb[2]
+            tn1 = c[1] * tb[0] + c[4] * tb[1] + c[7] * tb[2]
+            tn2 = c[2] * tb[0] + c[5] * tb[1] + c[8] * tb[2]
+            dd0 = w[R_DDX * C + i] * d_k
+            dd1 = w[R_DDY * C + i] * d_k
+            dd2 = w[R_DDZ * C + i] * d_k
+            cm = (0.5 * (c[0] + cp[0]), 0.5 * (c[1] + cp[1]), 0.5 * (c[2] + cp[2]),
+                  0.5 * (c[3] + cp[3]), 0.5 * (c[4] + cp[4]), 0.5 * (c[5] + cp[5]),
+                  0.5 * (c[6] + cp[6]), 0.5 * (c[7] + cp[7]), 0.5 * (c[8] + cp[8]))  # fmt: skip
+            hx = (
+                w[R_HX * C + i]
+                + 0.5 * (tn0 + tp0) * dt_k
+                + (cm[0] * dd0 + cm[3] * dd1 + cm[6] * dd2)
+            )
+            hy = (
+                w[R_HY * C + i]
+                + 0.5 * (tn1 + tp1) * dt_k
+                + (cm[1] * dd0 + cm[4] * dd1 + cm[7] * dd2)
+            )
+            hz = (
+                w[R_HZ * C + i]
+                + 0.5 * (tn2 + tp2) * dt_k
+                + (cm[2] * dd0 + cm[5] * dd1 + cm[8] * dd2)
+            )
+            hb0 = c[0] * hx + c[1] * hy + c[2] * hz
+            hb1 = c[3] * hx + c[4] * hy + c[5] * hz
+            hb2 = c[6] * hx + c[7] * hy + c[8] * hz
+            iw0 = iq[0] * v0 + iq[1] * v1 + iq[2] * v2
+            iw1 = iq[3] * v0 + iq[4] * v1 + iq[5] * v2
+            iw2 = iq[6] * v0 + iq[7] * v1 + iq[8] * v2
+            wt0 = ((hb0 - iw0) * inv_js - v0) * k2r
+            wt1 = ((hb1 - iw1) * inv_js - v1) * k2r
+            wt2 = ((hb2 - iw2) * inv_js - v2) * k2r
+            w[R_WMAX * C + i] = max(w[R_WMAX * C + i], max(abs(wt0), max(abs(wt1), abs(wt2))))
+            sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
+            cos_now = max(
+                pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
+                + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
+                + pb[2] * (c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2]),
+                0.0,
+            )
+            power = w[R_PMAX * C + i] * 0.5 * (w[R_COSP * C + i] + cos_now) * lit_k
+            w[R_PSUM * C + i] += power * dt_k
+            q = min(max(w[R_CHG * C + i] + (power - load) * (dt_k / 3600.0), 0.0), cap)
+            w[R_CHG * C + i] = q
+            w[R_CHGMIN * C + i] = min(w[R_CHGMIN * C + i], q)
+            w[R_COSP * C + i] = cos_now
+            w[R_LIT * C + i] += lit_k * dt_k
+            w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i] = c[0], c[1], c[2]
+            w[R_C3 * C + i], w[R_C4 * C + i], w[R_C5 * C + i] = c[3], c[4], c[5]
+            w[R_C6 * C + i], w[R_C7 * C + i], w[R_C8 * C + i] = c[6], c[7], c[8]
+            w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i] = hx, hy, hz
+            w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i] = qt
+            w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i] = v0, v1, v2
+            w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b1
+            w[R_DIST * C + i] = dist1
+            w[R_WT0 * C + i], w[R_WT1 * C + i], w[R_WT2 * C + i] = wt0, wt1, wt2
+    # Failure (battery first, as in Basilisk) and reward (Eq. 18 at the end of the decision);
+    # sigma_end -> R_X0..2, reward -> R_X3, failure code -> R_X4.
+    for i in range(m):
+        sci = w[R_SCI * C + i] > 0.5
+        qe = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
+        hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
+        se = q_to_mrp(qmul(qe, (hill[0], -hill[1], -hill[2], -hill[3])))
+        over = w[R_WMAX * C + i] > w_lim
+        fail = 1.0 if w[R_CHGMIN * C + i] <= 0.0 else (2.0 if over else 0.0)
+        r_sci = 1.0 / (1.0 + se[0] * se[0] + se[1] * se[1] + se[2] * se[2]) / n_dec
+        w[R_X0 * C + i], w[R_X1 * C + i], w[R_X2 * C + i] = se
+        w[R_X3 * C + i] = -1.0 if fail > 0 else (r_sci if sci else 0.0)
+        w[R_X4 * C + i] = fail
+
+
+@_compiled
+def kernel(
+    st: Any, out: Any, info: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+    times: Any, alpha: Any, beta: Any, knots: Any, n_ode: int,
+) -> None:  # fmt: skip
+    """One decision for every spacecraft, chunk by chunk (arguments: see :func:`step`)."""
+    n_all = st[0].shape[0]
+    w = np.zeros(N_ROWS * C)
+    for lo in range(0, n_all, C):
+        m = min(C, n_all - lo)
+        _load(st, w, lo, m)
+        _setup(w, m, pr, knots)
+        _head(w, m, pr, ii, p_b, perp, tq, times, alpha, beta, n_ode)
+        _tail(w, m, pr, ii, p_b, perp, tq, times, alpha, beta, n_ode)
+        _store(out, info, w, lo, m, times[times.shape[0] - 1])
+
+
+def check_supported(params: LEOParams) -> None:
+    """Raise ValueError (naming the field) if ``params`` are outside the compiled limits."""
+    if params.decision_dt_s > MAX_DECISION_S:
+        raise ValueError(
+            f"decision_dt_s={params.decision_dt_s}: the compiled surrogate kernel supports up to "
+            f"{MAX_DECISION_S} s (use the 'jax' or 'numpy' surrogate)"
+        )
+    if ref.KEPLER_KNOTS != NK:
+        raise ValueError(f"KEPLER_KNOTS={ref.KEPLER_KNOTS}: the kernel is compiled for {NK}")
+    if ref.TAIL_SAMPLES > 8:
+        raise ValueError(f"TAIL_SAMPLES={ref.TAIL_SAMPLES}: the kernel holds at most 8")
+
+
+@functools.lru_cache(maxsize=32)
+def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.ndarray, ...]:
+    """The kernel's parameter vector and small arrays for one (params, constants) pair."""
+    times = ref.sample_times_s(params)
+    n_ode = round(ref.SLEW_WINDOW_S / ref.ODE_DT_S)
+    check_supported(params)
+    knots = np.linspace(float(times.min()), float(times.max()), ref.KEPLER_KNOTS)
+    alpha, beta = ref._hermite_weights(times, knots)
+    pr = np.zeros(N_P)
+    pr[P_DT] = ref.ODE_DT_S
+    pr[P_EPOCH] = ref.julian_date(datetime.fromisoformat(params.epoch_utc))
+    pr[P_CAP] = params.battery_capacity_wh
+    pr[P_UMAX] = consts.torque_scale * ref.WHEEL_TORQUE_MAX_NM
+    pr[P_K], pr[P_P] = params.mrp_k_nm, params.mrp_p_nms
+    pr[P_LOAD] = params.load_w
+    pr[P_HSMIN] = params.hs_min_nms
+    pr[P_DRATE], pr[P_DEFF], pr[P_DECAYS] = (
+        consts.dump_rate_nms_s,
+        consts.dump_efficiency,
+        consts.decay_scale,
+    )
+    pr[P_MU] = params.mu_earth_m3_s2
+    pr[P_RAD] = params.earth_radius_km * 1e3
+    pr[P_J2] = params.earth_j2
+    # Panel power at 1 AU; the kernel divides by r_au^2 (r_sun / 1 AU from the ephemeris).
+    pr[P_PANEL] = params.panel_efficiency * params.panel_area_m2 * ref.SOLAR_FLUX_1AU_W_M2
+    pr[P_WLIM] = params.wheel_speed_limit_rpm
+    pr[P_NDEC] = params.n_decisions
+    pr[P_JS] = ref.wheel_inertia_kg_m2(params)
+    p_raw = np.array(params.panel_normal_b, dtype=float)
+    perp = np.cross(p_raw, [0.3, 0.5, 0.81])
+    return (
+        pr,
+        np.ascontiguousarray(np.asarray(params.inertia_kg_m2, dtype=float).ravel()),
+        p_raw / np.linalg.norm(p_raw),
+        perp / np.linalg.norm(perp),
+        np.array(params.disturbance_torque_nm, dtype=float),
+        times,
+        np.ascontiguousarray(alpha),
+        np.ascontiguousarray(beta),
+        knots,
+        np.array([n_ode]),
+    )
+
+
+def step(
+    state: ref.SurrogateState,
+    modes: Any,
+    params: LEOParams,
+    consts: ref.SurrogateConstants,
+) -> tuple[ref.SurrogateState, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """:func:`opsrl.tasks.leo.surrogate.step` (same arguments less ``xp``, same results),
+    computed by the compiled kernel."""
+    pr, ii, p_b, perp, tq, times, alpha, beta, knots, n_ode = _constants(params, consts)
+    n = len(state.time_s)
+    f8 = functools.partial(np.ascontiguousarray, dtype=np.float64)
+    st = (
+        f8(state.time_s),
+        f8(state.elements),
+        f8(state.quat_bn),
+        f8(state.omega_bn_rad_s),
+        f8(state.h_total_n_nms),
+        f8(state.stored_charge_wh),
+        f8(state.wheel_speed_rpm),
+        np.ascontiguousarray(modes, dtype=np.int64).reshape(n),
+    )
+    out = (
+        np.empty(n), np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
+        np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n),
+        np.empty(n, dtype=np.int64),
+    )  # fmt: skip
+    info = tuple(np.empty(n) for _ in range(6))
+    kernel(st, out, info, pr, ii, p_b, perp, tq, times, alpha, beta, knots, int(n_ode[0]))
+    new_state = ref.SurrogateState(
+        time_s=out[0],
+        elements=st[1],
+        quat_bn=out[1],
+        omega_bn_rad_s=out[2],
+        h_total_n_nms=out[3],
+        stored_charge_wh=out[4],
+        wheel_speed_rpm=out[6],
+        sigma_br_nadir=out[5],
+        eclipse=out[7],
+    )
+    keys = (
+        "power_generated_w",
+        "sunlit_fraction",
+        "max_wheel_speed_rpm",
+        "min_stored_charge_wh",
+        "dumped_nms",
+        "peak_rate_rad_s",
+    )
+    return new_state, out[8], out[9], dict(zip(keys, info, strict=True))

@@ -1,0 +1,102 @@
+"""The compiled surrogate kernel (numba) against the reference numpy program, to rounding."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from opsrl.tasks.leo import surrogate as sur
+from opsrl.tasks.leo.params import LEOParams
+
+sk = pytest.importorskip("opsrl.tasks.leo.surrogate_kernel")
+CONSTS = sur.SurrogateConstants.load()
+
+
+# The eclipse entry/exit fraction of a sample interval divides the shadow distance (~7e6 m,
+# rounded differently with fused multiply-adds) by its change over the interval (~30 km): a few
+# mm of rounding become ~1e-7 of an interval's sunlight, and that much of the power and charge.
+# Wheel speeds are (H - I omega) / J_s - omega with J_s ~ 0.08 kg m^2: rounding of H and of the
+# attitude reached after slews grows to ~1e-8 of a speed over tens of decisions.
+# (rtol, atol) where the default (1e-8, atol argument) is too strict.
+LOOSE = {"power_generated_w": (1e-6, 1e-9), "sunlit_fraction": (1e-6, 1e-9),
+         "stored_charge_wh": (1e-6, 1e-9), "min_stored_charge_wh": (1e-6, 1e-9),
+         "wheel_speed_rpm": (1e-6, 1e-4), "max_wheel_speed_rpm": (1e-6, 1e-4)}  # fmt: skip
+
+
+def _compare(params, ics, modes_seq, atol=1e-9) -> list[np.ndarray]:
+    """Step both implementations in lock-step; assert every output agrees; return failures."""
+    s_ref = s_k = sur.initial_state(ics, params, CONSTS)
+    failures = []
+    for modes in modes_seq:
+        s_ref, r_ref, f_ref, i_ref = sur.step(s_ref, modes, params, CONSTS, np)
+        s_k, r_k, f_k, i_k = sk.step(s_k, modes, params, CONSTS)
+        for name, a, b in zip(sur.SurrogateState._fields, s_ref, s_k, strict=True):
+            rtol, at = LOOSE.get(name, (1e-8, atol))
+            np.testing.assert_allclose(b, a, rtol=rtol, atol=max(at, atol), err_msg=name)
+        np.testing.assert_allclose(r_k, r_ref, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(f_k, f_ref)
+        assert set(i_k) == set(i_ref)
+        for key in i_ref:
+            rtol, at = LOOSE.get(key, (1e-8, atol))
+            np.testing.assert_allclose(i_k[key], i_ref[key], rtol=rtol, atol=max(at, atol),
+                                       err_msg=key)  # fmt: skip
+        failures.append(f_ref)
+    return failures
+
+
+def test_kernel_equals_reference_over_an_episode() -> None:
+    p = LEOParams()
+    rng = np.random.default_rng(3)
+    ics = [p.demonstration_ic()] + [p.sample(rng) for _ in range(23)]
+    modes = [rng.integers(0, 3, len(ics)) for _ in range(p.n_decisions)]
+    _compare(p, ics, modes, atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"mass_kg": 400.0, "load_w": 7.0},
+        {"mass_kg": 200.0, "load_w": 3.0, "earth_j2": 0.0},
+        {"decision_dt_s": 120.0, "n_decisions": 30},
+    ],
+)
+def test_kernel_follows_parameter_changes(change) -> None:
+    p = dataclasses.replace(LEOParams(), **change)
+    rng = np.random.default_rng(4)
+    ics = [p.sample(rng) for _ in range(9)]
+    _compare(p, ics, [rng.integers(0, 3, len(ics)) for _ in range(40)])
+
+
+def test_kernel_across_chunk_boundaries_and_single_spacecraft() -> None:
+    p = LEOParams()
+    rng = np.random.default_rng(5)
+    ics = [p.sample(rng) for _ in range(sk.CHUNK + 3)]
+    _compare(p, ics, [rng.integers(0, 3, len(ics)) for _ in range(3)])
+    _compare(p, ics[:1], [np.array([m]) for m in (0, 1, 2, 2, 0)])
+
+
+def test_kernel_reproduces_both_failure_modes() -> None:
+    p = LEOParams()
+    demo = p.demonstration_ic()
+    ics = [
+        dataclasses.replace(demo, stored_charge_wh=0.2),  # science drains it: battery_empty
+        dataclasses.replace(demo, wheel_speed_rpm=(2990.0, -2990.0, 2990.0)),  # overspeed
+        demo,
+    ]
+    failures = _compare(p, ics, [np.array([0, 0, 1])] * 4)
+    seen = np.max(np.stack(failures), axis=0)
+    assert seen.tolist() == [1, 2, 0]
+
+
+def test_kernel_rejects_unsupported_parameters_and_auto_falls_back() -> None:
+    from opsrl.tasks.leo.task import SurrogateBackend
+
+    long = dataclasses.replace(LEOParams(), decision_dt_s=7200.0, n_decisions=10)
+    with pytest.raises(ValueError, match="decision_dt_s=7200"):
+        sk.check_supported(long)
+    with pytest.raises(ValueError, match="decision_dt_s=7200"):
+        SurrogateBackend(long, 1, array="numba")
+    assert SurrogateBackend(long, 1).array in ("jax", "numpy")
+    assert SurrogateBackend(LEOParams(), 1).array == "numba"
