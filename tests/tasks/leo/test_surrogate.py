@@ -44,9 +44,11 @@ def test_nadir_settles_within_one_decision() -> None:
     ((state, reward, failure, _),) = _run(p, ics, [0])
     err = np.linalg.norm(state.sigma_br_nadir, axis=-1)
     assert err[0] < 1e-4  # demo IC: |sigma_BR| < 1e-4 after 180 s
-    assert err.max() < 5e-3  # any slew up to 180 deg: |sigma_BR| < 5e-3 after 180 s
+    # Any slew up to 180 deg: |sigma_BR| < 1.5e-2 after 180 s (Basilisk, same 21 ICs: worst
+    # 1.07e-2, surrogate 7.6e-3: slews against large wheel momentum take longer).
+    assert err.max() < 1.5e-2
     assert np.all(failure == 0)
-    np.testing.assert_allclose(reward, 1.0 / p.n_decisions, rtol=3e-5)  # sigma^2 < 2.5e-5
+    np.testing.assert_allclose(reward, 1.0 / p.n_decisions, rtol=2.5e-4)  # sigma^2 < 2.25e-4
     # Settled nadir: body rate = orbit rate about the orbit normal (body z).
     n = math.sqrt(p.mu_earth_m3_s2 / (p.sma_km * 1e3) ** 3)
     np.testing.assert_allclose(state.omega_bn_rad_s[0], [0.0, 0.0, n], atol=1e-5)
@@ -301,3 +303,20 @@ def test_jax_step_traces_each_loop_once() -> None:
     names = [e.primitive.name for e in jaxpr.eqns]
     assert names.count("scan") >= 2  # samples of the orbit, attitude sub-steps (and the tail)
     assert len(jaxpr.eqns) < 2000  # unrolled: ~19,000
+
+
+@pytest.mark.parametrize("mass_kg", [200.0, 330.0, 400.0])
+def test_attitude_integration_is_stable_over_the_mass_range(mass_kg) -> None:
+    # Table 5's 200-400 kg. With explicit rate damping, P dt / I = 2.8 for the 200 kg box at
+    # dt = 4 s: the loop chattered against the torque limit and a 1e-12 rad/s perturbation grew
+    # to ~60 rpm of wheel speed in 30 decisions. The trapezoidal damping keeps it at rounding.
+    p = dataclasses.replace(LEOParams(), mass_kg=mass_kg)
+    rng = np.random.default_rng(4)
+    ics = [p.sample(rng) for _ in range(16)]
+    sa = sur.initial_state(ics, p, CONSTS)
+    sb = sa._replace(omega_bn_rad_s=sa.omega_bn_rad_s + 1e-12)
+    for _ in range(30):
+        modes = rng.integers(0, 3, len(ics))
+        sa, *_ = sur.step(sa, modes, p, CONSTS, np)
+        sb, *_ = sur.step(sb, modes, p, CONSTS, np)
+    assert np.abs(sa.wheel_speed_rpm - sb.wheel_speed_rpm).max() < 1e-6

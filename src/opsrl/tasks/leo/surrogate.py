@@ -4,12 +4,14 @@ A pure model of what :class:`~opsrl.tasks.leo.basilisk.BasiliskLEOSim` simulates
 interval (``decision_dt_s`` = 180 s) at a time, for N spacecraft at once. Every function takes
 the array namespace ``xp`` (numpy or jax.numpy): no in-place mutation, mode branches are
 ``where`` selections, no randomness (deterministic given the initial condition). Within a
-decision the slew window (the first ``SLEW_WINDOW_S`` = 60 s, where slews and dumps happen)
-is stepped at ``ODE_DT_S`` = 4 s; the tail (120 s) is sampled ``TAIL_SAMPLES`` = 4 times
-in closed form. Power, battery and failure checks use every sample.
+decision the slew window (the first ``SLEW_WINDOW_S`` = 120 s, where slews and dumps happen:
+a 180 deg slew against large wheel momentum takes ~100 s) is stepped at ``ODE_DT_S`` = 4 s;
+the settled tail (60 s) is sampled ``TAIL_SAMPLES`` = 1 time in closed form. Power, battery
+and failure checks use every sample.
 
-* **Orbit.** Kepler propagation of the elements (4 Newton iterations, e <= 0.05), with the
-  secular J2 drift of RAAN, argument of perigee and mean anomaly when ``earth_j2 > 0``.
+* **Orbit.** Kepler propagation of the elements, with the secular J2 drift of RAAN, argument
+  of perigee and mean anomaly when ``earth_j2 > 0``; Kepler's equation is solved by Newton at
+  ``KEPLER_KNOTS`` = 3 times per decision and interpolated between them (cubic Hermite).
 * **Sun.** The same low-precision Astronomical Almanac ephemeris as the Basilisk backend
   (:func:`sun_position_m`, re-implemented against ``xp``), evaluated, as there, once at the
   start of each decision. Flux 1361 W/m^2 scaled by (1 AU / r_sun)^2.
@@ -17,17 +19,22 @@ in closed form. Power, battery and failure checks use every sample.
   conical; the penumbra lasts ~8 s at 500 km). The sunlit fraction of each sample interval is
   found by linear interpolation of the signed distance to the shadow cylinder.
 * **Attitude (paper Eq. 17's T).** Slew window: the rigid hub under ``mrpFeedback``'s law
-  L = -K sigma - P delta_omega + omega x H_B (K, P from params, integral off, gyroscopic
-  feed-forward with the wheel momentum), each axis clipped to torque_scale * u_max (u_max =
-  0.2 N m, HR16), the external disturbance and dump impulses; Euler's equation with the
-  gyroscopic term at the midpoint (stable for the nutation of large wheel momentum at 4 s
-  steps), exact quaternion kinematics. The error is the MRP w.r.t. the Hill frame (science,
-  ``hillPoint``) or ``locationPointing``'s minimal-rotation error of the panel normal to the
-  Sun (charge, desaturation; roll about the normal is free, damped by the rate term). Tail:
-  the error left at 60 s decays about its eigen-axis at decay_scale times the slow root of
-  s^2 + (P/I_e) s + K/(4 I_e) (linearised MRP feedback, sigma' = omega / 4) towards the Hill
-  frame or the sun-pointing attitude reached. Inertia is the box of ``mass_kg``, so settling
-  slows with mass (paper Sec. V.C).
+  (control law 0, integral off) u = -K sigma - P omega_BR + omega_RN x H - I (omega x
+  omega_RN), with the guidance rates of the Basilisk modules: ``hillPoint`` +
+  ``attTrackingError`` (omega_RN the Hill frame's rate) or ``locationPointing`` (omega_BR the
+  backward difference of its error over the FSW period, 4 B(sigma)^-1 dsigma/dt, plus the
+  rate about the Sun line, ``useBoresightRateDamping``). Each axis is clipped to
+  torque_scale * u_max (u_max = 0.2 N m, HR16); the external disturbance and dump impulses;
+  Euler's equation with the gyroscopic term at the midpoint (stable for the nutation of large
+  wheel momentum at 4 s steps) and the rate damping by the trapezoidal rule on unsaturated
+  axes (stable for the 200 kg box, P dt / I = 2.8); exact quaternion kinematics. The error is
+  the MRP w.r.t. the Hill frame (science) or ``locationPointing``'s minimal-rotation error of
+  the panel normal to the Sun (charge, desaturation; roll about the normal is free, damped by
+  the boresight rate: the roll reached depends on the slew path, which is why the guidance
+  rates matter). Tail: the error left at the end of the window decays about its eigen-axis
+  at decay_scale times the slow root of s^2 + (P/I_e) s + K/(4 I_e) (linearised MRP
+  feedback, sigma' = omega / 4) towards the Hill frame or the sun-pointing attitude reached.
+  Inertia is the box of ``mass_kg``, so settling slows with mass (paper Sec. V.C).
 * **Wheels.** The inertial angular momentum H_N of hub + wheels is the state: it changes only
   by the body-fixed disturbance torque and by thruster dumping. The wheels hold
   h_w = C_BN H_N - I omega_BN, so their speeds follow from the attitude and rate exactly
@@ -92,8 +99,8 @@ DEFAULT_CALIBRATION = Path(__file__).with_name("surrogate_calibration.json")
 # Within a decision: explicit attitude steps of ODE_DT_S over the first SLEW_WINDOW_S (the
 # slews and dumps), then TAIL_SAMPLES evenly spaced samples of the settled tail.
 ODE_DT_S = 4.0
-SLEW_WINDOW_S = 60.0
-TAIL_SAMPLES = 4
+SLEW_WINDOW_S = 120.0
+TAIL_SAMPLES = 1
 
 
 class SurrogateState(NamedTuple):
@@ -567,6 +574,15 @@ def _q_to_mrp(xp: Any, b: Sequence[Any]) -> tuple[Any, Any, Any]:
     return b[1] * f, b[2] * f, b[3] * f
 
 
+def _binv_mrp(s: Sequence[Any], v: Sequence[Any]) -> tuple[Any, Any, Any]:
+    """B(s)^-1 v = ((1 - s^2) v - 2 s x v + 2 s (s . v)) / (1 + s^2)^2 (omega from 4 ds/dt)."""
+    s2 = _dot3(s, s)
+    sv = _dot3(s, v)
+    sxv = _cross3(s, v)
+    f = 1.0 / ((1.0 + s2) * (1.0 + s2))
+    return tuple(((1.0 - s2) * v[i] - 2.0 * sxv[i] + 2.0 * s[i] * sv) * f for i in range(3))
+
+
 def _mrp_to_q(s: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
     s2 = _dot3(s, s)
     f = 1.0 / (1.0 + s2)
@@ -780,6 +796,7 @@ def step(
     u_max = consts.torque_scale * WHEEL_TORQUE_MAX_NM
     k_gain, p_gain = params.mrp_k_nm, params.mrp_p_nms
     load = params.load_w
+    fsw_dt = float(params.fsw_dt_s)
 
     modes = xp.asarray(modes)
     sci = modes == SCIENCE
@@ -843,31 +860,61 @@ def step(
         # Errors: nadir (Hill frame) and locationPointing's sun error, selected per mode.
         err = _qcompose(quat, _qconj((hq0, hq1, hq2, hq3)))
         sig_nadir = _q_to_mrp(xp, err)
-        sig_sun = _sun_error_soa(xp, p_b, perp, _cv(c_bn, s_n))
-        w_rn = _cv(c_bn, (om0, om1, om2))
+        s_b = _cv(c_bn, s_n)
+        sig_sun = _sun_error_soa(xp, p_b, perp, s_b)
+        # Guidance rates (omega_BR, omega_RN in body). hillPoint + attTrackingError: omega_RN
+        # is the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 dsigma/dt, the
+        # derivative a backward difference over the FSW period (the Sun direction one period
+        # earlier is s_b + fsw_dt w x s_b), plus the rate about the Sun line (boresight rate
+        # damping); omega_RN = omega_BN - omega_BR.
+        w_rn_hill = _cv(c_bn, (om0, om1, om2))
+        wxs = _cross3(w, s_b)
+        s_prev = tuple(s_b[i] + fsw_dt * wxs[i] for i in range(3))
+        inv_sp = 1.0 / xp.sqrt(_dot3(s_prev, s_prev))
+        sig_prev = _sun_error_soa(xp, p_b, perp, tuple(v * inv_sp for v in s_prev))
+        w_br_sun = _binv_mrp(sig_sun, tuple((sig_sun[i] - sig_prev[i]) * (4.0 / fsw_dt)
+                                            for i in range(3)))  # fmt: skip
+        w_bore = _dot3(w, s_b)
+        w_br = tuple(xp.where(sci, w[i] - w_rn_hill[i], w_br_sun[i] + w_bore * s_b[i])
+                     for i in range(3))  # fmt: skip
+        w_rn = tuple(w[i] - w_br[i] for i in range(3))
         h_b = _cv(c_bn, h_n)  # total momentum in body: I w + h_w
         wxh = _cross3(w, h_b)
-        u = tuple(
-            xp.clip(
-                -k_gain * xp.where(sci, sig_nadir[i], sig_sun[i])
-                - p_gain * (w[i] - xp.where(sci, w_rn[i], 0.0))
-                + wxh[i],
-                -u_max,
-                u_max,
-            )
+        # mrpFeedback (control law 0, integral off, domega_RN = 0):
+        # u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN).
+        rnxh = _cross3(w_rn, h_b)
+        i_wxrn = _cv(ii, _cross3(w, w_rn))
+        u_exp = tuple(
+            -k_gain * xp.where(sci, sig_nadir[i], sig_sun[i])
+            - p_gain * w_br[i]
+            + rnxh[i]
+            - i_wxrn[i]
             for i in range(3)
         )  # torque on the hub, taken from the wheels
+        # Rate damping by the trapezoidal rule on the unsaturated axes, u = u_exp - P (w+ - w) / 2
+        # (for the Hill frame exactly the linear term; d omega_BR / d omega ~ 1 for sun
+        # pointing), the wheel torque limit elsewhere. Explicit damping diverges for
+        # P dt / I > 2 (200 kg box: 2.8 at dt = 4 s): it chatters against the torque limit and
+        # amplifies rounding chaotically (1e-12 rad/s -> 60 rpm in 30 decisions); backward Euler
+        # is stable but over-damps (gap: 11.6 % vs 6.6 % per-axis wheel error).
+        free = tuple(xp.abs(u_exp[i]) < u_max for i in range(3))
+        u = tuple(
+            xp.where(free[i], u_exp[i] + 0.5 * p_gain * w[i], xp.clip(u_exp[i], -u_max, u_max))
+            for i in range(3)
+        )
+        dpd = tuple(xp.where(free[i], 0.5 * dt * p_gain, 0.0) for i in range(3))
         # External momentum: disturbance and thruster dump (body-fixed impulses).
         dh_b = tuple(torque_b[i] * dt + dump_dir_b[i] * d_k for i in range(3))
         # Euler's equation I w' = H x w + u + L with the gyroscopic term at the midpoint:
-        # (I - dt/2 [h_b x]) w+ = I w + dt/2 h_b x w + u dt + dh_b, solved by the adjugate.
+        # (I - dt/2 [h_b x] + dt P D / 2) w+ = I w + dt/2 h_b x w + u dt + dh_b (D: free axes),
+        # solved by the adjugate.
         iw = _cv(ii, w)
         rhs = tuple(iw[i] - 0.5 * dt * wxh[i] + u[i] * dt + dh_b[i] for i in range(3))
         g = 0.5 * dt
         m = (
-            ii[0], ii[1] + g * h_b[2], ii[2] - g * h_b[1],
-            ii[3] - g * h_b[2], ii[4], ii[5] + g * h_b[0],
-            ii[6] + g * h_b[1], ii[7] - g * h_b[0], ii[8],
+            ii[0] + dpd[0], ii[1] + g * h_b[2], ii[2] - g * h_b[1],
+            ii[3] - g * h_b[2], ii[4] + dpd[1], ii[5] + g * h_b[0],
+            ii[6] + g * h_b[1], ii[7] - g * h_b[0], ii[8] + dpd[2],
         )  # fmt: skip
         r0, r1, r2 = m[0:3], m[3:6], m[6:9]
         a0, a1, a2 = _cross3(r1, r2), _cross3(r2, r0), _cross3(r0, r1)

@@ -2,11 +2,18 @@
 
 :func:`opsrl.tasks.leo.surrogate.step` is the reference: a pure ``xp`` program (numpy, or jitted
 JAX) that documents the model. XLA splits its attitude loop into ~30 kernels per sub-step that
-pass their intermediates through memory, so it spends ~2.6 us per decision on one core. This
-module computes the same numbers, sample by sample, as loops over the spacecraft whose bodies are
-straight-line float64 code (selects instead of branches, polynomial trigonometry, no calls), so
-LLVM keeps every intermediate in registers and vectorises across spacecraft; the batch is
-processed in chunks of :data:`CHUNK` that stay in the L2 cache.
+pass their intermediates through memory. This module computes the same numbers, sample by
+sample, as loops over the spacecraft whose bodies are straight-line float64 code (selects
+instead of branches, polynomial trigonometry, no calls, one flat work array at constant row
+offsets), so LLVM keeps every intermediate in registers and vectorises across spacecraft
+(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. On one core of
+this project's machine: ~3x the jitted reference at N = 4096 (bench/surrogate_speed.py).
+
+What blocks LLVM's vectoriser here (each measured): a runtime index into a tuple (compiles to
+a switch), an inner loop that is not fully unrolled, a row offset unknown at compile time,
+library calls (math.exp, math.atan: kept in scalar loops), and calls into numba functions
+that are themselves inlined functions calling inline helpers (so the loop bodies are written
+out in full below).
 
 Same equations, same sample times, same Taylor polynomials and the same Hermite interpolation of
 Kepler's equation as the reference; the results agree to rounding (tests: 1e-10 over a full
@@ -33,7 +40,7 @@ from opsrl.tasks.leo import surrogate as ref
 from opsrl.tasks.leo.params import LEOParams
 
 FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
-CHUNK = 512  # spacecraft per chunk: ~100 work rows x 4 KiB stay in L2
+CHUNK = 128  # spacecraft per chunk: ~100 work rows x 1 KiB stay in L1/L2 (fastest of 64-1024)
 C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
 # Per-spacecraft work rows (see _setup): orbit constants, Sun, dump, carried sample, carried
 # attitude and accumulators. Indices into the (N_ROWS, chunk) work array.
@@ -65,8 +72,8 @@ MAX_DECISION_S = 6000.0
 # Scalars passed in one float64 vector (index names).
 (
     P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DRATE, P_DEFF, P_DECAYS,
-    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, N_P,
-) = range(19)  # fmt: skip
+    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, P_FSW, N_P,
+) = range(20)  # fmt: skip
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -186,6 +193,19 @@ def sun_error(p: Any, perp: Any, s0: float, s1: float, s2: float) -> Any:
 
 
 @_inline
+def binv_mrp(s: Any, v: Any) -> tuple[float, float, float]:
+    """B(s)^-1 v (ref._binv_mrp)."""
+    s2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
+    sv = s[0] * v[0] + s[1] * v[1] + s[2] * v[2]
+    f = 1.0 / ((1.0 + s2) * (1.0 + s2))
+    return (
+        ((1.0 - s2) * v[0] - 2.0 * (s[1] * v[2] - s[2] * v[1]) + 2.0 * s[0] * sv) * f,
+        ((1.0 - s2) * v[1] - 2.0 * (s[2] * v[0] - s[0] * v[2]) + 2.0 * s[1] * sv) * f,
+        ((1.0 - s2) * v[2] - 2.0 * (s[0] * v[1] - s[1] * v[0]) + 2.0 * s[2] * sv) * f,
+    )
+
+
+@_inline
 def orbit_sample(w: Any, i: int, t: float, wa: Any, wb: Any, rad: float) -> Any:
     """Hill quaternion, shadow distance and f' h_hat at decision time t (the reference's
     ``_orbit_soa`` sample); wa, wb: the Hermite weights of the NK knots at t."""
@@ -252,8 +272,8 @@ def lit_fraction(d0: float, d1: float) -> float:
 
 @_compiled
 def _load(st: Any, w: Any, lo: int, m: int) -> None:
-    """Copy chunk [lo, lo + m) of the state into the work rows (the compute loops then touch one
-    array at constant row offsets, so LLVM can prove them independent and vectorise)."""
+    """Copy spacecraft [lo, lo + m) into the work rows (the compute loops then touch one array
+    at constant row offsets, so LLVM can prove them independent and vectorise)."""
     t_el, el, quat, omega, h_tot, charge, wheel, modes = st
     for i in range(m):
         g = lo + i
@@ -359,12 +379,12 @@ def _setup(w: Any, m: int, pr: Any, knots: Any) -> None:
 
 
 @_compiled
-def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times: Any,
-          alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
+def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+          times: Any, alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
     """Sample 0, then the slew window: explicit attitude steps (ref.step's ``body``)."""
     rad, dt, drate, load, cap = pr[P_RAD], pr[P_DT], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
     inv_js = 1.0 / pr[P_JS]
-    umax, kg, pg = pr[P_UMAX], pr[P_K], pr[P_P]
+    umax, kg, pg, fsw = pr[P_UMAX], pr[P_K], pr[P_P], pr[P_FSW]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
     pb = (p_b[0], p_b[1], p_b[2])
     pp = (perp[0], perp[1], perp[2])
@@ -421,15 +441,41 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times:
             x0 = wv[1] * hb2 - wv[2] * hb1
             x1 = wv[2] * hb0 - wv[0] * hb2
             x2 = wv[0] * hb1 - wv[1] * hb0
+            # Guidance rates (the reference's comments): locationPointing's backward difference
+            # over the FSW period plus the boresight rate, or the Hill frame's rate.
+            xs0 = wv[1] * sb[2] - wv[2] * sb[1]
+            xs1 = wv[2] * sb[0] - wv[0] * sb[2]
+            xs2 = wv[0] * sb[1] - wv[1] * sb[0]
+            sp0, sp1, sp2 = sb[0] + fsw * xs0, sb[1] + fsw * xs1, sb[2] + fsw * xs2
+            inv_sp = 1.0 / math.sqrt(sp0 * sp0 + sp1 * sp1 + sp2 * sp2)
+            sg_p = sun_error(pb, pp, sp0 * inv_sp, sp1 * inv_sp, sp2 * inv_sp)
+            f4 = 4.0 / fsw
+            bs = binv_mrp(sg_s, ((sg_s[0] - sg_p[0]) * f4, (sg_s[1] - sg_p[1]) * f4,
+                                 (sg_s[2] - sg_p[2]) * f4))  # fmt: skip
+            bore = wv[0] * sb[0] + wv[1] * sb[1] + wv[2] * sb[2]
+            br0 = wv[0] - wr0 if sci else bs[0] + bore * sb[0]
+            br1 = wv[1] - wr1 if sci else bs[1] + bore * sb[1]
+            br2 = wv[2] - wr2 if sci else bs[2] + bore * sb[2]
+            rn0, rn1, rn2 = wv[0] - br0, wv[1] - br1, wv[2] - br2
+            # mrpFeedback: u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN).
+            y0 = rn1 * hb2 - rn2 * hb1
+            y1 = rn2 * hb0 - rn0 * hb2
+            y2 = rn0 * hb1 - rn1 * hb0
+            z0 = wv[1] * rn2 - wv[2] * rn1
+            z1 = wv[2] * rn0 - wv[0] * rn2
+            z2 = wv[0] * rn1 - wv[1] * rn0
             e0 = sg_n[0] if sci else sg_s[0]
             e1 = sg_n[1] if sci else sg_s[1]
             e2 = sg_n[2] if sci else sg_s[2]
-            u0 = -kg * e0 - pg * (wv[0] - (wr0 if sci else 0.0)) + x0
-            u1 = -kg * e1 - pg * (wv[1] - (wr1 if sci else 0.0)) + x1
-            u2 = -kg * e2 - pg * (wv[2] - (wr2 if sci else 0.0)) + x2
-            u0 = min(max(u0, -umax), umax)
-            u1 = min(max(u1, -umax), umax)
-            u2 = min(max(u2, -umax), umax)
+            u0 = -kg * e0 - pg * br0 + y0 - (iq[0] * z0 + iq[1] * z1 + iq[2] * z2)
+            u1 = -kg * e1 - pg * br1 + y1 - (iq[3] * z0 + iq[4] * z1 + iq[5] * z2)
+            u2 = -kg * e2 - pg * br2 + y2 - (iq[6] * z0 + iq[7] * z1 + iq[8] * z2)
+            # Rate damping by the trapezoidal rule on the unsaturated axes (ref.step).
+            f0, f1, f2 = abs(u0) < umax, abs(u1) < umax, abs(u2) < umax
+            u0 = u0 + 0.5 * pg * wv[0] if f0 else min(max(u0, -umax), umax)
+            u1 = u1 + 0.5 * pg * wv[1] if f1 else min(max(u1, -umax), umax)
+            u2 = u2 + 0.5 * pg * wv[2] if f2 else min(max(u2, -umax), umax)
+            hpd = 0.5 * dt * pg
             db0 = tb[0] * dt + w[R_DDX * C + i] * d_k
             db1 = tb[1] * dt + w[R_DDY * C + i] * d_k
             db2 = tb[2] * dt + w[R_DDZ * C + i] * d_k
@@ -440,9 +486,9 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times:
             rh1 = iw1 - 0.5 * dt * x1 + u1 * dt + db1
             rh2 = iw2 - 0.5 * dt * x2 + u2 * dt + db2
             gh = 0.5 * dt
-            m0, m1, m2 = iq[0], iq[1] + gh * hb2, iq[2] - gh * hb1
-            m3, m4, m5 = iq[3] - gh * hb2, iq[4], iq[5] + gh * hb0
-            m6, m7, m8 = iq[6] + gh * hb1, iq[7] - gh * hb0, iq[8]
+            m0, m1, m2 = iq[0] + (hpd if f0 else 0.0), iq[1] + gh * hb2, iq[2] - gh * hb1
+            m3, m4, m5 = iq[3] - gh * hb2, iq[4] + (hpd if f1 else 0.0), iq[5] + gh * hb0
+            m6, m7, m8 = iq[6] + gh * hb1, iq[7] - gh * hb0, iq[8] + (hpd if f2 else 0.0)
             # Adjugate columns a0 = r1 x r2, a1 = r2 x r0, a2 = r0 x r1.
             a00, a01, a02 = m4 * m8 - m5 * m7, m5 * m6 - m3 * m8, m3 * m7 - m4 * m6
             a10, a11, a12 = m7 * m2 - m8 * m1, m8 * m0 - m6 * m2, m6 * m1 - m7 * m0
@@ -498,8 +544,8 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times:
 
 
 @_compiled
-def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, times: Any,
-          alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
+def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+          times: Any, alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
     """The settled tail (ref.step's ``tail_body``), then failure and reward."""
     rad, drate, load, cap = pr[P_RAD], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
     inv_js = 1.0 / pr[P_JS]
@@ -728,6 +774,7 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
     pr[P_WLIM] = params.wheel_speed_limit_rpm
     pr[P_NDEC] = params.n_decisions
     pr[P_JS] = ref.wheel_inertia_kg_m2(params)
+    pr[P_FSW] = params.fsw_dt_s
     p_raw = np.array(params.panel_normal_b, dtype=float)
     perp = np.cross(p_raw, [0.3, 0.5, 0.81])
     return (
