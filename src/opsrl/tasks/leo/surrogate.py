@@ -4,9 +4,10 @@ A pure model of what :class:`~opsrl.tasks.leo.basilisk.BasiliskLEOSim` simulates
 interval (``decision_dt_s`` = 180 s) at a time, for N spacecraft at once. Every function takes
 the array namespace ``xp`` (numpy or jax.numpy): no in-place mutation, mode branches are
 ``where`` selections, no randomness (deterministic given the initial condition). Within a
-decision the slew window (the first ``SLEW_WINDOW_S`` = 120 s, where slews and dumps happen:
-a 180 deg slew against large wheel momentum takes ~100 s) is stepped at ``ODE_DT_S`` = 4 s;
-the settled tail (60 s) is sampled ``TAIL_SAMPLES`` = 1 time in closed form. Power, battery
+decision the slew window (the first ``SLEW_WINDOW_S`` = 100 s, where slews and dumps happen:
+large slews against large wheel momentum outlast 60 s; 100 s meets the gap targets with the
+margin that 120 s gives, 80 s does not) is stepped at ``ODE_DT_S`` = 4 s; the settled tail
+(80 s) is sampled ``TAIL_SAMPLES`` = 1 time in closed form. Power, battery
 and failure checks use every sample.
 
 * **Orbit.** Kepler propagation of the elements, with the secular J2 drift of RAAN, argument
@@ -21,9 +22,10 @@ and failure checks use every sample.
 * **Attitude (paper Eq. 17's T).** Slew window: the rigid hub under ``mrpFeedback``'s law
   (control law 0, integral off) u = -K sigma - P omega_BR + omega_RN x H - I (omega x
   omega_RN), with the guidance rates of the Basilisk modules: ``hillPoint`` +
-  ``attTrackingError`` (omega_RN the Hill frame's rate) or ``locationPointing`` (omega_BR the
-  backward difference of its error over the FSW period, 4 B(sigma)^-1 dsigma/dt, plus the
-  rate about the Sun line, ``useBoresightRateDamping``). Each axis is clipped to
+  ``attTrackingError`` (omega_RN the Hill frame's rate) or ``locationPointing`` (omega_BR =
+  4 B(sigma)^-1 dsigma/dt, which the module takes by differencing its error over the FSW
+  period and the surrogate analytically, plus the rate about the Sun line,
+  ``useBoresightRateDamping``). Each axis is clipped to
   torque_scale * u_max (u_max = 0.2 N m, HR16); the external disturbance and dump impulses;
   Euler's equation with the gyroscopic term at the midpoint (stable for the nutation of large
   wheel momentum at 4 s steps) and the rate damping by the trapezoidal rule on unsaturated
@@ -99,7 +101,7 @@ DEFAULT_CALIBRATION = Path(__file__).with_name("surrogate_calibration.json")
 # Within a decision: explicit attitude steps of ODE_DT_S over the first SLEW_WINDOW_S (the
 # slews and dumps), then TAIL_SAMPLES evenly spaced samples of the settled tail.
 ODE_DT_S = 4.0
-SLEW_WINDOW_S = 120.0
+SLEW_WINDOW_S = 100.0
 TAIL_SAMPLES = 1
 
 
@@ -612,6 +614,27 @@ def _sun_error_soa(xp: Any, p_b: Sequence[float], perp: Sequence[float], s_b: Se
     return tuple(xp.where(far_deg, -perp[i], -fac * k[i]) for i in range(3))
 
 
+# Below this cos(theta / 2) (theta > 174 deg) the Sun-pointing error's axis is ill-defined and
+# its rate is taken at this value (Basilisk's difference is as erratic there).
+SUN_RATE_CH_MIN = 0.05
+
+
+def _sun_error_rate_soa(xp: Any, p_b: Sequence[float], s_b: Sequence[Any], s_dot: Sequence[Any]):
+    """d/dt of ``locationPointing``'s error (:func:`_sun_error_soa`) for s_b moving at s_dot.
+
+    sigma = -F(c) k with k = p_b x s_b, c = p_b . s_b, F = 1 / (2 ch (1 + ch)), ch = cos(theta /
+    2) = sqrt((1 + c) / 2), so sigma' = -(F k' + F'(c) c' k), F' = -F^2 (1 + 2 ch) / (2 ch).
+    """
+    c = _dot3(p_b, s_b)
+    ch = xp.maximum(xp.sqrt(xp.maximum(0.5 * (1.0 + c), 0.0)), SUN_RATE_CH_MIN)
+    f = 1.0 / (2.0 * ch * (1.0 + ch))
+    df = -f * f * (1.0 + 2.0 * ch) / (2.0 * ch)
+    k = _cross3(p_b, s_b)
+    k_dot = _cross3(p_b, s_dot)
+    c_dot = _dot3(p_b, s_dot)
+    return tuple(-(f * k_dot[i] + df * c_dot * k[i]) for i in range(3))
+
+
 def _is_jax(xp: Any) -> bool:
     return getattr(xp, "__name__", "").startswith("jax")
 
@@ -796,7 +819,6 @@ def step(
     u_max = consts.torque_scale * WHEEL_TORQUE_MAX_NM
     k_gain, p_gain = params.mrp_k_nm, params.mrp_p_nms
     load = params.load_w
-    fsw_dt = float(params.fsw_dt_s)
 
     modes = xp.asarray(modes)
     sci = modes == SCIENCE
@@ -863,17 +885,13 @@ def step(
         s_b = _cv(c_bn, s_n)
         sig_sun = _sun_error_soa(xp, p_b, perp, s_b)
         # Guidance rates (omega_BR, omega_RN in body). hillPoint + attTrackingError: omega_RN
-        # is the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 dsigma/dt, the
-        # derivative a backward difference over the FSW period (the Sun direction one period
-        # earlier is s_b + fsw_dt w x s_b), plus the rate about the Sun line (boresight rate
-        # damping); omega_RN = omega_BN - omega_BR.
+        # is the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 dsigma/dt (it
+        # differences its error over the FSW period; here the derivative itself, the Sun
+        # direction moving as s_b' = s_b x w), plus the rate about the Sun line (boresight
+        # rate damping); omega_RN = omega_BN - omega_BR.
         w_rn_hill = _cv(c_bn, (om0, om1, om2))
-        wxs = _cross3(w, s_b)
-        s_prev = tuple(s_b[i] + fsw_dt * wxs[i] for i in range(3))
-        inv_sp = 1.0 / xp.sqrt(_dot3(s_prev, s_prev))
-        sig_prev = _sun_error_soa(xp, p_b, perp, tuple(v * inv_sp for v in s_prev))
-        w_br_sun = _binv_mrp(sig_sun, tuple((sig_sun[i] - sig_prev[i]) * (4.0 / fsw_dt)
-                                            for i in range(3)))  # fmt: skip
+        sig_dot = _sun_error_rate_soa(xp, p_b, s_b, _cross3(s_b, w))
+        w_br_sun = _binv_mrp(sig_sun, tuple(4.0 * v for v in sig_dot))
         w_bore = _dot3(w, s_b)
         w_br = tuple(xp.where(sci, w[i] - w_rn_hill[i], w_br_sun[i] + w_bore * s_b[i])
                      for i in range(3))  # fmt: skip

@@ -56,8 +56,9 @@ C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
     R_C0, R_C1, R_C2, R_C3, R_C4, R_C5, R_C6, R_C7, R_C8,
     R_T0, R_EL0, R_EL1, R_EL2, R_EL3, R_EL4, R_EL5, R_WH0, R_WH1, R_WH2, R_SCI, R_DES,
     R_WT0, R_WT1, R_WT2, R_X0, R_X1, R_X2, R_X3, R_X4, R_X5, R_X6, R_X7,
+    R_OMK0, R_OMK1, R_WK0, R_WK1, R_MK0, R_MK1, R_OMD0, R_OMD1, R_WD0, R_WD1, R_MD0, R_MD1,
     N_ROWS,
-) = range(99)  # fmt: skip
+) = range(111)  # fmt: skip
 MAX_KNOTS = 8
 NK_D = MAX_KNOTS // 2  # row offset of the knots' d' after their d
 # Compile-time constants of the inner loops (constant trip counts let LLVM unroll them and
@@ -72,8 +73,8 @@ MAX_DECISION_S = 6000.0
 # Scalars passed in one float64 vector (index names).
 (
     P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DRATE, P_DEFF, P_DECAYS,
-    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, P_FSW, N_P,
-) = range(20)  # fmt: skip
+    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, N_P,
+) = range(19)  # fmt: skip
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -193,6 +194,22 @@ def sun_error(p: Any, perp: Any, s0: float, s1: float, s2: float) -> Any:
 
 
 @_inline
+def sun_error_rate(p: Any, s: Any, sd: Any) -> tuple[float, float, float]:
+    """d/dt of sun_error for s moving at sd (ref._sun_error_rate_soa)."""
+    c = p[0] * s[0] + p[1] * s[1] + p[2] * s[2]
+    ch = max(math.sqrt(max(0.5 * (1.0 + c), 0.0)), ref.SUN_RATE_CH_MIN)
+    f = 1.0 / (2.0 * ch * (1.0 + ch))
+    df = -f * f * (1.0 + 2.0 * ch) / (2.0 * ch)
+    c_dot = p[0] * sd[0] + p[1] * sd[1] + p[2] * sd[2]
+    g = df * c_dot
+    return (
+        -(f * (p[1] * sd[2] - p[2] * sd[1]) + g * (p[1] * s[2] - p[2] * s[1])),
+        -(f * (p[2] * sd[0] - p[0] * sd[2]) + g * (p[2] * s[0] - p[0] * s[2])),
+        -(f * (p[0] * sd[1] - p[1] * sd[0]) + g * (p[0] * s[1] - p[1] * s[0])),
+    )
+
+
+@_inline
 def binv_mrp(s: Any, v: Any) -> tuple[float, float, float]:
     """B(s)^-1 v (ref._binv_mrp)."""
     s2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
@@ -215,6 +232,12 @@ def orbit_sample(w: Any, i: int, t: float, wa: Any, wb: Any, rad: float) -> Any:
               cos_sin(0.5 * w[R_ARGPR * C + i] * t, JDBL))  # fmt: skip
     mm = rot2(w[R_MC * C + i], w[R_MS * C + i],
               cos_sin(0.5 * w[R_MR * C + i] * t, MDBL))  # fmt: skip
+    return orbit_at(w, i, om, wp, mm, wa, wb, rad)
+
+
+@_inline
+def orbit_at(w: Any, i: int, om: Any, wp: Any, mm: Any, wa: Any, wb: Any, rad: float) -> Any:
+    """orbit_sample from (cos, sin) of RAAN / 2, argp / 2 and M / 2 at the sample time."""
     d = 0.0
     d += wa[0] * w[R_K0 * C + i] + wb[0] * w[(R_K0 + NK_D) * C + i]
     d += wa[1] * w[(R_K0 + 1) * C + i] + wb[1] * w[(R_K0 + NK_D + 1) * C + i]
@@ -322,7 +345,7 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
 def _setup(w: Any, m: int, pr: Any, knots: Any) -> None:
     """Per-spacecraft constants of the decision (the reference's prologue): Sun, orbit, Kepler
     at the knots, dump request."""
-    mu, js, rad, j2c = pr[P_MU], pr[P_JS], pr[P_RAD], pr[P_J2]
+    mu, js, rad, j2c, dt = pr[P_MU], pr[P_JS], pr[P_RAD], pr[P_J2], pr[P_DT]
     epoch, panel, hs_min, d_eff = pr[P_EPOCH], pr[P_PANEL], pr[P_HSMIN], pr[P_DEFF]
     k0, k1, k2 = knots[0], knots[1], knots[2]
     for i in range(m):
@@ -357,6 +380,11 @@ def _setup(w: Any, m: int, pr: Any, knots: Any) -> None:
         w[R_WC * C + i], w[R_WS * C + i] = cos_sin_any(0.5 * (w[R_EL4 * C + i] + argp_rate * t0))
         mc, ms = cos_sin_any(0.5 * (w[R_EL5 * C + i] + m_rate * t0))
         w[R_MC * C + i], w[R_MS * C + i] = mc, ms
+        # Half-angle increments per attitude step: the slew window's samples are dt apart, so
+        # their angles follow by rotation (the reference evaluates each offset's polynomial).
+        w[R_OMD0 * C + i], w[R_OMD1 * C + i] = cos_sin(0.5 * raan_rate * dt, JDBL)
+        w[R_WD0 * C + i], w[R_WD1 * C + i] = cos_sin(0.5 * argp_rate * dt, JDBL)
+        w[R_MD0 * C + i], w[R_MD1 * C + i] = cos_sin(0.5 * m_rate * dt, MDBL)
         w[R_SQ1ME * C + i], w[R_SQ1PE * C + i] = math.sqrt(1.0 - e), math.sqrt(1.0 + e)
         w[R_CI2 * C + i], w[R_SI2 * C + i] = cos_sin_any(0.5 * inc)
         w[R_SQMUP * C + i] = math.sqrt(mu * p_m)
@@ -384,7 +412,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
     """Sample 0, then the slew window: explicit attitude steps (ref.step's ``body``)."""
     rad, dt, drate, load, cap = pr[P_RAD], pr[P_DT], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
     inv_js = 1.0 / pr[P_JS]
-    umax, kg, pg, fsw = pr[P_UMAX], pr[P_K], pr[P_P], pr[P_FSW]
+    umax, kg, pg = pr[P_UMAX], pr[P_K], pr[P_P]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
     pb = (p_b[0], p_b[1], p_b[2])
     pp = (perp[0], perp[1], perp[2])
@@ -393,6 +421,9 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
     wb = (beta[0, 0], beta[0, 1], beta[0, 2])
     t_s = times[0]
     for i in range(m):
+        w[R_OMK0 * C + i], w[R_OMK1 * C + i] = w[R_OMC * C + i], w[R_OMS * C + i]
+        w[R_WK0 * C + i], w[R_WK1 * C + i] = w[R_WC * C + i], w[R_WS * C + i]
+        w[R_MK0 * C + i], w[R_MK1 * C + i] = w[R_MC * C + i], w[R_MS * C + i]
         b, dist, om = orbit_sample(w, i, t_s, wa, wb, rad)
         w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b
         w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i] = om
@@ -419,7 +450,13 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
             hn = (w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i])
             sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
-            b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
+            om_k = rot(w[R_OMK0 * C + i], w[R_OMK1 * C + i], w[R_OMD0 * C + i], w[R_OMD1 * C + i])
+            wp_k = rot(w[R_WK0 * C + i], w[R_WK1 * C + i], w[R_WD0 * C + i], w[R_WD1 * C + i])
+            mm_k = rot(w[R_MK0 * C + i], w[R_MK1 * C + i], w[R_MD0 * C + i], w[R_MD1 * C + i])
+            w[R_OMK0 * C + i], w[R_OMK1 * C + i] = om_k
+            w[R_WK0 * C + i], w[R_WK1 * C + i] = wp_k
+            w[R_MK0 * C + i], w[R_MK1 * C + i] = mm_k
+            b1, dist1, om1 = orbit_at(w, i, om_k, wp_k, mm_k, wa, wb, rad)
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
             dtot = w[R_DTOT * C + i]
             d_k = min(drate * t_b, dtot) - min(drate * t_a, dtot)
@@ -441,17 +478,12 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             x0 = wv[1] * hb2 - wv[2] * hb1
             x1 = wv[2] * hb0 - wv[0] * hb2
             x2 = wv[0] * hb1 - wv[1] * hb0
-            # Guidance rates (the reference's comments): locationPointing's backward difference
-            # over the FSW period plus the boresight rate, or the Hill frame's rate.
-            xs0 = wv[1] * sb[2] - wv[2] * sb[1]
-            xs1 = wv[2] * sb[0] - wv[0] * sb[2]
-            xs2 = wv[0] * sb[1] - wv[1] * sb[0]
-            sp0, sp1, sp2 = sb[0] + fsw * xs0, sb[1] + fsw * xs1, sb[2] + fsw * xs2
-            inv_sp = 1.0 / math.sqrt(sp0 * sp0 + sp1 * sp1 + sp2 * sp2)
-            sg_p = sun_error(pb, pp, sp0 * inv_sp, sp1 * inv_sp, sp2 * inv_sp)
-            f4 = 4.0 / fsw
-            bs = binv_mrp(sg_s, ((sg_s[0] - sg_p[0]) * f4, (sg_s[1] - sg_p[1]) * f4,
-                                 (sg_s[2] - sg_p[2]) * f4))  # fmt: skip
+            # Guidance rates (the reference's comments): the rate of locationPointing's error
+            # plus the boresight rate, or the Hill frame's rate.
+            sd = sun_error_rate(pb, sb, (sb[1] * wv[2] - sb[2] * wv[1],
+                                         sb[2] * wv[0] - sb[0] * wv[2],
+                                         sb[0] * wv[1] - sb[1] * wv[0]))  # fmt: skip
+            bs = binv_mrp(sg_s, (4.0 * sd[0], 4.0 * sd[1], 4.0 * sd[2]))
             bore = wv[0] * sb[0] + wv[1] * sb[1] + wv[2] * sb[2]
             br0 = wv[0] - wr0 if sci else bs[0] + bore * sb[0]
             br1 = wv[1] - wr1 if sci else bs[1] + bore * sb[1]
@@ -508,8 +540,8 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             n1 = ch * bq1 + sc * (bq0 * v0 - bq3 * v1 + bq2 * v2)
             n2 = ch * bq2 + sc * (bq3 * v0 + bq0 * v1 - bq1 * v2)
             n3 = ch * bq3 + sc * (-bq2 * v0 + bq1 * v1 + bq0 * v2)
-            inv_n = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
-            n0, n1, n2, n3 = n0 * inv_n, n1 * inv_n, n2 * inv_n, n3 * inv_n
+            # The update is a rotation (cos^2 + sin^2 = 1 to rounding): the norm is restored once,
+            # at the end of the window (the reference normalises every step).
             c = qdcm(n0, n1, n2, n3)
             hb0 = c[0] * hx + c[1] * hy + c[2] * hz
             hb1 = c[3] * hx + c[4] * hy + c[5] * hz
@@ -560,7 +592,9 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
     # are library calls: this loop stays scalar, the sample loop below is vectorised).
     for i in range(m):
         sci = w[R_SCI * C + i] > 0.5
-        quat_k = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
+        q0, q1, q2, q3 = w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i]
+        inv_n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        quat_k = (q0 * inv_n, q1 * inv_n, q2 * inv_n, q3 * inv_n)
         hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
         c = qdcm(quat_k[0], quat_k[1], quat_k[2], quat_k[3])
         sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
@@ -774,7 +808,6 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
     pr[P_WLIM] = params.wheel_speed_limit_rpm
     pr[P_NDEC] = params.n_decisions
     pr[P_JS] = ref.wheel_inertia_kg_m2(params)
-    pr[P_FSW] = params.fsw_dt_s
     p_raw = np.array(params.panel_normal_b, dtype=float)
     perp = np.cross(p_raw, [0.3, 0.5, 0.81])
     return (
