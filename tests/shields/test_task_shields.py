@@ -285,11 +285,41 @@ def test_no_partial_outputs(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["g.mdp.prism"]  # no temporaries
 
 
+@pytest.mark.parametrize("task", ["leo", "stationkeep"])
+def test_cli_spec_with_next_obligation_round_trip(tmp_path: Path, task: str) -> None:
+    # A 'G (p -> X q)' spec is solved on the monitor product; the file stores the product game
+    # (Storm verifies it) and a projection that gives the memoryless per-state table, which
+    # must equal the Python API's synthesize_spec.
+    from opsrl.shields.runtime import safety_model
+    from opsrl.shields.synthesis import synthesize_spec
+
+    model = safety_model(task)
+    labels = sorted(model.abstraction.labels())
+    p, q = (labels[0], labels[-1]) if task == "stationkeep" else ("charge_low", "wheel_alert")
+    spec = f"G !fail & G ({p} -> X !{q})"
+    out = tmp_path / "spec.json"
+    assert main(["synth", "--task", task, "--spec", spec, "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert list(doc["projection"]) == list(model.abstraction.state_names)
+    assert len(doc["game"]["states"]) == model.abstraction.n_states * 3  # 2^1 + 1 monitor states
+    shield, game = load_shield(out)
+    api, _ = synthesize_spec(model, spec)
+    np.testing.assert_array_equal(shield.allowed, api.allowed)
+    np.testing.assert_array_equal(shield.strategy, api.strategy)
+    np.testing.assert_allclose(shield.value, api.value, atol=1e-12)
+    assert shield.nominal_states == api.nominal_states
+    assert game.n_states == len(doc["game"]["states"])
+    if importlib.util.find_spec("stormpy") is not None:
+        res = verify_file(out)
+        assert res.ok and res.stored_ok and res.table_ok
+        assert int(np.sum(~res.agree)) == 0
+
+
 @pytest.mark.parametrize(
     ("argv", "field"),
     [
         (["--task", "leo", "--lambda", "1.5"], "lambda"),
-        (["--task", "leo", "--spec", "G (fail -> X fail)"], "spec"),
+        (["--task", "leo", "--spec", "G (charge_low -> X nope)"], "spec"),
         (["--task", "leo", "--spec", "G !nope"], "spec"),
         (["--task", "leo", "--spec", "F fail"], "spec"),
         (["--task", "leo", "--from-prism", "x.prism"], "task"),

@@ -14,8 +14,13 @@ task's default batched backend; ``--kind game``: the environment picks successor
 adversarially) or imports a user's one-module PRISM ``mdp`` (``--from-prism``; its
 ``label "fail"`` marks failure, several commands with the same action in a state are the
 environment's choices), solves ``--spec`` (default ``G !fail``; conjunctions of ``G lit``
-invariants over the state labels, e.g. ``G !fail & G !wheel_alert``) and writes the
-lambda-shield. ``--prism BASE`` also writes ``BASE.smg.prism`` (the game, players
+invariants and ``G (lit -> X lit)`` obligations over the state labels, e.g.
+``G !fail & G !wheel_alert`` or ``G !fail & G (charge_low -> X !wheel_alert)``) and writes the
+lambda-shield. A spec with obligations is solved on the product of the game with its monitor:
+the file then holds the product game and a ``projection`` that picks, for each state, the
+product state the run is in after reading it; those rows are the memoryless runtime table
+(:func:`opsrl.shields.synthesis.synthesize_spec` explains why that is exact), and ``verify``
+checks the product. ``--prism BASE`` also writes ``BASE.smg.prism`` (the game, players
 ``controller`` and ``environment``, for PRISM-games) and ``BASE.mdp.prism`` (the
 shield-restricted MDP with ``label "fail"``, ``init true endinit`` so that every state is
 initial); a trailing ``.prism`` of BASE is dropped (``game.prism`` -> ``game.smg.prism``,
@@ -51,6 +56,10 @@ JSON schema ``opsrl-shield/1`` (one object)::
                     {"name": str, "value": number (max-min probability of G !fail),
                      "allowed": [mode names], "strategy": mode name | null,
                      "q_value": [number | null per mode] (null: mode unavailable)}
+    projection      only for a spec with G (p -> X q): {state name: game state index}, the
+                    product state (s, monitor after s) per state; game/states are then the
+                    monitor product ("fail" = its violation sink) and the runtime table is
+                    the projected rows
     nominal_states  [state names] where the greedy-safe heuristic picks reward_mode
     reward_mode     mode name | null
     game            {"states": [str], "actions": [str],
@@ -222,16 +231,49 @@ def _spec(text: str) -> SafetySpec:
         spec = parse_safety_spec(text)
     except ValueError as e:
         raise ConfigError("spec", text, str(e)) from e
-    if spec.implications:
-        raise ConfigError(
-            "spec",
-            text,
-            "only conjunctions of 'G lit' invariants give a memoryless shield table; "
-            "'G (p -> X q)' needs the monitor state at run time (use opsrl.shields.solve_spec)",
-        )
-    if not spec.invariants:
+    if not spec.invariants and not spec.implications:
         raise ConfigError("spec", text, "is empty")
     return spec
+
+
+def _with_labels(game: SafetyGame, extra: dict[str, list[int]]) -> SafetyGame:
+    """The game with ``extra`` labels added to its states."""
+    labels = [set(ls) for ls in game.labels]
+    for lab, members in extra.items():
+        for s in members:
+            labels[s].add(lab)
+    return SafetyGame(
+        game.state_names, game.action_names, tuple(frozenset(x) for x in labels),
+        game.src, game.act, game.choice, game.dst, game.prob,
+    )  # fmt: skip
+
+
+def _check_labels(game: SafetyGame, spec: SafetySpec) -> None:
+    known = set().union(*game.labels) | {FAIL}
+    used = [lab for lab, _ in spec.invariants]
+    for p, q in spec.implications:
+        used += [p[0], q[0]]
+    for lab in used:
+        if lab not in known:
+            raise ConfigError("spec", lab, f"unknown label; the game has {sorted(known)}")
+
+
+def _product(game: SafetyGame, spec: SafetySpec) -> tuple[SafetyGame, dict[str, int]]:
+    """The game's product with the spec's monitor (``fail`` = its violation sink) and the
+    projection {game state name: product state index of (s, monitor after reading s)}.
+
+    For conjunctions of ``G lit`` and ``G (p -> X q)`` the monitor state after any
+    non-violating prefix ending in s is ``delta[0, s]`` (the obligations s creates), so the
+    product's rows at the projected states are a memoryless shield over the game's states
+    (:func:`opsrl.shields.synthesis.synthesize_spec`).
+    """
+    from opsrl.shields.game import solve_spec
+
+    _check_labels(game, spec)
+    sol = solve_spec(game, spec)
+    n_m = sol.n_monitor
+    proj = {name: int(s * n_m + sol.initial_monitor[s]) for s, name in enumerate(game.state_names)}
+    return sol.product, proj
 
 
 def _relabel(game: SafetyGame, extra: dict[str, list[int]], spec: SafetySpec) -> SafetyGame:
@@ -360,18 +402,26 @@ def synthesize_file(
             game = read_prism_mdp(path)
         except PrismParseError as e:
             raise ConfigError("from_prism", str(path), str(e)) from e
-        for lab, _ in parsed.invariants:
+        used = [lab for lab, _ in parsed.invariants]
+        used += [x[0] for pq in parsed.implications for x in pq]
+        for lab in used:
             if not re.search(r'label\s+"' + re.escape(lab) + '"', text):
                 raise ConfigError(
                     "from_prism",
                     str(path),
                     f'declares no label "{lab}" (the spec {spec!r} needs it)',
                 )
-        game = _relabel(game, {}, parsed)
-        doc, allowed = _document(
-            game, lam, spec, {"task": None, "kind": None, "from_prism": str(path),
-                              "estimate": None}, None,
-        )  # fmt: skip
+        source: dict[str, Any] = {
+            "task": None, "kind": None, "from_prism": str(path), "estimate": None,
+        }  # fmt: skip
+        if parsed.implications:
+            base = game
+            game, proj = _product(base, parsed)
+            doc, allowed = _document(game, lam, spec, source, None)
+            doc["projection"] = proj
+        else:
+            game = _relabel(game, {}, parsed)
+            doc, allowed = _document(game, lam, spec, source, None)
     else:
         if task not in TASKS:
             raise ConfigError("task", task, f"choose one of {list(TASKS)}")
@@ -394,11 +444,19 @@ def synthesize_file(
             est = {"episodes": episodes, "steps": steps, "seed": seed,
                    "unexpected": [list(u) for u in build.unexpected]}  # fmt: skip
         ab = model.abstraction
-        game = _relabel(build.game, ab.labels(), parsed)
-        source = {"task": task, "kind": kind, "from_prism": None, "estimate": est}
-        doc, allowed = _document(
-            game, lam, spec, source, ab, sorted(model.nominal_states), model.reward_mode
-        )
+        source = {
+            "task": task, "kind": kind, "from_prism": None, "estimate": est,
+        }  # fmt: skip
+        if parsed.implications:
+            game, proj = _product(_with_labels(build.game, ab.labels()), parsed)
+            doc, allowed = _document(game, lam, spec, source, ab, (), model.reward_mode)
+            doc["projection"] = proj
+            doc["nominal_states"] = sorted(ab.state_names[s] for s in model.nominal_states)
+        else:
+            game = _relabel(build.game, ab.labels(), parsed)
+            doc, allowed = _document(
+                game, lam, spec, source, ab, sorted(model.nominal_states), model.reward_mode
+            )
     try:
         smg = to_prism_smg(game)
         mdp = to_prism_mdp(game, allowed, all_initial=True)
@@ -444,9 +502,52 @@ def load_shield(path: str | os.PathLike[str]) -> tuple[Shield, SafetyGame]:
     """Read and validate a shield file (schema in the module docstring).
 
     Returns the runtime :class:`Shield` (its ``abstraction`` is None for an imported PRISM
-    model) and the safety game it was solved on. Raises :class:`ConfigError` naming the file,
-    the line and the offending field.
+    model), one row per discrete state (for a spec with ``G (p -> X q)``: the rows of the
+    ``projection``), and the safety game it was solved on (then the monitor product). Raises
+    :class:`ConfigError` naming the file, the line and the offending field.
     """
+    full, game, projection = _load_full(path)
+    if projection is None:
+        names = list(game.state_names)
+        idx = np.arange(game.n_states)
+    else:
+        names = list(projection)
+        idx = np.array(list(projection.values()), dtype=np.int64)
+    return (
+        Shield(
+            full.abstraction,  # type: ignore[arg-type]
+            full.mode_names,
+            full.allowed[idx],
+            full.strategy[idx],
+            full.lam,
+            full.value[idx],
+            full.q_value[idx],
+            frozenset(names.index(n) for n in full.nominal_names),
+            full.reward_mode,
+        ),
+        game,
+    )
+
+
+@dataclass(frozen=True)
+class _FullShield:
+    """A shield file's rows per game state (product states for a spec with implications)."""
+
+    abstraction: Abstraction | None
+    mode_names: tuple[str, ...]
+    allowed: NDArray[np.bool_]
+    strategy: NDArray[np.int64]
+    lam: float
+    value: NDArray[np.float64]
+    q_value: NDArray[np.float64]
+    nominal_names: tuple[str, ...]
+    reward_mode: int
+
+
+def _load_full(
+    path: str | os.PathLike[str],
+) -> tuple[_FullShield, SafetyGame, dict[str, int] | None]:
+    """load_shield before the projection: (rows per game state, game, projection or None)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -591,26 +692,42 @@ def load_shield(path: str | os.PathLike[str]) -> tuple[Shield, SafetyGame]:
             )  # fmt: skip
         except (KeyError, TypeError, ValueError) as e:
             doc.error("variables", f"malformed abstraction: {e!r}", root, "variables")
-        if abstraction.state_names != tuple(names):
-            doc.error("variables", "abstraction states differ from game.states", root, "variables")
+    projection = root.get("projection")
+    if projection is not None:
+        if (
+            not isinstance(projection, dict)
+            or not projection
+            or not all(
+                isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n_s
+                for v in projection.values()
+            )
+        ):
+            doc.error(
+                "projection", f"must map state names to game state indices in [0, {n_s})",
+                root, "projection",
+            )  # fmt: skip
+    base_names = tuple(projection) if projection is not None else tuple(names)
+    if abstraction is not None and abstraction.state_names != base_names:
+        where = "the projection's states" if projection is not None else "game.states"
+        doc.error("variables", f"abstraction states differ from {where}", root, "variables")
     nominal = root.get("nominal_states", [])
-    if not isinstance(nominal, list) or not all(x in names for x in nominal):
+    if not isinstance(nominal, list) or not all(x in base_names for x in nominal):
         doc.error("nominal_states", "must list state names", root, "nominal_states")
     rm = root.get("reward_mode")
     if rm is not None and rm not in actions:
         doc.error("reward_mode", f"must be a mode of {actions} or null", root, "reward_mode")
-    shield = Shield(
-        abstraction,  # type: ignore[arg-type]
+    full = _FullShield(
+        abstraction,
         tuple(actions),
         allowed,
         strategy,
         float(lam),
         value,
         q_value,
-        frozenset(names.index(x) for x in nominal),
+        tuple(nominal),
         actions.index(rm) if rm is not None else 0,
     )
-    return shield, game
+    return full, game, projection
 
 
 # ---------------------------------------------------------------------- verification
@@ -619,7 +736,7 @@ class VerifyResult:
     """Per-state comparison of Storm's Pmax [F fail] under the shield with ours."""
 
     game: SafetyGame
-    shield: Shield
+    shield: _FullShield
     storm_fail: NDArray[np.float64]
     ours_fail: NDArray[np.float64]
     stored_ok: bool
@@ -677,7 +794,7 @@ def verify_file(
         import stormpy  # noqa: F401
     except ImportError as e:
         raise ConfigError("verify", str(path), "needs stormpy (pip install stormpy==2.0.0)") from e
-    shield, game = load_shield(path)
+    shield, game, _ = _load_full(path)
     restricted = game.restrict(shield.allowed)
     ours = 1.0 - solve_safety(restricted, FAIL, controller="min").value
     problem = None
@@ -734,18 +851,21 @@ def cmd_synth(args: argparse.Namespace) -> int:
         if src["task"]
         else f"from {src['from_prism']}"
     )
-    if res.game.n_states <= 60:
+    proj = doc.get("projection")
+    shown = [doc["states"][i] for i in proj.values()] if proj else doc["states"]
+    if len(shown) <= 60:
         table = Table(title=title)
         for col in ("state", "value", "allowed", "strategy"):
             table.add_column(col)
-        for st in doc["states"]:
-            table.add_row(st["name"], f"{st['value']:.6g}", ", ".join(st["allowed"]),
+        for name, st in zip(proj or [st["name"] for st in shown], shown, strict=True):
+            table.add_row(name, f"{st['value']:.6g}", ", ".join(st["allowed"]),
                           str(st["strategy"]))  # fmt: skip
         con.print(table)
     else:
         con.print(title)
-    win = sum(st["value"] == 1.0 for st in doc["states"])
-    con.print(f"{res.game.n_states} states, {win} winning, {len(res.game.prob)} rows")
+    win = sum(st["value"] == 1.0 for st in shown)
+    product = f" (monitor product: {res.game.n_states} states)" if proj else ""
+    con.print(f"{len(shown)} states, {win} winning, {len(res.game.prob)} rows{product}")
     if src["estimate"] and src["estimate"]["unexpected"]:
         con.print(
             f"[yellow]{len(src['estimate']['unexpected'])} simulated transitions outside the "
@@ -826,7 +946,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=None,
         help="mdp (default) or game: adversarial environment",
     )
-    s.add_argument("--spec", default="G !fail", help="conjunction of G lit (default 'G !fail')")
+    s.add_argument(
+        "--spec",
+        default="G !fail",
+        help="conjunction of 'G lit' and 'G (lit -> X lit)' (default 'G !fail')",
+    )
     s.add_argument(
         "--estimate",
         action="store_true",

@@ -7,7 +7,8 @@ state summaries and report, per policy:
 * battery: |charge_surrogate - charge_basilisk| [W h], max over the horizon;
 * wheels: |Omega_s - Omega_b| (vector norm) [rpm] and the same relative to |Omega_b| [%],
   where |Omega_b| is floored at 100 rpm so that near-zero wheels do not inflate percentages;
-  also the error of the norm |Omega| (the observation of paper Eq. 19) [%];
+  also the error of the norm |Omega| [%] and of the largest wheel speed max_i |Omega_i| (what
+  the reduced observation, paper Eq. 19, and the Table 1 thresholds see) [%];
 * attitude: ||sigma_BR_nadir|_s - |sigma_BR_nadir|_b| (MRP);
 * reward: |episode reward_s - episode reward_b| (paper Eq. 18, -1 on failure, episode ends);
 * failure: whether both backends fail at the same decision with the same reason.
@@ -150,7 +151,7 @@ def compare_rows(
     res: dict[str, dict[str, float]] = {}
     for label, m in (("orbit", min(n, n_orbit + 1)), ("horizon", n)):
         dq = [abs(rs[k]["stored_charge_wh"] - rb[k]["stored_charge_wh"]) for k in range(m)]
-        dw, dwp, dnp, ds = [], [], [], []
+        dw, dwp, dnp, dmp, ds = [], [], [], [], []
         for k in range(m):
             ws, wb = np.array(rs[k]["wheel_speed_rpm"]), np.array(rb[k]["wheel_speed_rpm"])
             err = float(np.linalg.norm(ws - wb))
@@ -158,6 +159,8 @@ def compare_rows(
             dw.append(err)
             dwp.append(100.0 * err / ref)
             dnp.append(100.0 * abs(float(np.linalg.norm(ws) - np.linalg.norm(wb))) / ref)
+            ref_max = max(float(np.max(np.abs(wb))), WHEEL_FLOOR_RPM)
+            dmp.append(100.0 * abs(float(np.max(np.abs(ws)) - np.max(np.abs(wb)))) / ref_max)
             ds.append(abs(rs[k]["sigma_nadir_norm"] - rb[k]["sigma_nadir_norm"]))
         rew_s = sum(r["reward"] for r in rs[1:m])
         rew_b = sum(r["reward"] for r in rb[1:m])
@@ -171,6 +174,7 @@ def compare_rows(
             "wheel_err_pct": max(dwp),
             "wheel_err_pct_end": dwp[-1],
             "wheel_norm_err_pct": max(dnp),
+            "wheel_max_err_pct": max(dmp),
             "sigma_err": max(ds),
             "reward_basilisk": rew_b,
             "reward_surrogate": rew_s,
@@ -263,6 +267,7 @@ def print_table(result: dict[str, Any]) -> None:
             "wheel rpm",
             "wheel %",
             "|wheel| %",
+            "max wheel %",
             "sigma",
             "R basilisk",
             "R surrogate",
@@ -279,6 +284,7 @@ def print_table(result: dict[str, Any]) -> None:
                 f"{m['wheel_err_rpm']:.1f}",
                 f"{m['wheel_err_pct']:.1f}",
                 f"{m['wheel_norm_err_pct']:.1f}",
+                f"{m['wheel_max_err_pct']:.1f}",
                 f"{m['sigma_err']:.4f}",
                 f"{m['reward_basilisk']:.4f}",
                 f"{m['reward_surrogate']:.4f}",
