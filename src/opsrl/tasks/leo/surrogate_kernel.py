@@ -140,19 +140,7 @@ def rot2(a0: float, a1: float, b: Any) -> tuple[float, float]:
     return a0 * b[0] - a1 * b[1], a1 * b[0] + a0 * b[1]
 
 
-@_inline
-def qdcm(b0: float, b1: float, b2: float, b3: float) -> Any:
-    return (
-        b0 * b0 + b1 * b1 - b2 * b2 - b3 * b3,
-        2 * (b1 * b2 + b0 * b3),
-        2 * (b1 * b3 - b0 * b2),
-        2 * (b1 * b2 - b0 * b3),
-        b0 * b0 - b1 * b1 + b2 * b2 - b3 * b3,
-        2 * (b2 * b3 + b0 * b1),
-        2 * (b1 * b3 + b0 * b2),
-        2 * (b2 * b3 - b0 * b1),
-        b0 * b0 - b1 * b1 - b2 * b2 + b3 * b3,
-    )
+qdcm = _inline(ref._qdcm)  # Euler parameters (tuple) -> row-major DCM 9-tuple
 
 
 @_inline
@@ -255,7 +243,7 @@ def orbit_at(w: Any, i: int, om: Any, wp: Any, mm: Any, wa: Any, wb: Any, rad: f
     sm = om[1] * u2[0] - om[0] * u2[1]
     ci2, si2 = w[R_CI2 * C + i], w[R_SI2 * C + i]
     b = (ci2 * cp, si2 * cm, si2 * sm, ci2 * sp)
-    c = qdcm(b[0], b[1], b[2], b[3])
+    c = qdcm((b[0], b[1], b[2], b[3]))
     f_dot = w[R_SQMUP * C + i] / (r * r)
     along = c[0] * w[R_SX * C + i] + c[1] * w[R_SY * C + i] + c[2] * w[R_SZ * C + i]
     perp = r * math.sqrt(max(1.0 - along * along, 0.0))
@@ -282,6 +270,39 @@ def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
     cd, sd = cos_sin(d, 1)
     ecos = e * (cos_m * cd - sin_m * sd)
     return d, m_rate * ecos / (1.0 - ecos)
+
+
+@_inline
+def power_step(w: Any, i: int, c: Any, sn: Any, pb: Any, lit_k: float, dt_k: float,
+               load: float, cap: float) -> None:  # fmt: skip
+    """Panel power (trapezoid of the panel-Sun cosine over the interval, times its sunlit
+    fraction) into the battery, clipped to [0, capacity] (ref.step's power lines)."""
+    cos_now = max(
+        pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
+        + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
+        + pb[2] * (c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2]),
+        0.0,
+    )
+    power = w[R_PMAX * C + i] * 0.5 * (w[R_COSP * C + i] + cos_now) * lit_k
+    w[R_PSUM * C + i] += power * dt_k
+    q = min(max(w[R_CHG * C + i] + (power - load) * (dt_k / 3600.0), 0.0), cap)
+    w[R_CHG * C + i] = q
+    w[R_CHGMIN * C + i] = min(w[R_CHGMIN * C + i], q)
+    w[R_COSP * C + i] = cos_now
+    w[R_LIT * C + i] += lit_k * dt_k
+
+
+@_inline
+def wheel_rates(c: Any, h_n: Any, iq: Any, v: Any, inv_js: float) -> tuple[float, float, float]:
+    """Wheel speeds [rad/s] from momentum conservation: (C_BN H_N - I omega) / J_s - omega."""
+    hb0 = c[0] * h_n[0] + c[1] * h_n[1] + c[2] * h_n[2]
+    hb1 = c[3] * h_n[0] + c[4] * h_n[1] + c[5] * h_n[2]
+    hb2 = c[6] * h_n[0] + c[7] * h_n[1] + c[8] * h_n[2]
+    return (
+        (hb0 - (iq[0] * v[0] + iq[1] * v[1] + iq[2] * v[2])) * inv_js - v[0],
+        (hb1 - (iq[3] * v[0] + iq[4] * v[1] + iq[5] * v[2])) * inv_js - v[1],
+        (hb2 - (iq[6] * v[0] + iq[7] * v[1] + iq[8] * v[2])) * inv_js - v[2],
+    )
 
 
 @_inline
@@ -433,7 +454,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
         w[R_PEAK2 * C + i] = 0.0
         w[R_PSUM * C + i] = 0.0
         w[R_LIT * C + i] = 0.0
-        c = qdcm(w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
+        c = qdcm((w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i]))
         sx, sy, sz = w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i]
         sb0 = c[0] * sx + c[1] * sy + c[2] * sz
         sb1 = c[3] * sx + c[4] * sy + c[5] * sz
@@ -460,7 +481,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
             dtot = w[R_DTOT * C + i]
             d_k = min(drate * t_b, dtot) - min(drate * t_a, dtot)
-            c = qdcm(quat_k[0], quat_k[1], quat_k[2], quat_k[3])
+            c = qdcm((quat_k[0], quat_k[1], quat_k[2], quat_k[3]))
             sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
             sb = (
                 c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2],
@@ -542,31 +563,12 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             n3 = ch * bq3 + sc * (-bq2 * v0 + bq1 * v1 + bq0 * v2)
             # The update is a rotation (cos^2 + sin^2 = 1 to rounding): the norm is restored once,
             # at the end of the window (the reference normalises every step).
-            c = qdcm(n0, n1, n2, n3)
-            hb0 = c[0] * hx + c[1] * hy + c[2] * hz
-            hb1 = c[3] * hx + c[4] * hy + c[5] * hz
-            hb2 = c[6] * hx + c[7] * hy + c[8] * hz
-            iw0 = iq[0] * v0 + iq[1] * v1 + iq[2] * v2
-            iw1 = iq[3] * v0 + iq[4] * v1 + iq[5] * v2
-            iw2 = iq[6] * v0 + iq[7] * v1 + iq[8] * v2
-            sp0 = abs((hb0 - iw0) * inv_js - v0)
-            sp1 = abs((hb1 - iw1) * inv_js - v1)
-            sp2 = abs((hb2 - iw2) * inv_js - v2)
+            c = qdcm((n0, n1, n2, n3))
+            om_w = wheel_rates(c, (hx, hy, hz), iq, (v0, v1, v2), inv_js)
+            sp0, sp1, sp2 = abs(om_w[0]), abs(om_w[1]), abs(om_w[2])
             w[R_WMAX * C + i] = max(w[R_WMAX * C + i], max(sp0, max(sp1, sp2)))
             w[R_PEAK2 * C + i] = max(w[R_PEAK2 * C + i], wn2)
-            cos_now = max(
-                pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
-                + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
-                + pb[2] * (c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2]),
-                0.0,
-            )
-            power = w[R_PMAX * C + i] * 0.5 * (w[R_COSP * C + i] + cos_now) * lit_k
-            w[R_PSUM * C + i] += power * dt
-            q = min(max(w[R_CHG * C + i] + (power - load) * (dt / 3600.0), 0.0), cap)
-            w[R_CHG * C + i] = q
-            w[R_CHGMIN * C + i] = min(w[R_CHGMIN * C + i], q)
-            w[R_COSP * C + i] = cos_now
-            w[R_LIT * C + i] += lit_k * (t_b - t_a)
+            power_step(w, i, c, sn, pb, lit_k, t_b - t_a, load, cap)
             w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i] = n0, n1, n2, n3
             w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i] = v0, v1, v2
             w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i] = hx, hy, hz
@@ -596,7 +598,7 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
         inv_n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         quat_k = (q0 * inv_n, q1 * inv_n, q2 * inv_n, q3 * inv_n)
         hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
-        c = qdcm(quat_k[0], quat_k[1], quat_k[2], quat_k[3])
+        c = qdcm((quat_k[0], quat_k[1], quat_k[2], quat_k[3]))
         sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
         sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
         sb0 = c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2]
@@ -663,7 +665,7 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
                 b1[3] if sci else w[R_RS3 * C + i],
             )
             qt = qmul(e_t, b_rn)
-            c = qdcm(qt[0], qt[1], qt[2], qt[3])
+            c = qdcm((qt[0], qt[1], qt[2], qt[3]))
             wr0 = c[0] * om1[0] + c[1] * om1[1] + c[2] * om1[2]
             wr1 = c[3] * om1[0] + c[4] * om1[1] + c[5] * om1[2]
             wr2 = c[6] * om1[0] + c[7] * om1[1] + c[8] * om1[2]
@@ -701,30 +703,11 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
                 + 0.5 * (tn2 + tp2) * dt_k
                 + (cm[2] * dd0 + cm[5] * dd1 + cm[8] * dd2)
             )
-            hb0 = c[0] * hx + c[1] * hy + c[2] * hz
-            hb1 = c[3] * hx + c[4] * hy + c[5] * hz
-            hb2 = c[6] * hx + c[7] * hy + c[8] * hz
-            iw0 = iq[0] * v0 + iq[1] * v1 + iq[2] * v2
-            iw1 = iq[3] * v0 + iq[4] * v1 + iq[5] * v2
-            iw2 = iq[6] * v0 + iq[7] * v1 + iq[8] * v2
-            wt0 = ((hb0 - iw0) * inv_js - v0) * k2r
-            wt1 = ((hb1 - iw1) * inv_js - v1) * k2r
-            wt2 = ((hb2 - iw2) * inv_js - v2) * k2r
+            om_w = wheel_rates(c, (hx, hy, hz), iq, (v0, v1, v2), inv_js)
+            wt0, wt1, wt2 = om_w[0] * k2r, om_w[1] * k2r, om_w[2] * k2r
             w[R_WMAX * C + i] = max(w[R_WMAX * C + i], max(abs(wt0), max(abs(wt1), abs(wt2))))
             sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
-            cos_now = max(
-                pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
-                + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
-                + pb[2] * (c[6] * sn[0] + c[7] * sn[1] + c[8] * sn[2]),
-                0.0,
-            )
-            power = w[R_PMAX * C + i] * 0.5 * (w[R_COSP * C + i] + cos_now) * lit_k
-            w[R_PSUM * C + i] += power * dt_k
-            q = min(max(w[R_CHG * C + i] + (power - load) * (dt_k / 3600.0), 0.0), cap)
-            w[R_CHG * C + i] = q
-            w[R_CHGMIN * C + i] = min(w[R_CHGMIN * C + i], q)
-            w[R_COSP * C + i] = cos_now
-            w[R_LIT * C + i] += lit_k * dt_k
+            power_step(w, i, c, sn, pb, lit_k, dt_k, load, cap)
             w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i] = c[0], c[1], c[2]
             w[R_C3 * C + i], w[R_C4 * C + i], w[R_C5 * C + i] = c[3], c[4], c[5]
             w[R_C6 * C + i], w[R_C7 * C + i], w[R_C8 * C + i] = c[6], c[7], c[8]
