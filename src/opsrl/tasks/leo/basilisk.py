@@ -211,6 +211,16 @@ class BasiliskLEOSim:
             bskLogging.setDefaultLogLevel(previous)
 
     # -- construction --------------------------------------------------------------------
+    def _add_dynamics(self, model: Any, priority: int) -> None:
+        self.sim.AddModelToTask("dynTask", model, priority)
+        if self._fine_desat:
+            self.sim.AddModelToTask("dynTaskFine", model, priority)
+
+    def _select_dynamics(self, fine: bool) -> None:
+        if self._fine_desat:
+            self.sim.enableTask("dynTaskFine" if fine else "dynTask")
+            self.sim.disableTask("dynTask" if fine else "dynTaskFine")
+
     def _build(self) -> None:
         p = self.params
         sim = SimulationBaseClass.SimBaseClass()
@@ -220,6 +230,13 @@ class BasiliskLEOSim:
         fsw_proc = sim.CreateNewProcess("fsw", 100)
         dyn_ns, fsw_ns = _ns(p.dynamics_dt_s), _ns(p.fsw_dt_s)
         dyn_proc.addTask(sim.CreateNewTask("dynTask", dyn_ns), 100)
+        # Desaturation decisions integrate the same dynamics modules at desat_dynamics_dt_s:
+        # the thruster effector samples on-times at the integrator's sub-steps, so at 1 s a
+        # pulse delivers 1/6 or 5/6 s of thrust (measured: a 0.56 N m s request became
+        # 0.87 N m s, 60 deg off). Exactly one of the two tasks is enabled at a time.
+        self._fine_desat = p.desat_dynamics_dt_s < p.dynamics_dt_s
+        if self._fine_desat:
+            dyn_proc.addTask(sim.CreateNewTask("dynTaskFine", _ns(p.desat_dynamics_dt_s)), 100)
         fsw_proc.addTask(sim.CreateNewTask("sensTask", fsw_ns), 100)
         fsw_proc.addTask(sim.CreateNewTask("guidTask", fsw_ns), 90)
         fsw_proc.addTask(sim.CreateNewTask("desatTask", fsw_ns), 80)
@@ -247,7 +264,7 @@ class BasiliskLEOSim:
             harmonics.sBar = [[0.0], [0.0, 0.0], [0.0, 0.0, 0.0]]
             earth.gravityModel = harmonics
         self.grav_factory.addBodiesTo(sc)
-        sim.AddModelToTask("dynTask", sc, 100)
+        self._add_dynamics(sc, 100)
         self.sc = sc
 
         # Reaction wheels
@@ -259,7 +276,7 @@ class BasiliskLEOSim:
         rw = reactionWheelStateEffector.ReactionWheelStateEffector()
         rw.ModelTag = "reactionWheels"
         self.rw_factory.addToSpacecraft(sc.ModelTag, rw, sc)
-        sim.AddModelToTask("dynTask", rw, 300)
+        self._add_dynamics(rw, 300)
         self.rw = rw
         self.rw_config_msg = self.rw_factory.getConfigMessage()
 
@@ -270,7 +287,7 @@ class BasiliskLEOSim:
         for pos, direction in zip(_THRUSTER_POS_B, _THRUSTER_DIR_B, strict=True):
             self.thr_factory.create("MOOG_Monarc_1", list(pos), list(direction))
         self.thr_factory.addToSpacecraft("desatThrusters", thr, sc)
-        sim.AddModelToTask("dynTask", thr, 299)
+        self._add_dynamics(thr, 299)
         self.thr = thr
         self.thr_config_msg = self.thr_factory.getConfigMessage()
 
@@ -279,7 +296,7 @@ class BasiliskLEOSim:
         ext.ModelTag = "disturbance"
         ext.extTorquePntB_B = [[v] for v in p.disturbance_torque_nm]
         sc.addDynamicEffector(ext)
-        sim.AddModelToTask("dynTask", ext, 298)
+        self._add_dynamics(ext, 298)
         self.ext = ext
 
         # Standalone Sun and Earth ephemerides (no SPICE)
@@ -458,6 +475,7 @@ class BasiliskLEOSim:
             self.sim.enableTask("desatTask")
         else:
             self.sim.disableTask("desatTask")
+        self._select_dynamics(mode == 2)
         self._mode = mode
 
     @property
@@ -492,6 +510,7 @@ class BasiliskLEOSim:
         self.battery.storedCharge_Init = ic.stored_charge_wh * 3600.0
         self._write_sun(0.0)
         self.sim.disableTask("desatTask")
+        self._select_dynamics(False)
         self.control.guidInMsg.subscribeTo(self.nadir_error.attGuidOutMsg)
         previous = bskLogging.getDefaultLogLevel()
         bskLogging.setDefaultLogLevel(bskLogging.BSK_ERROR)

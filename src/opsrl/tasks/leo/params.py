@@ -146,6 +146,7 @@ class LEOParams(Params):
     decision_dt_s: float = 180.0
     n_decisions: int = 540
     dynamics_dt_s: float = 1.0
+    desat_dynamics_dt_s: float = 0.1
     fsw_dt_s: float = 1.0
     # Initial attitude of random ICs
     initial_rate_max_rad_s: float = 1e-4
@@ -178,6 +179,7 @@ class LEOParams(Params):
         "decision_dt_s",
         "n_decisions",
         "dynamics_dt_s",
+        "desat_dynamics_dt_s",
         "fsw_dt_s",
         "desat_wait_periods",
     )
@@ -230,6 +232,7 @@ class LEOParams(Params):
         self.check_divides("dynamics_dt_s", "decision_dt_s")
         self.check_divides("dynamics_dt_s", "fsw_dt_s")
         self.check_divides("fsw_dt_s", "decision_dt_s")
+        self.check_divides("desat_dynamics_dt_s", "fsw_dt_s")
 
     # -- derived values ------------------------------------------------------------------
     @property
