@@ -88,9 +88,12 @@ def test_desaturation_near_rest_lowers_wheel_momentum() -> None:
     assert np.linalg.norm(before.omega_bn_rad_s) < 1e-4  # near rest in sun pointing
     h0, h1 = _wheel_momentum(before, p)[0], _wheel_momentum(after, p)[0]
     assert h0 > 15.0
-    # thrMomentumManagement: dump to hs_min = 4 N m s, a fraction dump_efficiency delivered.
-    expect = p.hs_min_nms + (1 - CONSTS.dump_efficiency) * (h0 - p.hs_min_nms)
-    assert h1 == pytest.approx(expect, abs=0.3)
+    # thrMomentumManagement requests the dump to hs_min = 4 N m s; the pulses take ~60 s, over
+    # which the free roll about the Sun line turns the body-fixed impulses a little, so the
+    # wheels end above hs_min. Basilisk (0.1 s desaturation dynamics) ends at 5.31 N m s from
+    # this IC, passing 4.0 at ~70 s.
+    assert h1 == pytest.approx(5.31, abs=0.3)
+    assert h1 > p.hs_min_nms
 
 
 def test_desaturation_while_tumbling_can_increase_wheel_momentum() -> None:
@@ -320,3 +323,23 @@ def test_attitude_integration_is_stable_over_the_mass_range(mass_kg) -> None:
         sa, *_ = sur.step(sa, modes, p, CONSTS, np)
         sb, *_ = sur.step(sb, modes, p, CONSTS, np)
     assert np.abs(sa.wheel_speed_rpm - sb.wheel_speed_rpm).max() < 1e-6
+
+
+def test_dump_pulses_deliver_the_request_on_the_flight_software_schedule() -> None:
+    # thrForceMapping's min-norm forces on the thruster couples reproduce the torque request
+    # exactly (the couples' torques sum to zero, so subtracting min(F) changes nothing), and
+    # thrMomentumDumping fires at most one FSW period per pulse, first at t = 1 s, then every
+    # 5 s (desat_wait_periods = 4).
+    p = LEOParams()
+    req = (np.array([2.164, 0.0]), np.array([-1.03, 0.3]), np.array([-1.287, 0.0]))
+    on = sur.dump_on_times_s(np, req, p)
+    assert min(float(np.min(o)) for o in on) == 0.0  # one couple idle, as Basilisk's mapping
+    np.testing.assert_allclose([float(o[0]) for o in on], [1.556, 2.413, 0.0, 2.413], atol=2e-3)
+    times = np.array([0.0, 1.0, 1.5, 6.0, 6.5, 11.5, 100.0, 180.0])
+    np.testing.assert_array_equal(sur.dump_pulse_counts(times, p), [0, 0, 1, 1, 2, 3, 20, 36])
+    imp = sur.dump_impulses(np, on, times, p)
+    total = np.array([np.sum(c, axis=0) for c in imp])  # (3, 2)
+    np.testing.assert_allclose(total, np.stack(req), atol=1e-12)
+    first = np.array([c[1, 0] for c in imp])  # the first pulse: every active couple fires 1 s
+    a, _ = sur.dump_couples(p)
+    np.testing.assert_allclose(first, 0.9 * (a[0] + a[1] + a[3]), atol=1e-12)

@@ -89,36 +89,19 @@ from Basilisk.utilities import (
 )
 
 from opsrl.tasks.base import ConfigError
-from opsrl.tasks.leo.params import LEOInitialCondition, LEOParams
+from opsrl.tasks.leo.params import (
+    THRUSTER_DIR_B,
+    THRUSTER_POS_B,
+    LEOInitialCondition,
+    LEOParams,
+)
 
 AU_M = 1.495978707e11
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 FAILURE_BATTERY = "battery_empty"
 FAILURE_WHEEL = "wheel_overspeed"
 
-# Thruster octet (see params.py): four opposed pairs, each a pure couple.
-_THR_X, _THR_Y, _THR_Z = 0.04, 0.69, 0.52
-_C = math.sqrt(0.5)
-_THRUSTER_POS_B = (
-    (_THR_X, -_THR_Y, _THR_Z),
-    (_THR_X, -_THR_Y, -_THR_Z),
-    (-_THR_X, -_THR_Y, _THR_Z),
-    (-_THR_X, -_THR_Y, -_THR_Z),
-    (-_THR_X, _THR_Y, _THR_Z),
-    (-_THR_X, _THR_Y, -_THR_Z),
-    (_THR_X, _THR_Y, _THR_Z),
-    (_THR_X, _THR_Y, -_THR_Z),
-)
-_THRUSTER_DIR_B = (
-    (-_C, _C, 0.0),
-    (-_C, _C, 0.0),
-    (_C, _C, 0.0),
-    (_C, _C, 0.0),
-    (_C, -_C, 0.0),
-    (_C, -_C, 0.0),
-    (-_C, -_C, 0.0),
-    (-_C, -_C, 0.0),
-)
+_THRUSTER_POS_B, _THRUSTER_DIR_B = THRUSTER_POS_B, THRUSTER_DIR_B
 
 
 def _ns(t_s: float) -> int:

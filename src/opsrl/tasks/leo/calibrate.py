@@ -9,9 +9,9 @@ the physical scaling carries over, 200 kg and 400 kg variants (paper Table 5's m
 * ``decay_scale``: the settled error's decay rate after the slew window, measured as the
   log-slope of |sigma_BR| between 80 s and the 1e-5 floor in every slew, over the slow root of
   the linearised MRP feedback for the eigen-axis inertia; median over slews.
-* ``dump_rate_nms_s`` and ``dump_efficiency``: from desaturation decisions started at rest in
-  sun pointing with large wheel momentum: delivered |h_s| over requested (|h_s| - hs_min), and
-  90 % of the delivered momentum over the time to deliver it.
+* ``dump_efficiency``: from desaturation decisions started at rest in sun pointing with large
+  wheel momentum: delivered |h_s| over requested (|h_s| - hs_min). (The pulse schedule itself
+  is the flight software's, modelled exactly in the surrogate.)
 * ``torque_scale``: the effective wheel torque limit during slews, by a grid search minimising
   the end-of-decision wheel-speed error of open-loop surrogate rollouts against Basilisk
   (the sun-pointing roll about the panel normal is path dependent and sets this error);
@@ -115,7 +115,7 @@ def calibrate(
     rng = np.random.default_rng(seed)
     js = None
     per_mass: dict[str, Any] = {}
-    decay_all, eff_all, rate_all = [], [], []
+    decay_all, eff_all = [], []
     slew_data = []
     for mass in masses:
         params = LEOParams(mass_kg=mass)
@@ -129,7 +129,7 @@ def calibrate(
         ratios = [x for x in ratios if math.isfinite(x)]
         # Dumps from rest in sun pointing.
         dump_ics = _dump_ics(params, rng, n_ic)
-        effs, rates = [], []
+        effs = []
         for ic in dump_ics:
             sim = _fresh_sim(params)
             sim.reset(ic)
@@ -141,21 +141,15 @@ def calibrate(
             req = h0 - params.hs_min_nms
             if req < 0.5:
                 continue
-            got = h0 - h[-1]
-            effs.append(got / req)
-            t = out["trace"]["time_s"] - out["trace"]["time_s"][0]
-            t90 = float(t[np.argmax(h0 - h >= 0.9 * got)])
-            rates.append(0.9 * got / max(t90, 1.0))
+            effs.append((h0 - h[-1]) / req)
         per_mass[f"{mass:.0f}"] = {
             "decay_scale": float(np.median(ratios)) if ratios else math.nan,
             "dump_efficiency": float(np.median(effs)) if effs else math.nan,
-            "dump_rate_nms_s": float(np.median(rates)) if rates else math.nan,
             "n_slews": len(ratios),
             "n_dumps": len(effs),
         }
         decay_all += ratios
         eff_all += effs
-        rate_all += rates
         slew_data.append((params, ics, bw))
         if verbose:
             print(f"mass {mass:.0f} kg: {per_mass[f'{mass:.0f}']}")
@@ -163,7 +157,6 @@ def calibrate(
     base = sur.SurrogateConstants(
         decay_scale=float(np.median(decay_all)),
         dump_efficiency=float(np.median(eff_all)),
-        dump_rate_nms_s=float(np.median(rate_all)),
     )
     grid = (0.8, 0.9, 1.0, 1.1, 1.2) if not quick else (0.9, 1.0, 1.1)
     scores = {}

@@ -47,6 +47,34 @@ import numpy as np
 
 from opsrl.tasks.base import ConfigError, Params
 
+# Thruster octet (module docstring): four opposed pairs, each a pure couple; MOOG Monarc-1
+# (Basilisk's simIncludeThruster: 0.9 N).
+_THR_X, _THR_Y, _THR_Z = 0.04, 0.69, 0.52
+_C = math.sqrt(0.5)
+THRUSTER_POS_B = (
+    (_THR_X, -_THR_Y, _THR_Z),
+    (_THR_X, -_THR_Y, -_THR_Z),
+    (-_THR_X, -_THR_Y, _THR_Z),
+    (-_THR_X, -_THR_Y, -_THR_Z),
+    (-_THR_X, _THR_Y, _THR_Z),
+    (-_THR_X, _THR_Y, -_THR_Z),
+    (_THR_X, _THR_Y, _THR_Z),
+    (_THR_X, _THR_Y, -_THR_Z),
+)
+THRUSTER_DIR_B = (
+    (-_C, _C, 0.0),
+    (-_C, _C, 0.0),
+    (_C, _C, 0.0),
+    (_C, _C, 0.0),
+    (_C, -_C, 0.0),
+    (_C, -_C, 0.0),
+    (-_C, -_C, 0.0),
+    (-_C, -_C, 0.0),
+)
+
+
+THRUSTER_MAX_N = 0.9
+
 MODE_NAMES: tuple[str, ...] = ("science", "charge", "desaturation")
 EARTH_J2 = 1.082616e-3  # Basilisk astroConstants.J2_EARTH
 

@@ -46,15 +46,17 @@ and failure checks use every sample.
   the slew reaches, which is path dependent (the main source of the remaining gap, gap.py).
 * **Desaturation.** As ``thrMomentumManagement`` does at the start of the decision, the dump
   request is Delta H = -(1 - hs_min / |h_s|) h_s with h_s = J_s Omega (wheel momentum only,
-  zero if |h_s| <= hs_min), delivered as body-fixed impulses at ``dump_rate_nms_s`` (the
-  pulsed ``thrMomentumDumping`` as a constant rate), a fraction ``dump_efficiency`` of it
-  (on-times quantised to the dynamics step), rotated into the inertial frame with the attitude
-  at each step. **Tumbling hazard (paper Sec. IV.B.2):** the request ignores the hub momentum
-  I omega, which the controller then moves into the wheels, and while the body turns fast the
-  body-fixed impulses are smeared in the inertial frame: above ~0.05 rad/s (Table 1) the dump
-  can *add* wheel momentum. Both effects follow from the dynamics above, not from a fitted
-  term; Basilisk episodes rarely reach such rates (slews peak at ~0.07 rad/s), and the test
-  suite checks the effect at 0.15 rad/s.
+  zero if |h_s| <= hs_min), scaled by the fitted ``dump_efficiency``. ``thrForceMapping``'s
+  min-norm forces give each thruster couple an on-time (:func:`dump_on_times_s`), and
+  ``thrMomentumDumping`` fires them in pulses of at most one FSW period, the first one period
+  after the request and then every ``desat_wait_periods + 1`` periods
+  (:func:`dump_impulses`): body-fixed impulses, rotated into the inertial frame with the
+  attitude of the step they fall in. **Tumbling hazard (paper Sec. IV.B.2):** the request
+  ignores the hub momentum I omega, which the controller then moves into the wheels, and
+  while the body turns fast the body-fixed impulses are smeared in the inertial frame: above
+  ~0.05 rad/s (Table 1) the dump can *add* wheel momentum. Both effects follow from the
+  dynamics above, not from a fitted term; Basilisk episodes rarely reach such rates (slews
+  peak at ~0.07 rad/s), and the test suite checks the effect at 0.15 rad/s.
 * **Power.** Panel power eta A S max(0, n_B . s_B) (params' panel area, efficiency and body
   normal), the load ``load_w``; the battery integrates their difference and is clipped to
   [0, capacity] at every sample, as ``simpleBattery`` does.
@@ -76,6 +78,7 @@ DCM-based formulation to rounding (~1e-13).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -88,7 +91,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from opsrl.tasks.leo.params import LEOInitialCondition, LEOParams
+from opsrl.tasks.leo.params import (
+    THRUSTER_DIR_B,
+    THRUSTER_MAX_N,
+    THRUSTER_POS_B,
+    LEOInitialCondition,
+    LEOParams,
+)
 
 AU_M = 1.495978707e11
 SOLAR_FLUX_1AU_W_M2 = 1361.0
@@ -138,13 +147,11 @@ class SurrogateConstants:
     Attributes:
         torque_scale: effective wheel torque limit over the HR16's u_max = 0.2 N m (-).
         decay_scale: closed-loop decay rate over the linearised MRP-feedback slow root (-).
-        dump_rate_nms_s: momentum delivered per second while dumping (pulsed thrusters) [N m s/s].
         dump_efficiency: fraction of the requested Delta H actually delivered (-).
     """
 
     torque_scale: float = 1.0
     decay_scale: float = 1.0
-    dump_rate_nms_s: float = 0.1
     dump_efficiency: float = 1.0
 
     @classmethod
@@ -448,6 +455,58 @@ def _sun_error(xp: Any, p_b: Any, s_b: Any) -> Any:
         (k_norm > 1e-12)[:, None], k_ax / xp.where(k_norm > 0, k_norm, 1.0)[:, None], perp
     )
     return -xp.tan(ang / 4.0)[:, None] * k_hat
+
+
+@functools.cache
+def dump_couples(params: LEOParams) -> tuple[np.ndarray, np.ndarray]:
+    """The thruster octet as four couples: (torque of a pair per newton of each of its two
+    thrusters, (4, 3) [m]; min-norm force per unit torque request, (4, 3) [N / (N m)]).
+
+    ``thrForceMapping`` (all three axes, thrForceSign = +1) takes F = D (D^T D)^-1 L and then
+    subtracts min(F). The two thrusters of a pair have the same torque column d_i, so they get
+    the same force, and since the couples' torques sum to zero the shift leaves the torque
+    unchanged.
+    """
+    del params  # the layout is fixed (params.THRUSTER_POS_B / DIR_B)
+    d = np.cross(np.asarray(THRUSTER_POS_B), np.asarray(THRUSTER_DIR_B))
+    g = d @ np.linalg.inv(d.T @ d)
+    first = [i for i in range(len(d)) if not any(np.allclose(d[i], d[j]) for j in range(i))]
+    if len(first) != 4 or not np.allclose(d.sum(axis=0), 0.0):
+        raise ValueError("the thruster layout is not four couples summing to zero torque")
+    return 2.0 * d[first], g[first]
+
+
+def dump_on_times_s(xp: Any, request_b: Sequence[Any], params: LEOParams) -> tuple[Any, ...]:
+    """Thruster on-time per couple [s] for a body-frame momentum request [N m s]."""
+    _, g = dump_couples(params)
+    f = [g[j, 0] * request_b[0] + g[j, 1] * request_b[1] + g[j, 2] * request_b[2]
+         for j in range(4)]  # fmt: skip
+    f_min = xp.minimum(xp.minimum(f[0], f[1]), xp.minimum(f[2], f[3]))
+    return tuple((fj - f_min) * (1.0 / THRUSTER_MAX_N) for fj in f)
+
+
+def dump_pulse_counts(times: np.ndarray, params: LEOParams) -> np.ndarray:
+    """Pulses started before each sample time: the first at t = fsw_dt_s (one FSW tick after
+    the request), then every (desat_wait_periods + 1) * fsw_dt_s (``thrMomentumDumping``)."""
+    period = (params.desat_wait_periods + 1) * params.fsw_dt_s
+    first = params.fsw_dt_s
+    return np.maximum(np.ceil((np.asarray(times) - first) / period - 1e-9), 0.0)
+
+
+def dump_impulses(xp: Any, on_t: Sequence[Any], times: np.ndarray, params: LEOParams) -> Any:
+    """Body-frame dump impulse [N m s] of each sample interval, (3,) tuple of (K, N).
+
+    By the n-th pulse a couple has fired min(on-time, n fsw_dt_s) at full thrust."""
+    a, _ = dump_couples(params)
+    fired = dump_pulse_counts(times, params) * params.fsw_dt_s  # (K + 1,)
+    out = []
+    for c in range(3):
+        cum = sum(
+            (THRUSTER_MAX_N * a[j, c]) * xp.minimum(on_t[j][None, :], xp.asarray(fired)[:, None])
+            for j in range(4)
+        )
+        out.append(cum[1:] - cum[:-1])
+    return tuple(out)
 
 
 def sample_times_s(params: LEOParams) -> np.ndarray:
@@ -853,8 +912,10 @@ def step(
     dump_total = consts.dump_efficiency * excess
     inv_hs = -1.0 / xp.where(h_s_mag > 0, h_s_mag, 1.0)
     dump_dir_b = tuple(h * inv_hs for h in h_s)
-    delivered = xp.minimum(consts.dump_rate_nms_s * xp.asarray(times)[:, None], dump_total[None])
-    d_inc = delivered[1:] - delivered[:-1]  # (K, N)
+    # thrForceMapping + thrMomentumDumping: the request's thruster on-times, fired in pulses of
+    # at most one FSW period every (desat_wait_periods + 1) periods; impulse per interval (K, N).
+    on_t = dump_on_times_s(xp, tuple(dump_total * d for d in dump_dir_b), params)
+    imp = dump_impulses(xp, on_t, times, params)
 
     # Slew window: rigid body + mrpFeedback (K, P, gyroscopic feed-forward) with the wheel
     # torque limit, explicit steps of ODE_DT_S; records the samples. One traced body.
@@ -878,7 +939,7 @@ def step(
     def body(carry: Any, x: Any) -> Any:
         quat, w, h_n, q, q_min, wheel_max, peak2, power_sum, cos_prev = carry
         c_bn = _qdcm(quat)
-        hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, d_k = x
+        hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
         # Errors: nadir (Hill frame) and locationPointing's sun error, selected per mode.
         err = _qcompose(quat, _qconj((hq0, hq1, hq2, hq3)))
         sig_nadir = _q_to_mrp(xp, err)
@@ -922,7 +983,7 @@ def step(
         )
         dpd = tuple(xp.where(free[i], 0.5 * dt * p_gain, 0.0) for i in range(3))
         # External momentum: disturbance and thruster dump (body-fixed impulses).
-        dh_b = tuple(torque_b[i] * dt + dump_dir_b[i] * d_k for i in range(3))
+        dh_b = (torque_b[0] * dt + ip0, torque_b[1] * dt + ip1, torque_b[2] * dt + ip2)
         # Euler's equation I w' = H x w + u + L with the gyroscopic term at the midpoint:
         # (I - dt/2 [h_b x] + dt P D / 2) w+ = I w + dt/2 h_b x w + u dt + dh_b (D: free axes),
         # solved by the adjugate.
@@ -943,7 +1004,7 @@ def step(
         h_n = tuple(h_n[i] + dh_n[i] for i in range(3))
         # Exact Euler-parameter update for the rate held over dt (polynomial cos / sinc).
         wn2 = _dot3(w_new, w_new)
-        ch, sc = _cos_sinc(wn2 * (0.25 * dt * dt), 4)
+        ch, sc = _cos_sinc(wn2 * (0.25 * dt * dt), 2)  # exact for |omega| dt / 2 <= 2 rad
         sc = sc * (0.5 * dt)
         b0, b1, b2, b3 = quat
         v0, v1, v2 = w_new
@@ -969,7 +1030,7 @@ def step(
         return (quat, w_new, h_n, q, q_min, wheel_max, peak2, power_sum, cos_now)
 
     xs = (*(a[:n_ode] for a in b_hn), *(a[:n_ode] for a in omega_rn_n), lit[:n_ode],
-          d_inc[:n_ode])  # fmt: skip
+          *(a[:n_ode] for a in imp))  # fmt: skip
     carry = _scan(xp, body, carry0, xs)
     quat, w, h_n, q, q_min, wheel_max, peak2, power_sum, _ = carry
     c_bn = _qdcm(quat)
@@ -995,7 +1056,7 @@ def step(
 
     def tail_body(carry: Any, x: Any) -> Any:
         c_prev, cos_prev, h_cur, q, q_min, wheel_max, power_sum, _, _, _ = carry
-        t_k, dt_k, hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, d_k = x
+        t_k, dt_k, hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
         theta = theta_w * xp.exp(-decay * t_k)
         cth, sth = _cos_sin(0.5 * theta, 2)  # theta / 2 <= pi / 2
         e_t = (cth, sth * axis[0], sth * axis[1], sth * axis[2])
@@ -1008,7 +1069,7 @@ def step(
         # H_N: trapezoidal disturbance impulse, dump impulse at the mid attitude.
         tq_prev, tq_now = _ctv(c_prev, torque_b), _ctv(c_t, torque_b)
         c_mid = tuple(0.5 * (u_ + v_) for u_, v_ in zip(c_t, c_prev, strict=True))
-        dump_n = _ctv(c_mid, tuple(dd * d_k for dd in dump_dir_b))
+        dump_n = _ctv(c_mid, (ip0, ip1, ip2))
         h_cur = tuple(h_cur[i] + 0.5 * (tq_now[i] + tq_prev[i]) * dt_k + dump_n[i]
                       for i in range(3))  # fmt: skip
         hb = _cv(c_t, h_cur)
@@ -1032,7 +1093,7 @@ def step(
         *(a[kt] for a in b_hn),
         *(a[kt] for a in omega_rn_n),
         lit[ki],
-        d_inc[ki],
+        *(a[ki] for a in imp),
     )
     cos_w = xp.maximum(_dot3(p_b, _cv(c_bn, s_n)), 0.0)
     carry = (c_bn, cos_w, h_n, q, q_min, wheel_max, power_sum, quat, w, (zero, zero, zero))

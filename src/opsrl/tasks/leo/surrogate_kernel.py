@@ -37,7 +37,7 @@ import numba
 import numpy as np
 
 from opsrl.tasks.leo import surrogate as ref
-from opsrl.tasks.leo.params import LEOParams
+from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
 FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
 CHUNK = 128  # spacecraft per chunk: ~100 work rows x 1 KiB stay in L1/L2 (fastest of 64-1024)
@@ -57,8 +57,9 @@ C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
     R_T0, R_EL0, R_EL1, R_EL2, R_EL3, R_EL4, R_EL5, R_WH0, R_WH1, R_WH2, R_SCI, R_DES,
     R_WT0, R_WT1, R_WT2, R_X0, R_X1, R_X2, R_X3, R_X4, R_X5, R_X6, R_X7,
     R_OMK0, R_OMK1, R_WK0, R_WK1, R_MK0, R_MK1, R_OMD0, R_OMD1, R_WD0, R_WD1, R_MD0, R_MD1,
+    R_ON0, R_ON1, R_ON2, R_ON3,
     N_ROWS,
-) = range(111)  # fmt: skip
+) = range(115)  # fmt: skip
 MAX_KNOTS = 8
 NK_D = MAX_KNOTS // 2  # row offset of the knots' d' after their d
 # Compile-time constants of the inner loops (constant trip counts let LLVM unroll them and
@@ -72,9 +73,9 @@ MAX_DECISION_S = 6000.0
 
 # Scalars passed in one float64 vector (index names).
 (
-    P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DRATE, P_DEFF, P_DECAYS,
+    P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DEFF, P_DECAYS,
     P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, N_P,
-) = range(19)  # fmt: skip
+) = range(18)  # fmt: skip
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -306,6 +307,33 @@ def wheel_rates(c: Any, h_n: Any, iq: Any, v: Any, inv_js: float) -> tuple[float
 
 
 @_inline
+def couple_torques(cpl: Any) -> Any:
+    """Torque of each thruster couple at full thrust, (4 x 3) row-major 12-tuple [N m]."""
+    f = THRUSTER_MAX_N
+    return (
+        cpl[0] * f, cpl[1] * f, cpl[2] * f, cpl[3] * f, cpl[4] * f, cpl[5] * f,
+        cpl[6] * f, cpl[7] * f, cpl[8] * f, cpl[9] * f, cpl[10] * f, cpl[11] * f,
+    )  # fmt: skip
+
+
+@_inline
+def dump_impulse(w: Any, i: int, ac: Any, fa: float, fb: float) -> tuple[float, float, float]:
+    """Body dump impulse between two samples whose pulses have fired fa and fb seconds per
+    couple (ref.dump_impulses)."""
+    o0, o1 = w[R_ON0 * C + i], w[R_ON1 * C + i]
+    o2, o3 = w[R_ON2 * C + i], w[R_ON3 * C + i]
+    d0 = min(o0, fb) - min(o0, fa)
+    d1 = min(o1, fb) - min(o1, fa)
+    d2 = min(o2, fb) - min(o2, fa)
+    d3 = min(o3, fb) - min(o3, fa)
+    return (
+        ac[0] * d0 + ac[3] * d1 + ac[6] * d2 + ac[9] * d3,
+        ac[1] * d0 + ac[4] * d1 + ac[7] * d2 + ac[10] * d3,
+        ac[2] * d0 + ac[5] * d1 + ac[8] * d2 + ac[11] * d3,
+    )
+
+
+@_inline
 def lit_fraction(d0: float, d1: float) -> float:
     cross = abs(d0) / max(abs(d0 - d1), 1e-9)
     both_lit = d0 > 0 and d1 > 0
@@ -363,12 +391,16 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
 
 
 @_compiled
-def _setup(w: Any, m: int, pr: Any, knots: Any) -> None:
+def _setup(w: Any, m: int, pr: Any, knots: Any, cpl: Any) -> None:
     """Per-spacecraft constants of the decision (the reference's prologue): Sun, orbit, Kepler
     at the knots, dump request."""
     mu, js, rad, j2c, dt = pr[P_MU], pr[P_JS], pr[P_RAD], pr[P_J2], pr[P_DT]
     epoch, panel, hs_min, d_eff = pr[P_EPOCH], pr[P_PANEL], pr[P_HSMIN], pr[P_DEFF]
     k0, k1, k2 = knots[0], knots[1], knots[2]
+    cp = (cpl[0], cpl[1], cpl[2], cpl[3], cpl[4], cpl[5], cpl[6], cpl[7], cpl[8], cpl[9],
+          cpl[10], cpl[11], cpl[12], cpl[13], cpl[14], cpl[15], cpl[16], cpl[17], cpl[18],
+          cpl[19], cpl[20], cpl[21], cpl[22], cpl[23])  # fmt: skip
+    inv_thr = 1.0 / THRUSTER_MAX_N
     for i in range(m):
         t0 = w[R_T0 * C + i]
         # Sun at the decision start (Astronomical Almanac, as ref.sun_position_m).
@@ -425,13 +457,24 @@ def _setup(w: Any, m: int, pr: Any, knots: Any) -> None:
         w[R_DTOT * C + i] = d_eff * ex
         inv_hs = -1.0 / (hm if hm > 0 else 1.0)
         w[R_DDX * C + i], w[R_DDY * C + i], w[R_DDZ * C + i] = h0 * inv_hs, h1 * inv_hs, h2 * inv_hs
+        # On-time per thruster couple (ref.dump_on_times_s).
+        s_r = d_eff * ex * inv_hs
+        r0, r1, r2 = h0 * s_r, h1 * s_r, h2 * s_r
+        f0 = cp[12] * r0 + cp[13] * r1 + cp[14] * r2
+        f1 = cp[15] * r0 + cp[16] * r1 + cp[17] * r2
+        f2 = cp[18] * r0 + cp[19] * r1 + cp[20] * r2
+        f3 = cp[21] * r0 + cp[22] * r1 + cp[23] * r2
+        f_min = min(min(f0, f1), min(f2, f3))
+        w[R_ON0 * C + i], w[R_ON1 * C + i] = (f0 - f_min) * inv_thr, (f1 - f_min) * inv_thr
+        w[R_ON2 * C + i], w[R_ON3 * C + i] = (f2 - f_min) * inv_thr, (f3 - f_min) * inv_thr
 
 
 @_compiled
-def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: Any, fired: Any,
           times: Any, alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
     """Sample 0, then the slew window: explicit attitude steps (ref.step's ``body``)."""
-    rad, dt, drate, load, cap = pr[P_RAD], pr[P_DT], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
+    rad, dt, load, cap = pr[P_RAD], pr[P_DT], pr[P_LOAD], pr[P_CAP]
+    ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
     umax, kg, pg = pr[P_UMAX], pr[P_K], pr[P_P]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
@@ -462,6 +505,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
         w[R_COSP * C + i] = max(pb[0] * sb0 + pb[1] * sb1 + pb[2] * sb2, 0.0)
     for k in range(n_ode):
         t_a, t_b = times[k], times[k + 1]
+        fa, fb = fired[k], fired[k + 1]
         wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
         wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
         for i in range(m):
@@ -479,8 +523,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             w[R_MK0 * C + i], w[R_MK1 * C + i] = mm_k
             b1, dist1, om1 = orbit_at(w, i, om_k, wp_k, mm_k, wa, wb, rad)
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
-            dtot = w[R_DTOT * C + i]
-            d_k = min(drate * t_b, dtot) - min(drate * t_a, dtot)
+            ip = dump_impulse(w, i, ac, fa, fb)
             c = qdcm((quat_k[0], quat_k[1], quat_k[2], quat_k[3]))
             sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
             sb = (
@@ -529,9 +572,9 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             u1 = u1 + 0.5 * pg * wv[1] if f1 else min(max(u1, -umax), umax)
             u2 = u2 + 0.5 * pg * wv[2] if f2 else min(max(u2, -umax), umax)
             hpd = 0.5 * dt * pg
-            db0 = tb[0] * dt + w[R_DDX * C + i] * d_k
-            db1 = tb[1] * dt + w[R_DDY * C + i] * d_k
-            db2 = tb[2] * dt + w[R_DDZ * C + i] * d_k
+            db0 = tb[0] * dt + ip[0]
+            db1 = tb[1] * dt + ip[1]
+            db2 = tb[2] * dt + ip[2]
             iw0 = iq[0] * wv[0] + iq[1] * wv[1] + iq[2] * wv[2]
             iw1 = iq[3] * wv[0] + iq[4] * wv[1] + iq[5] * wv[2]
             iw2 = iq[6] * wv[0] + iq[7] * wv[1] + iq[8] * wv[2]
@@ -554,7 +597,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             hy = hn[1] + c[1] * db0 + c[4] * db1 + c[7] * db2
             hz = hn[2] + c[2] * db0 + c[5] * db1 + c[8] * db2
             wn2 = v0 * v0 + v1 * v1 + v2 * v2
-            ch, sc = cos_sinc(wn2 * (0.25 * dt * dt), 4)
+            ch, sc = cos_sinc(wn2 * (0.25 * dt * dt), 2)
             sc = sc * (0.5 * dt)
             bq0, bq1, bq2, bq3 = quat_k
             n0 = ch * bq0 + sc * (-bq1 * v0 - bq2 * v1 - bq3 * v2)
@@ -578,10 +621,11 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
 
 
 @_compiled
-def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: Any, fired: Any,
           times: Any, alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
     """The settled tail (ref.step's ``tail_body``), then failure and reward."""
-    rad, drate, load, cap = pr[P_RAD], pr[P_DRATE], pr[P_LOAD], pr[P_CAP]
+    rad, load, cap = pr[P_RAD], pr[P_LOAD], pr[P_CAP]
+    ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
     kg, pg, decay_s, w_lim, n_dec = pr[P_K], pr[P_P], pr[P_DECAYS], pr[P_WLIM], pr[P_NDEC]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
@@ -641,6 +685,7 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
     k2r = 1.0 / ref.RPM_TO_RAD_S
     for k in range(n_ode, n_t - 1):
         t_a, t_b = times[k], times[k + 1]
+        fa, fb = fired[k], fired[k + 1]
         dt_k = t_b - t_a
         row_theta = R_X0 + (k - n_ode)
         for i in range(m):  # to a fixed row: a runtime row offset would block vectorisation
@@ -651,8 +696,7 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             sci = w[R_SCI * C + i] > 0.5
             b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
-            dtot = w[R_DTOT * C + i]
-            d_k = min(drate * t_b, dtot) - min(drate * t_a, dtot)
+            ip = dump_impulse(w, i, ac, fa, fb)
             theta = w[R_THETA * C + i]
             decay = w[R_DECAY * C + i]
             cth, sth = cos_sin(0.5 * theta, 2)
@@ -682,9 +726,7 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
             tn0 = c[0] * tb[0] + c[3] * tb[1] + c[6] * tb[2]
             tn1 = c[1] * tb[0] + c[4] * tb[1] + c[7] * tb[2]
             tn2 = c[2] * tb[0] + c[5] * tb[1] + c[8] * tb[2]
-            dd0 = w[R_DDX * C + i] * d_k
-            dd1 = w[R_DDY * C + i] * d_k
-            dd2 = w[R_DDZ * C + i] * d_k
+            dd0, dd1, dd2 = ip
             cm = (0.5 * (c[0] + cp[0]), 0.5 * (c[1] + cp[1]), 0.5 * (c[2] + cp[2]),
                   0.5 * (c[3] + cp[3]), 0.5 * (c[4] + cp[4]), 0.5 * (c[5] + cp[5]),
                   0.5 * (c[6] + cp[6]), 0.5 * (c[7] + cp[7]), 0.5 * (c[8] + cp[8]))  # fmt: skip
@@ -735,7 +777,7 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
 @_compiled
 def kernel(
     st: Any, out: Any, info: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
-    times: Any, alpha: Any, beta: Any, knots: Any, n_ode: int,
+    times: Any, alpha: Any, beta: Any, knots: Any, n_ode: int, cpl: Any, fired: Any,
 ) -> None:  # fmt: skip
     """One decision for every spacecraft, chunk by chunk (arguments: see :func:`step`)."""
     n_all = st[0].shape[0]
@@ -743,9 +785,9 @@ def kernel(
     for lo in range(0, n_all, C):
         m = min(C, n_all - lo)
         _load(st, w, lo, m)
-        _setup(w, m, pr, knots)
-        _head(w, m, pr, ii, p_b, perp, tq, times, alpha, beta, n_ode)
-        _tail(w, m, pr, ii, p_b, perp, tq, times, alpha, beta, n_ode)
+        _setup(w, m, pr, knots, cpl)
+        _head(w, m, pr, ii, p_b, perp, tq, cpl, fired, times, alpha, beta, n_ode)
+        _tail(w, m, pr, ii, p_b, perp, tq, cpl, fired, times, alpha, beta, n_ode)
         _store(out, info, w, lo, m, times[times.shape[0] - 1])
 
 
@@ -778,11 +820,7 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
     pr[P_K], pr[P_P] = params.mrp_k_nm, params.mrp_p_nms
     pr[P_LOAD] = params.load_w
     pr[P_HSMIN] = params.hs_min_nms
-    pr[P_DRATE], pr[P_DEFF], pr[P_DECAYS] = (
-        consts.dump_rate_nms_s,
-        consts.dump_efficiency,
-        consts.decay_scale,
-    )
+    pr[P_DEFF], pr[P_DECAYS] = consts.dump_efficiency, consts.decay_scale
     pr[P_MU] = params.mu_earth_m3_s2
     pr[P_RAD] = params.earth_radius_km * 1e3
     pr[P_J2] = params.earth_j2
@@ -793,6 +831,7 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
     pr[P_JS] = ref.wheel_inertia_kg_m2(params)
     p_raw = np.array(params.panel_normal_b, dtype=float)
     perp = np.cross(p_raw, [0.3, 0.5, 0.81])
+    a_cpl, g_cpl = ref.dump_couples(params)
     return (
         pr,
         np.ascontiguousarray(np.asarray(params.inertia_kg_m2, dtype=float).ravel()),
@@ -804,6 +843,8 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
         np.ascontiguousarray(beta),
         knots,
         np.array([n_ode]),
+        np.concatenate([a_cpl.ravel(), g_cpl.ravel()]),
+        ref.dump_pulse_counts(times, params) * params.fsw_dt_s,
     )
 
 
@@ -815,7 +856,7 @@ def step(
 ) -> tuple[ref.SurrogateState, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """:func:`opsrl.tasks.leo.surrogate.step` (same arguments less ``xp``, same results),
     computed by the compiled kernel."""
-    pr, ii, p_b, perp, tq, times, alpha, beta, knots, n_ode = _constants(params, consts)
+    pr, ii, p_b, perp, tq, times, alpha, beta, knots, n_ode, cpl, fired = _constants(params, consts)
     n = len(state.time_s)
     f8 = functools.partial(np.ascontiguousarray, dtype=np.float64)
     st = (
@@ -834,7 +875,8 @@ def step(
         np.empty(n, dtype=np.int64),
     )  # fmt: skip
     info = tuple(np.empty(n) for _ in range(6))
-    kernel(st, out, info, pr, ii, p_b, perp, tq, times, alpha, beta, knots, int(n_ode[0]))
+    kernel(st, out, info, pr, ii, p_b, perp, tq, times, alpha, beta, knots, int(n_ode[0]), cpl,
+           fired)  # fmt: skip
     new_state = ref.SurrogateState(
         time_s=out[0],
         elements=st[1],
