@@ -4,7 +4,9 @@ Run: ``PYTHONPATH=src python bench/basilisk_speed.py [--decisions 60] [--repeats
 Every figure is the median of ``--repeats`` runs on one warm simulator (one process, one
 core). The anchor is bsk_rl's published speed for 60 s decisions: 287 steps/s with a 1 s
 dynamics step (17,220 sim-s per wall-s) and 39.5 steps/s with 0.1 s (2,370 sim-s per wall-s);
-the target is twice those.
+the target is twice those, at the same integration step everywhere (``desat_dynamics_dt_s`` =
+``dynamics_dt_s``). The last row is the default configuration: 1 s dynamics with desaturation
+decisions integrated at 0.1 s (a third of the random modes).
 """
 
 from __future__ import annotations
@@ -23,8 +25,17 @@ from opsrl.tasks.leo.params import LEOParams
 ANCHOR_SIM_S_PER_WALL_S = {1.0: 287 * 60.0, 0.1: 39.5 * 60.0}
 
 
-def bench(dynamics_dt_s: float, n_decisions: int, repeats: int, record_trace: bool) -> dict:
-    params = LEOParams.nominal().replace(dynamics_dt_s=dynamics_dt_s)
+def bench(
+    dynamics_dt_s: float,
+    n_decisions: int,
+    repeats: int,
+    record_trace: bool,
+    desat_dynamics_dt_s: float | None = None,
+) -> dict:
+    params = LEOParams.nominal().replace(
+        dynamics_dt_s=dynamics_dt_s,
+        desat_dynamics_dt_s=dynamics_dt_s if desat_dynamics_dt_s is None else desat_dynamics_dt_s,
+    )
     t0 = time.perf_counter()
     sim = BasiliskLEOSim(params, record_trace=record_trace)
     build_s = time.perf_counter() - t0
@@ -75,6 +86,14 @@ def main() -> None:
                 f"{r['decisions_per_s']:>8.1f} {r['sim_s_per_wall_s']:>13,.0f} "
                 f"{r['episode_s']:>13.1f} {ratio:>11.2f}x"
             )
+    default = LEOParams.nominal()
+    r = bench(default.dynamics_dt_s, args.decisions, args.repeats, False,
+              default.desat_dynamics_dt_s)  # fmt: skip
+    print(
+        f"default ({default.dynamics_dt_s} s, desaturation {default.desat_dynamics_dt_s} s): "
+        f"{r['decisions_per_s']:.1f} decisions/s, {r['sim_s_per_wall_s']:,.0f} sim-s per wall-s, "
+        f"540-decision episode {r['episode_s']:.1f} s"
+    )
 
 
 if __name__ == "__main__":

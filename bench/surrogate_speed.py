@@ -133,17 +133,18 @@ def main() -> None:
     if bsk is not None:
         print(f"basilisk: {bsk:,.0f} decisions/s (one simulator)")
     for n in args.n:
+        # The kernel first: once JAX has run, its runtime threads share the pinned core.
         npy = bench_numpy(params, consts, n, args.repeats, args.steps)
         line = f"N={n:5d}  numpy {npy:11,.0f}/s"
         best = npy
-        if jax_numpy() is not None:
-            jx, comp = bench_jax(params, consts, n, args.repeats, args.steps)
-            line += f"  jax.jit {jx:11,.0f}/s (compile {comp:.1f} s)"
-            best = max(best, jx)
         nb = bench_numba(params, consts, n, args.repeats, args.steps)
         if nb is not None:
             line += f"  numba kernel {nb[0]:11,.0f}/s (load/compile {nb[1]:.1f} s)"
             best = max(best, nb[0])
+        if jax_numpy() is not None:
+            jx, comp = bench_jax(params, consts, n, args.repeats, args.steps)
+            line += f"  jax.jit {jx:11,.0f}/s (compile {comp:.1f} s)"
+            best = max(best, jx)
         if bsk:
             line += f"  best/basilisk {best / bsk:9,.0f}x"
         print(line)
