@@ -264,6 +264,33 @@ def test_desaturation_dumps_momentum_near_rest(params: LEOParams) -> None:
 
 
 # -- environment --------------------------------------------------------------------------
+@pytest.mark.parametrize("desat_dt_s", [0.1, 1.0])
+def test_dump_delivers_the_thrMomentumManagement_request(params: LEOParams, desat_dt_s: float):
+    """From rest in sun pointing, a small dump (0.57 N m s: sub-second pulses) changes the
+    inertial momentum by the requested Delta H (body frame at the start) plus the disturbance
+    impulse. At the 1 s dynamics step the thruster effector sees on-times only at RK4
+    sub-steps (a pulse is 1/6 or 5/6 s of thrust), which is why desaturation decisions are
+    integrated at desat_dynamics_dt_s = 0.1 s; the 1 s case documents the error (measured:
+    2.8 % at 0.1 s, 68 % at 1 s)."""
+    p = dataclasses.replace(params, desat_dynamics_dt_s=desat_dt_s)
+    s = BasiliskLEOSim(p, record_trace=False)
+    ic = dataclasses.replace(p.demonstration_ic(), wheel_speed_rpm=(318.7, -318.7, 318.7))
+    s.reset(ic)
+    s.step(1)
+    settled = s.step(1)
+    out = s.step(2)
+    request_b = np.asarray(s.momentum_mgmt.deltaHOutMsg.read().torqueRequestBody)
+    assert 0.5 < np.linalg.norm(request_b) < 0.7
+    nb = mrp_to_dcm(settled["sigma_BN"]).T
+    expect = nb @ (request_b + np.asarray(p.disturbance_torque_nm) * p.decision_dt_s)
+    dh_n = inertial_momentum(out, p) - inertial_momentum(settled, p)
+    err = np.linalg.norm(dh_n - expect) / np.linalg.norm(request_b)
+    if desat_dt_s == 0.1:
+        assert err < 0.1
+    else:
+        assert err > 0.4  # the quantised pulses: what 0.1 s avoids
+
+
 @pytest.mark.parametrize("beta_deg", [0.0, 40.0, 60.0])
 def test_eclipse_fraction_matches_cylindrical_shadow(
     params: LEOParams, sun_dir: np.ndarray, beta_deg: float
