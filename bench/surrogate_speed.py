@@ -43,19 +43,27 @@ def _ics(params: LEOParams, n: int) -> list:
     return [params.sample(rng) for _ in range(n)]
 
 
-def bench_numpy(params, consts, n: int, repeats: int, steps: int) -> float:
-    state = sur.initial_state(_ics(params, n), params, consts)
-    rng = np.random.default_rng(1)
-    modes = [rng.integers(0, 3, n) for _ in range(steps)]
-    sur.step(state, modes[0], params, consts, np)
+def _per_second(step, state, modes, repeats: int, wait=lambda s: None) -> float:
+    """Decisions per second of ``step(state, modes) -> (state, ...)``: median of ``repeats``
+    timings of one pass over ``modes`` (``wait`` blocks until the result exists)."""
     times = []
     for _ in range(repeats):
         s = state
         t0 = time.perf_counter()
         for m in modes:
-            s, *_ = sur.step(s, m, params, consts, np)
-        times.append((time.perf_counter() - t0) / steps)
-    return n / statistics.median(times)
+            s, *_ = step(s, m)
+        wait(s)
+        times.append((time.perf_counter() - t0) / len(modes))
+    return len(modes[0]) / statistics.median(times)
+
+
+def bench_numpy(params, consts, n: int, repeats: int, steps: int) -> float:
+    state = sur.initial_state(_ics(params, n), params, consts)
+    rng = np.random.default_rng(1)
+    modes = [rng.integers(0, 3, n) for _ in range(steps)]
+    step = functools.partial(sur.step, params=params, consts=consts, xp=np)
+    step(state, modes[0])
+    return _per_second(step, state, modes, repeats)
 
 
 def bench_jax(params, consts, n: int, repeats: int, steps: int) -> tuple[float, float]:
@@ -70,15 +78,7 @@ def bench_jax(params, consts, n: int, repeats: int, steps: int) -> tuple[float, 
     t0 = time.perf_counter()
     jax.block_until_ready(f(state, modes[0]))
     compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        s = state
-        t0 = time.perf_counter()
-        for m in modes:
-            s, *_ = f(s, m)
-        jax.block_until_ready(s)
-        times.append((time.perf_counter() - t0) / steps)
-    return n / statistics.median(times), compile_s
+    return _per_second(f, state, modes, repeats, jax.block_until_ready), compile_s
 
 
 def bench_numba(params, consts, n: int, repeats: int, steps: int) -> tuple[float, float] | None:
@@ -90,16 +90,10 @@ def bench_numba(params, consts, n: int, repeats: int, steps: int) -> tuple[float
     state = sur.initial_state(_ics(params, n), params, consts)
     rng = np.random.default_rng(1)
     modes = [rng.integers(0, 3, n) for _ in range(steps)]
-    sk.step(state, modes[0], params, consts)
+    step = functools.partial(sk.step, params=params, consts=consts)
+    step(state, modes[0])
     load_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        s = state
-        t0 = time.perf_counter()
-        for m in modes:
-            s, *_ = sk.step(s, m, params, consts)
-        times.append((time.perf_counter() - t0) / steps)
-    return n / statistics.median(times), load_s
+    return _per_second(step, state, modes, repeats), load_s
 
 
 def bench_basilisk(params, repeats: int, steps: int) -> float | None:

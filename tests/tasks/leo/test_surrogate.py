@@ -341,5 +341,5 @@ def test_dump_pulses_deliver_the_request_on_the_flight_software_schedule() -> No
     total = np.array([np.sum(c, axis=0) for c in imp])  # (3, 2)
     np.testing.assert_allclose(total, np.stack(req), atol=1e-12)
     first = np.array([c[1, 0] for c in imp])  # the first pulse: every active couple fires 1 s
-    a, _ = sur.dump_couples(p)
+    a, _ = sur.dump_couples()
     np.testing.assert_allclose(first, 0.9 * (a[0] + a[1] + a[3]), atol=1e-12)

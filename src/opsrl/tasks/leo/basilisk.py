@@ -101,8 +101,6 @@ RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 FAILURE_BATTERY = "battery_empty"
 FAILURE_WHEEL = "wheel_overspeed"
 
-_THRUSTER_POS_B, _THRUSTER_DIR_B = THRUSTER_POS_B, THRUSTER_DIR_B
-
 
 def _ns(t_s: float) -> int:
     return round(t_s * 1e9)
@@ -267,7 +265,7 @@ class BasiliskLEOSim:
         thr = thrusterDynamicEffector.ThrusterDynamicEffector()
         thr.ModelTag = "desatThrusters"
         self.thr_factory = simIncludeThruster.thrusterFactory()
-        for pos, direction in zip(_THRUSTER_POS_B, _THRUSTER_DIR_B, strict=True):
+        for pos, direction in zip(THRUSTER_POS_B, THRUSTER_DIR_B, strict=True):
             self.thr_factory.create("MOOG_Monarc_1", list(pos), list(direction))
         self.thr_factory.addToSpacecraft("desatThrusters", thr, sc)
         self._add_dynamics(thr, 299)

@@ -24,6 +24,10 @@ Choices of ours (not published):
 * **Dumping cadence.** ``thrMomentumDumping`` fires at most one control period (1 s) and then
   waits ``desat_wait_periods`` = 4 control periods for the wheels to re-stabilise (bsk_rl's
   default).
+* **Integration steps.** Dynamics ``dynamics_dt_s`` = 1 s (the paper's 0.1 s costs 7x) and
+  flight software ``fsw_dt_s`` = 1 s; desaturation decisions are integrated at
+  ``desat_dynamics_dt_s`` = 0.1 s, because Basilisk's thruster effector sees a pulse's on-time
+  only at the integrator's sub-steps (at 1 s a 0.57 N m s dump came out 68 % off).
 * **Initial attitude of random ICs.** Uniform on SO(3) with body rates uniform in a ball of
   ``initial_rate_max_rad_s`` = 1e-4 rad/s (bsk_rl's ``random_tumble``); the demonstration IC
   starts at sigma_BN = 0 at rest ("static attitude").

@@ -458,7 +458,7 @@ def _sun_error(xp: Any, p_b: Any, s_b: Any) -> Any:
 
 
 @functools.cache
-def dump_couples(params: LEOParams) -> tuple[np.ndarray, np.ndarray]:
+def dump_couples() -> tuple[np.ndarray, np.ndarray]:
     """The thruster octet as four couples: (torque of a pair per newton of each of its two
     thrusters, (4, 3) [m]; min-norm force per unit torque request, (4, 3) [N / (N m)]).
 
@@ -467,7 +467,6 @@ def dump_couples(params: LEOParams) -> tuple[np.ndarray, np.ndarray]:
     the same force, and since the couples' torques sum to zero the shift leaves the torque
     unchanged.
     """
-    del params  # the layout is fixed (params.THRUSTER_POS_B / DIR_B)
     d = np.cross(np.asarray(THRUSTER_POS_B), np.asarray(THRUSTER_DIR_B))
     g = d @ np.linalg.inv(d.T @ d)
     first = [i for i in range(len(d)) if not any(np.allclose(d[i], d[j]) for j in range(i))]
@@ -478,7 +477,7 @@ def dump_couples(params: LEOParams) -> tuple[np.ndarray, np.ndarray]:
 
 def dump_on_times_s(xp: Any, request_b: Sequence[Any], params: LEOParams) -> tuple[Any, ...]:
     """Thruster on-time per couple [s] for a body-frame momentum request [N m s]."""
-    _, g = dump_couples(params)
+    _, g = dump_couples()
     f = [g[j, 0] * request_b[0] + g[j, 1] * request_b[1] + g[j, 2] * request_b[2]
          for j in range(4)]  # fmt: skip
     f_min = xp.minimum(xp.minimum(f[0], f[1]), xp.minimum(f[2], f[3]))
@@ -497,7 +496,7 @@ def dump_impulses(xp: Any, on_t: Sequence[Any], times: np.ndarray, params: LEOPa
     """Body-frame dump impulse [N m s] of each sample interval, (3,) tuple of (K, N).
 
     By the n-th pulse a couple has fired min(on-time, n fsw_dt_s) at full thrust."""
-    a, _ = dump_couples(params)
+    a, _ = dump_couples()
     fired = dump_pulse_counts(times, params) * params.fsw_dt_s  # (K + 1,)
     out = []
     for c in range(3):

@@ -131,27 +131,11 @@ def cos_sin_any(x: float) -> tuple[float, float]:
     return cos_sin(r, 3)
 
 
-@_inline
-def rot(a0: float, a1: float, b0: float, b1: float) -> tuple[float, float]:
-    return a0 * b0 - a1 * b1, a1 * b0 + a0 * b1
-
-
-@_inline
-def rot2(a0: float, a1: float, b: Any) -> tuple[float, float]:
-    return a0 * b[0] - a1 * b[1], a1 * b[0] + a0 * b[1]
-
-
+rotate = _inline(ref._rotate)  # (cos, sin) of a sum of two angles given as (cos, sin)
 qdcm = _inline(ref._qdcm)  # Euler parameters (tuple) -> row-major DCM 9-tuple
 
 
-@_inline
-def qmul(b: Any, a: Any) -> Any:  # Euler parameters of [b][a] (outer b, inner a)
-    return (
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[1] * b[0] + a[0] * b[1] - a[3] * b[2] + a[2] * b[3],
-        a[2] * b[0] + a[3] * b[1] + a[0] * b[2] - a[1] * b[3],
-        a[3] * b[0] - a[2] * b[1] + a[1] * b[2] + a[0] * b[3],
-    )
+qmul = _inline(ref._qcompose)  # Euler parameters of [outer][inner]
 
 
 @_inline
@@ -215,12 +199,9 @@ def binv_mrp(s: Any, v: Any) -> tuple[float, float, float]:
 def orbit_sample(w: Any, i: int, t: float, wa: Any, wb: Any, rad: float) -> Any:
     """Hill quaternion, shadow distance and f' h_hat at decision time t (the reference's
     ``_orbit_soa`` sample); wa, wb: the Hermite weights of the NK knots at t."""
-    om = rot2(w[R_OMC * C + i], w[R_OMS * C + i],
-              cos_sin(0.5 * w[R_RAANR * C + i] * t, JDBL))  # fmt: skip
-    wp = rot2(w[R_WC * C + i], w[R_WS * C + i],
-              cos_sin(0.5 * w[R_ARGPR * C + i] * t, JDBL))  # fmt: skip
-    mm = rot2(w[R_MC * C + i], w[R_MS * C + i],
-              cos_sin(0.5 * w[R_MR * C + i] * t, MDBL))  # fmt: skip
+    om = rotate((w[R_OMC * C + i], w[R_OMS * C + i]), cos_sin(0.5 * w[R_RAANR * C + i] * t, JDBL))
+    wp = rotate((w[R_WC * C + i], w[R_WS * C + i]), cos_sin(0.5 * w[R_ARGPR * C + i] * t, JDBL))
+    mm = rotate((w[R_MC * C + i], w[R_MS * C + i]), cos_sin(0.5 * w[R_MR * C + i] * t, MDBL))
     return orbit_at(w, i, om, wp, mm, wa, wb, rad)
 
 
@@ -231,13 +212,13 @@ def orbit_at(w: Any, i: int, om: Any, wp: Any, mm: Any, wa: Any, wb: Any, rad: f
     d += wa[0] * w[R_K0 * C + i] + wb[0] * w[(R_K0 + NK_D) * C + i]
     d += wa[1] * w[(R_K0 + 1) * C + i] + wb[1] * w[(R_K0 + NK_D + 1) * C + i]
     d += wa[2] * w[(R_K0 + 2) * C + i] + wb[2] * w[(R_K0 + NK_D + 2) * C + i]
-    e2 = rot2(mm[0], mm[1], cos_sin(0.5 * d, 1))
+    e2 = rotate(mm, cos_sin(0.5 * d, 1))
     cos_e = (e2[0] - e2[1]) * (e2[0] + e2[1])
     r = w[R_A * C + i] * (1.0 - w[R_E * C + i] * cos_e)
     fa = w[R_SQ1ME * C + i] * e2[0]
     fb = w[R_SQ1PE * C + i] * e2[1]
     inv = 1.0 / math.sqrt(fa * fa + fb * fb)
-    u2 = rot(wp[0], wp[1], fa * inv, fb * inv)
+    u2 = rotate(wp, (fa * inv, fb * inv))
     cp = om[0] * u2[0] - om[1] * u2[1]
     sp = om[1] * u2[0] + om[0] * u2[1]
     cm = om[0] * u2[0] + om[1] * u2[1]
@@ -443,11 +424,11 @@ def _setup(w: Any, m: int, pr: Any, knots: Any, cpl: Any) -> None:
         w[R_SQMUP * C + i] = math.sqrt(mu * p_m)
         # Kepler at the knots: d = E - M and d' (written out per knot: loops this long are
         # not unrolled by LLVM, and an inner loop stops it vectorising this one).
-        mm = rot2(mc, ms, cos_sin(0.5 * m_rate * k0, MDBL))
+        mm = rotate((mc, ms), cos_sin(0.5 * m_rate * k0, MDBL))
         w[R_K0 * C + i], w[(R_K0 + NK_D) * C + i] = kepler_d(e, m_rate, mm)
-        mm = rot2(mc, ms, cos_sin(0.5 * m_rate * k1, MDBL))
+        mm = rotate((mc, ms), cos_sin(0.5 * m_rate * k1, MDBL))
         w[(R_K0 + 1) * C + i], w[(R_K0 + NK_D + 1) * C + i] = kepler_d(e, m_rate, mm)
-        mm = rot2(mc, ms, cos_sin(0.5 * m_rate * k2, MDBL))
+        mm = rotate((mc, ms), cos_sin(0.5 * m_rate * k2, MDBL))
         w[(R_K0 + 2) * C + i], w[(R_K0 + NK_D + 2) * C + i] = kepler_d(e, m_rate, mm)
         # Desaturation request (thrMomentumManagement at the decision start).
         f = js * ref.RPM_TO_RAD_S
@@ -515,9 +496,15 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: A
             wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
             hn = (w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i])
             sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
-            om_k = rot(w[R_OMK0 * C + i], w[R_OMK1 * C + i], w[R_OMD0 * C + i], w[R_OMD1 * C + i])
-            wp_k = rot(w[R_WK0 * C + i], w[R_WK1 * C + i], w[R_WD0 * C + i], w[R_WD1 * C + i])
-            mm_k = rot(w[R_MK0 * C + i], w[R_MK1 * C + i], w[R_MD0 * C + i], w[R_MD1 * C + i])
+            om_k = rotate(
+                (w[R_OMK0 * C + i], w[R_OMK1 * C + i]), (w[R_OMD0 * C + i], w[R_OMD1 * C + i])
+            )
+            wp_k = rotate(
+                (w[R_WK0 * C + i], w[R_WK1 * C + i]), (w[R_WD0 * C + i], w[R_WD1 * C + i])
+            )
+            mm_k = rotate(
+                (w[R_MK0 * C + i], w[R_MK1 * C + i]), (w[R_MD0 * C + i], w[R_MD1 * C + i])
+            )
             w[R_OMK0 * C + i], w[R_OMK1 * C + i] = om_k
             w[R_WK0 * C + i], w[R_WK1 * C + i] = wp_k
             w[R_MK0 * C + i], w[R_MK1 * C + i] = mm_k
@@ -831,7 +818,7 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
     pr[P_JS] = ref.wheel_inertia_kg_m2(params)
     p_raw = np.array(params.panel_normal_b, dtype=float)
     perp = np.cross(p_raw, [0.3, 0.5, 0.81])
-    a_cpl, g_cpl = ref.dump_couples(params)
+    a_cpl, g_cpl = ref.dump_couples()
     return (
         pr,
         np.ascontiguousarray(np.asarray(params.inertia_kg_m2, dtype=float).ravel()),

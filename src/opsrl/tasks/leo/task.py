@@ -222,19 +222,22 @@ def _surrogate_step(
     observations are taken outside so a new observation model does not recompile)."""
     from opsrl.tasks.leo import surrogate
 
-    new, reward, failure, info = surrogate.step(state, modes, params, consts, xp)
-    d = surrogate.summary(new, xp)
-    return new, reward, failure, info, LEOSummary(*(d[k] for k in LEOSummary._fields))
+    return _with_summary(*surrogate.step(state, modes, params, consts, xp), xp=xp)
 
 
 def _kernel_surrogate_step(
     state: Any, modes: Any, params: LEOParams, consts: Any
 ) -> tuple[Any, ...]:
     """_surrogate_step through the compiled kernel."""
-    from opsrl.tasks.leo import surrogate, surrogate_kernel
+    from opsrl.tasks.leo import surrogate_kernel
 
-    new, reward, failure, info = surrogate_kernel.step(state, modes, params, consts)
-    d = surrogate.summary(new, np)
+    return _with_summary(*surrogate_kernel.step(state, modes, params, consts), xp=np)
+
+
+def _with_summary(new: Any, reward: Any, failure: Any, info: Any, xp: Any) -> tuple[Any, ...]:
+    from opsrl.tasks.leo import surrogate
+
+    d = surrogate.summary(new, xp)
     return new, reward, failure, info, LEOSummary(*(d[k] for k in LEOSummary._fields))
 
 
