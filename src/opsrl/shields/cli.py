@@ -77,6 +77,7 @@ index ``allowed`` by state) and the :class:`~opsrl.shields.game.SafetyGame`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import json.decoder
 import json.scanner
@@ -508,46 +509,23 @@ def load_shield(path: str | os.PathLike[str]) -> tuple[Shield, SafetyGame]:
     """
     full, game, projection = _load_full(path)
     if projection is None:
-        names = list(game.state_names)
-        idx = np.arange(game.n_states)
-    else:
-        names = list(projection)
-        idx = np.array(list(projection.values()), dtype=np.int64)
-    return (
-        Shield(
-            full.abstraction,  # type: ignore[arg-type]
-            full.mode_names,
-            full.allowed[idx],
-            full.strategy[idx],
-            full.lam,
-            full.value[idx],
-            full.q_value[idx],
-            frozenset(names.index(n) for n in full.nominal_names),
-            full.reward_mode,
-        ),
-        game,
+        return full, game
+    idx = np.array(list(projection.values()), dtype=np.int64)
+    projected = dataclasses.replace(
+        full,
+        allowed=full.allowed[idx],
+        strategy=full.strategy[idx],
+        value=full.value[idx],
+        q_value=full.q_value[idx],
     )
-
-
-@dataclass(frozen=True)
-class _FullShield:
-    """A shield file's rows per game state (product states for a spec with implications)."""
-
-    abstraction: Abstraction | None
-    mode_names: tuple[str, ...]
-    allowed: NDArray[np.bool_]
-    strategy: NDArray[np.int64]
-    lam: float
-    value: NDArray[np.float64]
-    q_value: NDArray[np.float64]
-    nominal_names: tuple[str, ...]
-    reward_mode: int
+    return projected, game
 
 
 def _load_full(
     path: str | os.PathLike[str],
-) -> tuple[_FullShield, SafetyGame, dict[str, int] | None]:
-    """load_shield before the projection: (rows per game state, game, projection or None)."""
+) -> tuple[Shield, SafetyGame, dict[str, int] | None]:
+    """load_shield before the projection: (shield with a row per game state, game, projection
+    or None). ``nominal_states`` index the projection's states when there is one."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -716,15 +694,15 @@ def _load_full(
     rm = root.get("reward_mode")
     if rm is not None and rm not in actions:
         doc.error("reward_mode", f"must be a mode of {actions} or null", root, "reward_mode")
-    full = _FullShield(
-        abstraction,
+    full = Shield(
+        abstraction,  # type: ignore[arg-type]
         tuple(actions),
         allowed,
         strategy,
         float(lam),
         value,
         q_value,
-        tuple(nominal),
+        frozenset(base_names.index(x) for x in nominal),
         actions.index(rm) if rm is not None else 0,
     )
     return full, game, projection
@@ -736,7 +714,7 @@ class VerifyResult:
     """Per-state comparison of Storm's Pmax [F fail] under the shield with ours."""
 
     game: SafetyGame
-    shield: _FullShield
+    shield: Shield
     storm_fail: NDArray[np.float64]
     ours_fail: NDArray[np.float64]
     stored_ok: bool
