@@ -16,7 +16,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from opsrl.tasks.base import ConfigError
+from opsrl.tasks.base import ConfigError, loaded_tasks, task_names
 
 console = Console(stderr=True)
 
@@ -76,6 +76,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
     """Policy and the environment it runs in, from --run DIR or a named baseline."""
     from opsrl.agents.policy import BASELINES, SB3Policy, baseline_policy
+    from opsrl.tasks import DEFAULT_TASK
     from opsrl.tasks.base import get_task
 
     if args.run:
@@ -94,7 +95,7 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
     name = args.policy or "random"
     if name not in BASELINES:
         raise ConfigError("policy", name, f"choose one of {list(BASELINES)} or pass --run DIR")
-    task = get_task(args.task or "stationkeep")
+    task = get_task(args.task or DEFAULT_TASK)
     obs_model = args.obs_model or "ldr"
     task.check_obs_model(obs_model)
     policy = baseline_policy(name, task.n_modes, args.seed, task=task.name, obs_model=obs_model)
@@ -184,15 +185,23 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _leo_tool(module: str) -> Any:
-    def run(args: argparse.Namespace) -> int:
-        if args.task != "leo":
-            raise ConfigError("task", args.task, "only the 'leo' task has two backends")
-        import importlib
+def _task_tool(tool: str) -> Any:
+    """Run ``tool`` of the named task (``Task.tools``), e.g. ``opsrl calibrate leo``."""
 
-        return int(importlib.import_module(module).main(args.rest))
+    def run(args: argparse.Namespace) -> int:
+        from opsrl.tasks.base import get_task, load_object
+
+        task = get_task(args.task)
+        if tool not in task.tools:
+            having = [t.name for t in loaded_tasks() if tool in t.tools]
+            raise ConfigError("task", args.task, f"has no {tool!r} tool; tasks with one: {having}")
+        return int(load_object(task.tools[tool].target)(args.rest))
 
     return run
+
+
+def _task_help() -> str:
+    return f"registered task: {', '.join(task_names())}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -200,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
 
     t = sub.add_parser("train", help="train PPO (paper Table 3 baseline), optionally shielded")
-    t.add_argument("--task")
+    t.add_argument("--task", help=_task_help())
     t.add_argument("--timesteps", type=int)
     t.add_argument("--seed", type=int)
     t.add_argument("--obs-model", dest="obs_model")
@@ -229,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate a run or a baseline policy")
     e.add_argument("--run")
     e.add_argument("--policy", help="baseline: random | always-science | heuristic")
-    e.add_argument("--task")
+    e.add_argument("--task", help=_task_help())
     e.add_argument("--obs-model", dest="obs_model")
     e.add_argument("--backend", help="task backend (e.g. evaluate a surrogate run on basilisk)")
     e.add_argument("--episodes", type=int, default=100)
@@ -255,14 +264,18 @@ def build_parser() -> argparse.ArgumentParser:
     if importlib.util.find_spec("opsrl.shields.cli") is not None:
         importlib.import_module("opsrl.shields.cli").add_parser(sub)
 
-    for name, module, what in (
-        ("calibrate", "opsrl.tasks.leo.calibrate", "fit the LEO surrogate to Basilisk rollouts"),
-        ("gap", "opsrl.tasks.leo.gap", "measure the surrogate-vs-Basilisk simulation gap"),
-    ):
-        c = sub.add_parser(name, help=what)
-        c.add_argument("task", help="leo")
+    tools: dict[str, list[Any]] = {}
+    for task in loaded_tasks():
+        for name, tool in task.tools.items():
+            tools.setdefault(name, []).append((task.name, tool.help))
+    for name, offers in tools.items():
+        if name in sub.choices:  # a plugin's tool may not shadow a command
+            console.print(f"[yellow]ignoring tool {name!r} of {[t for t, _ in offers]}")
+            continue
+        c = sub.add_parser(name, help=offers[0][1] or f"the {name} tool of a task")
+        c.add_argument("task", help=" | ".join(t for t, _ in offers))
         c.add_argument("rest", nargs=argparse.REMAINDER, help="options of the tool (--help)")
-        c.set_defaults(func=_leo_tool(module))
+        c.set_defaults(func=_task_tool(name))
     return p
 
 

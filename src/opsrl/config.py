@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-from opsrl.tasks.base import ConfigError, get_task, task_names
+from opsrl.tasks.base import ConfigError, get_task
 
 
 @dataclass(frozen=True)
@@ -71,9 +71,7 @@ class TrainConfig:
     """Preemptive shield: sb3-contrib MaskablePPO never samples disallowed modes."""
 
     def __post_init__(self) -> None:
-        if self.task not in task_names():
-            raise ConfigError("task", self.task, f"known tasks: {task_names()}")
-        get_task(self.task).check_obs_model(self.obs_model)
+        get_task(self.task).check_obs_model(self.obs_model)  # ConfigError names unknown tasks
         ints = {
             "timesteps": 1,
             "n_envs": 1,

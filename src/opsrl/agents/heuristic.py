@@ -2,7 +2,8 @@
 
 ``q = ShieldDiscretizer(o)``; in a nominal discrete state pick the mode with the best one-step
 reward (science), otherwise the shield's strategy action. The discretizer reads the
-observation itself (through the task's ``obs_summary``), so the heuristic is an ordinary
+observation itself (through the inverse of the task's declared observation model,
+``Task.obs_summary``), so the heuristic is an ordinary
 :class:`~opsrl.agents.policy.Policy` usable wherever PPO is.
 """
 
@@ -41,11 +42,10 @@ def heuristic_policy(
     task: str, obs_model: str = "ldr", params: Any = None, lam: float = 1.0
 ) -> HeuristicPolicy:
     """The greedy-safe heuristic of a task with its default shield."""
-    from opsrl.shields.runtime import default_shield, task_shield_module
+    from opsrl.shields.runtime import default_shield
     from opsrl.tasks.base import get_task
 
     t = get_task(task)
     t.check_obs_model(obs_model)
     p = params if params is not None else t.params_type.nominal()
-    obs_summary = task_shield_module(task).obs_summary
-    return HeuristicPolicy(default_shield(task, lam), lambda o: obs_summary(o, obs_model, p))
+    return HeuristicPolicy(default_shield(task, lam), lambda o: t.obs_summary(o, obs_model, p))

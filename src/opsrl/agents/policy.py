@@ -11,6 +11,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from opsrl.tasks import DEFAULT_TASK
+
 
 @runtime_checkable
 class Policy(Protocol):
@@ -61,7 +63,7 @@ BASELINES = ("random", "always-science", "heuristic")
 
 
 def baseline_policy(
-    name: str, n_modes: int, seed: int = 0, task: str = "stationkeep", obs_model: str = "ldr"
+    name: str, n_modes: int, seed: int = 0, task: str = DEFAULT_TASK, obs_model: str = "ldr"
 ) -> Policy:
     """A named baseline: ``random``, ``always-science`` or ``heuristic`` (Algorithm 2)."""
     if name == "heuristic":

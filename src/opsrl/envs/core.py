@@ -75,7 +75,7 @@ class BatchCore:
         self.obs_dim = self.task.obs_dims[obs_model]
         self.autoreset = autoreset
         self.backend = self.task.make_backend(self.params, n_envs, backend)
-        self.max_steps = int(self.params.n_decisions)  # type: ignore[attr-defined]
+        self.max_steps = int(self.params.n_decisions)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n_envs)]
         self._noise_modes = np.zeros(self.task.n_modes, dtype=bool)
         self._noise_modes[list(self.task.noise_modes)] = True
@@ -97,7 +97,7 @@ class BatchCore:
         self.rngs = [seeding.np_random(s)[0] for s in seeds]
 
     def _initial(self, idx: NDArray[np.int64]) -> Any:
-        ics = [self.params.sample(self.rngs[i]) for i in idx]  # type: ignore[attr-defined]
+        ics = [self.params.sample(self.rngs[i]) for i in idx]
         return self.backend.initial_state(ics)
 
     def reset(self) -> NDArray[np.float32]:

@@ -1,27 +1,29 @@
-"""Gymnasium ids of the opsrl tasks (design.md, Environments)."""
+"""Gymnasium ids of the registered opsrl tasks (design.md, Environments).
+
+Each task declares its ids (``Task.env_ids``); :func:`register_all` registers those of every
+task in the registry (built-ins, ``opsrl.tasks`` entry points, :func:`register_task`) and is
+idempotent: call it again after registering a task at run time.
+"""
 
 from __future__ import annotations
 
 import gymnasium
 
-# id -> (task, backend, batched): batched ids also get a ``vector_entry_point``.
-IDS: dict[str, tuple[str, str | None, bool]] = {
-    "opsrl/Stationkeep-v0": ("stationkeep", None, True),
-    "opsrl/LEOHealth-v0": ("leo", "surrogate", True),
-    "opsrl/LEOHealthBasilisk-v0": ("leo", "basilisk", False),
-}
+from opsrl.tasks.base import loaded_tasks
 
 
 def register_all() -> None:
-    for env_id, (task, backend, batched) in IDS.items():
-        if env_id in gymnasium.registry:
-            continue
-        kwargs: dict[str, object] = {"task": task}
-        if backend is not None:
-            kwargs["backend"] = backend
-        gymnasium.register(
-            id=env_id,
-            entry_point="opsrl.envs.env:OpsEnv",
-            vector_entry_point="opsrl.envs.vector:OpsVectorEnv" if batched else None,
-            kwargs=kwargs,
-        )
+    """Register the Gymnasium id of every task's ``env_ids`` not registered yet."""
+    for task in loaded_tasks():
+        for env_id in task.env_ids:
+            if env_id.id in gymnasium.registry:
+                continue
+            kwargs: dict[str, object] = {"task": task.name}
+            if env_id.backend is not None:
+                kwargs["backend"] = env_id.backend
+            gymnasium.register(
+                id=env_id.id,
+                entry_point="opsrl.envs.env:OpsEnv",
+                vector_entry_point="opsrl.envs.vector:OpsVectorEnv" if env_id.vector else None,
+                kwargs=kwargs,
+            )

@@ -21,19 +21,11 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
 from opsrl.shields.synthesis import SafetyModel, Shield, synthesize
 
 
-def task_shield_module(task: str) -> Any:
-    """``opsrl.tasks.<task>.shield``: the task's safety model and its ``obs_summary``."""
-    import importlib
-
-    try:
-        return importlib.import_module(f"opsrl.tasks.{task}.shield")
-    except ModuleNotFoundError as e:
-        raise ValueError(f"task={task!r} declares no safety model") from e
-
-
 def safety_model(task: str) -> SafetyModel:
-    """The task's declared safety model (``tasks/<task>/shield.py``)."""
-    model: SafetyModel = task_shield_module(task).safety_model()
+    """The task's declared safety model (its ``Task.safety_model_factory``)."""
+    from opsrl.tasks.base import get_task
+
+    model: SafetyModel = get_task(task).safety_model()
     return model
 
 

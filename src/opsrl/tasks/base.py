@@ -1,23 +1,35 @@
 """The task protocol: a task is data plus pure, batched functions.
 
 A *task* (stationkeeping, LEO health...) declares its modes, observation models, failure
-reasons and parameter type. A *backend* advances a batch of N spacecraft one decision
-interval under N chosen modes. Pure backends are written against an array namespace ``xp``
-(numpy or jax.numpy): no in-place mutation, branches as ``where``, randomness passed in as
-arrays. Everything in :mod:`opsrl.envs`, :mod:`opsrl.shields` and :mod:`opsrl.agents` is generic
-over this protocol.
+reasons, parameter type, safety model, Gymnasium ids and command-line tools: it is the only
+extension point (design.md, Extension and layering). A *backend* advances a batch of N
+spacecraft one decision interval under N chosen modes. Pure backends are written against an
+array namespace ``xp`` (numpy or jax.numpy): no in-place mutation, branches as ``where``,
+randomness passed in as arrays. Everything in :mod:`opsrl.envs`, :mod:`opsrl.shields` and
+:mod:`opsrl.agents` is generic over this protocol.
+
+The registry: built-in tasks are listed once in :data:`opsrl.tasks.BUILTIN_TASKS` (name ->
+``"module:factory"``, imported on first use); third-party packages add theirs through the
+``opsrl.tasks`` entry-point group (``name = "package.module:make_task"``), and code can call
+:func:`register_task`. :func:`task_names` and :func:`get_task` see all three.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
+import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 from typing import Any, ClassVar, NamedTuple, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
+
+from opsrl.tasks import BUILTIN_TASKS
+from opsrl.tasks.observation import ObservationModels
 
 State = Any  # a NamedTuple of arrays shaped (N, ...)
 P = TypeVar("P", bound="Params")
@@ -77,6 +89,27 @@ class Params:
         """Nominal physics with the fixed demonstration IC (Table 4 'Demonstration')."""
         return cls(ic="demo")  # type: ignore[call-arg]
 
+    @property
+    def n_decisions(self) -> int:
+        """Decisions per episode: episodes are truncated after this many (a dataclass field
+        of every task's Params)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} must declare n_decisions (decisions per episode)"
+        )
+
+    def demonstration_ic(self) -> Any:
+        """The fixed demonstration initial condition of one spacecraft (Table 4)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} must define demonstration_ic() (the Table 4 IC)"
+        )
+
+    def sample(self, rng: np.random.Generator) -> Any:
+        """One spacecraft's initial condition: :meth:`demonstration_ic` when ``ic='demo'``,
+        else drawn with ``rng`` (the only source of randomness). Backends stack them."""
+        raise NotImplementedError(
+            f"{type(self).__name__} must define sample(rng) (one initial condition)"
+        )
+
     def replace(self: P, **changes: Any) -> P:
         """A copy with some fields changed (validated). Unknown fields raise ConfigError."""
         names = {f.name for f in dataclasses.fields(self) if f.init}
@@ -124,14 +157,47 @@ class Backend(Protocol):
         ...
 
 
+def load_object(target: str) -> Any:
+    """The object a ``"package.module:attribute"`` string names (imported now)."""
+    module, sep, attr = target.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"{target!r}: expected 'package.module:attribute'")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+class EnvId(NamedTuple):
+    """A Gymnasium id of a task (registered by :mod:`opsrl.envs.registration`).
+
+    ``backend`` None is the task's default; ``vector`` adds a ``vector_entry_point`` (the
+    batched backend steps all environments in one call)."""
+
+    id: str
+    backend: str | None = None
+    vector: bool = True
+
+
+class Tool(NamedTuple):
+    """A task's command-line tool, run as ``opsrl <name> <task> [options]``.
+
+    ``target`` is ``"package.module:function"``, a ``function(argv: list[str]) -> int``
+    imported only when the tool runs; ``help`` is its one-line description."""
+
+    target: str
+    help: str = ""
+
+
 @dataclass(frozen=True)
 class Task:
-    """Static description of a reference problem.
+    """Static description of a reference problem: everything a tool needs to run on it.
 
     Attributes:
         name: short id used on the command line (``stationkeep``, ``leo``).
         mode_names: the operational modes, i.e. the discrete actions, in action order.
-        obs_dims: observation model name -> dimension.
+        observations: the declared observation models (:mod:`opsrl.tasks.observation`);
+            ``obs_dims`` and the inverse used by the heuristic derive from them.
         failure_reasons: index 0 is ``"none"``; others name why an episode failed.
         params_type: the task's frozen :class:`Params` subclass.
         backends: backend name -> factory ``(params, n_envs) -> Backend``.
@@ -140,11 +206,17 @@ class Task:
         noise_modes: modes that consume noise (others get zeros, saving random draws).
         process_backends: backends that hold one simulation per process (Basilisk); batched
             training runs them in subprocess vector environments.
+        safety_model_factory: the shield's safety model (abstraction and transition rules,
+            paper Figs. 6-7): ``"package.module:function"`` or a callable, ``(params | None)
+            -> opsrl.shields.synthesis.SafetyModel``; None if the task declares none.
+        env_ids: its Gymnasium ids.
+        tools: extra ``opsrl`` subcommands that apply to it (``calibrate`` and ``gap`` where
+            a task has a fast backend fitted to a high-fidelity one).
     """
 
     name: str
     mode_names: tuple[str, ...]
-    obs_dims: Mapping[str, int]
+    observations: ObservationModels
     failure_reasons: tuple[str, ...]
     params_type: type[Params]
     backends: Mapping[str, Callable[[Any, int], Any]]
@@ -152,18 +224,46 @@ class Task:
     noise_dim: int = 0
     noise_modes: frozenset[int] = frozenset()
     process_backends: frozenset[str] = frozenset()
+    safety_model_factory: str | Callable[[Any], Any] | None = None
+    env_ids: tuple[EnvId, ...] = ()
+    tools: Mapping[str, Tool] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.default_backend not in self.backends:
+            raise ValueError(f"task {self.name!r}: default_backend {self.default_backend!r}")
+        if not self.observations.models:
+            raise ValueError(f"task {self.name!r} declares no observation model")
 
     @property
     def n_modes(self) -> int:
         return len(self.mode_names)
 
+    @property
+    def obs_dims(self) -> dict[str, int]:
+        """Observation model name -> dimension (derived from :attr:`observations`)."""
+        return self.observations.dims
+
     def check_obs_model(self, obs_model: str) -> None:
-        if obs_model not in self.obs_dims:
+        if obs_model not in self.observations.models:
             raise ConfigError(
                 "obs_model",
                 obs_model,
-                f"task {self.name!r} has observation models {sorted(self.obs_dims)}",
+                f"task {self.name!r} has observation models {sorted(self.observations.models)}",
             )
+
+    def obs_summary(self, obs: Any, obs_model: str, params: Params) -> dict[str, Any]:
+        """The summary keys the shield's abstraction reads, recovered from an observation
+        batch (the inverse of the observation model; numpy float64 arrays (N,))."""
+        self.check_obs_model(obs_model)
+        return self.observations.invert(obs, obs_model, params)
+
+    def safety_model(self, params: Params | None = None) -> Any:
+        """The task's declared :class:`~opsrl.shields.synthesis.SafetyModel`."""
+        f = self.safety_model_factory
+        if f is None:
+            raise ConfigError("task", self.name, "declares no safety model (no shield)")
+        factory = load_object(f) if isinstance(f, str) else f
+        return factory(params)
 
     def make_backend(self, params: Params, n_envs: int, backend: str | None = None) -> Backend:
         name = backend or self.default_backend
@@ -174,28 +274,59 @@ class Task:
         return self.backends[name](params, n_envs)
 
 
-_TASKS: dict[str, Callable[[], Task]] = {}
+_REGISTERED: dict[str, str | Callable[[], Task]] = {}
+_LOADED: dict[str, Task] = {}
 
 
-def register_task(name: str, factory: Callable[[], Task]) -> None:
-    _TASKS[name] = factory
+def register_task(name: str, factory: str | Callable[[], Task]) -> None:
+    """Register (or replace) a task: ``factory`` is a no-argument callable returning the
+    :class:`Task`, or its ``"package.module:function"`` (imported on first use)."""
+    _REGISTERED[name] = factory
+    _LOADED.pop(name, None)
 
 
-def get_task(name: str) -> Task:
-    """The task registered under ``name`` (imports its module lazily)."""
-    _ensure_builtin_tasks()
-    if name not in _TASKS:
-        raise ConfigError("task", name, f"known tasks: {sorted(_TASKS)}")
-    return _TASKS[name]()
+def _entry_points() -> dict[str, str]:
+    """Task name -> "module:factory" of the ``opsrl.tasks`` entry-point group."""
+    return {ep.name: ep.value for ep in entry_points(group="opsrl.tasks")}
 
 
 def task_names() -> list[str]:
-    _ensure_builtin_tasks()
-    return sorted(_TASKS)
+    """Every task: built-ins, entry-point plugins and tasks registered in this process."""
+    return sorted({*BUILTIN_TASKS, *_entry_points(), *_REGISTERED})
 
 
-def _ensure_builtin_tasks() -> None:
-    if "stationkeep" not in _TASKS:
-        from opsrl.tasks.stationkeep import task as _sk  # noqa: F401
-    if "leo" not in _TASKS:
-        from opsrl.tasks.leo import task as _leo  # noqa: F401
+def _factory(name: str) -> str | Callable[[], Task]:
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    if name in BUILTIN_TASKS:
+        return BUILTIN_TASKS[name]
+    plugins = _entry_points()
+    if name in plugins:
+        return plugins[name]
+    raise ConfigError("task", name, f"known tasks: {task_names()}")
+
+
+def get_task(name: str) -> Task:
+    """The task registered under ``name`` (its module is imported on first use)."""
+    if name in _LOADED:
+        return _LOADED[name]
+    factory = _factory(name)
+    task = (load_object(factory) if isinstance(factory, str) else factory)()
+    if not isinstance(task, Task) or task.name != name:
+        raise ConfigError(
+            "task", name, f"its factory {factory!r} returned {task!r:.80}, not Task(name={name!r})"
+        )
+    _LOADED[name] = task
+    return task
+
+
+def loaded_tasks(names: Sequence[str] | None = None) -> list[Task]:
+    """The tasks named (default: all of :func:`task_names`), skipping with a warning any
+    plugin that fails to load, so one broken package cannot break every command."""
+    out = []
+    for name in task_names() if names is None else names:
+        try:
+            out.append(get_task(name))
+        except Exception as e:  # a third-party plugin may raise anything
+            warnings.warn(f"opsrl task {name!r} could not be loaded: {e}", stacklevel=2)
+    return out

@@ -25,9 +25,6 @@ Transitions (expert knowledge, Fig. 6 and Sec. IV.B.2):
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
-
-import numpy as np
 
 from opsrl.shields.abstraction import Abstraction, Variable
 from opsrl.shields.synthesis import SafetyModel
@@ -76,23 +73,3 @@ def safety_model(params: LEOParams | None = None) -> SafetyModel:
     return SafetyModel(
         ABSTRACTION, MODE_NAMES, next_labels, nominal_states=nominal, reward_mode=SCIENCE
     )
-
-
-def obs_summary(obs: Any, obs_model: str, params: LEOParams) -> dict[str, Any]:
-    """The summary keys the abstraction reads, recovered from an observation batch."""
-    from opsrl.tasks.leo.task import RATE_SCALE_RAD_S
-
-    obs = np.asarray(obs, dtype=float)
-    if obs_model == "ldr":
-        rate, wheel, charge = obs[:, 1], obs[:, 2], obs[:, 3]
-    elif obs_model == "full":
-        rate = np.linalg.norm(obs[:, 6:9], axis=1)
-        wheel = np.max(np.abs(obs[:, 9:12]), axis=1)
-        charge = obs[:, 12]
-    else:
-        raise ValueError(f"obs_model={obs_model!r}")
-    return {
-        "omega_BN_norm_rad_s": rate * RATE_SCALE_RAD_S,
-        "wheel_speed_max_rpm": wheel * params.wheel_speed_limit_rpm,
-        "stored_charge_wh": charge * params.battery_capacity_wh,
-    }

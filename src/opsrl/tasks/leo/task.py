@@ -27,12 +27,12 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.tasks.base import ConfigError, StepOut, Task, register_task
+from opsrl.tasks.base import ConfigError, EnvId, StepOut, Task, Tool
 from opsrl.tasks.leo.params import MODE_NAMES, LEOInitialCondition, LEOParams
+from opsrl.tasks.observation import Feature, ObservationModels, Quantity, Readout
 from opsrl.xp import jax_numpy
 
 FAILURE_REASONS = ("none", "battery_empty", "wheel_overspeed")
-OBS_DIMS = {"full": 13, "ldr": 5}
 RATE_SCALE_RAD_S = 0.05  # Table 1 operational body-rate limit
 
 
@@ -47,27 +47,45 @@ class LEOSummary(NamedTuple):
     eclipse: Any  # (N,) 1.0 in shadow
 
 
+OBSERVATIONS = ObservationModels(
+    quantities=(
+        Quantity("sigma_BR_nadir", 3, "MRP"),
+        Quantity("sigma_BN", 3, "MRP"),
+        Quantity("omega_BN_rad_s", 3, "rad/s"),
+        Quantity("wheel_speed_rpm", 3, "rpm"),
+        Quantity("stored_charge_wh", 1, "Wh"),
+        Quantity("eclipse", 1, "1 in shadow"),
+    ),
+    models={
+        "full": (
+            Feature("sigma_BR_nadir"),
+            Feature("sigma_BN"),
+            Feature("omega_BN_rad_s", scale=RATE_SCALE_RAD_S),
+            Feature("wheel_speed_rpm", scale="wheel_speed_limit_rpm"),
+            Feature("stored_charge_wh", scale="battery_capacity_wh"),
+        ),
+        "ldr": (
+            Feature("sigma_BR_nadir", "norm"),
+            Feature("omega_BN_rad_s", "norm", RATE_SCALE_RAD_S),
+            Feature("wheel_speed_rpm", "max_abs", "wheel_speed_limit_rpm"),
+            Feature("stored_charge_wh", scale="battery_capacity_wh"),
+            Feature("eclipse"),
+        ),
+    },
+    readouts=(
+        Readout("omega_BN_norm_rad_s", "omega_BN_rad_s", "norm"),
+        Readout("wheel_speed_max_rpm", "wheel_speed_rpm", "max_abs"),
+        Readout("stored_charge_wh", "stored_charge_wh"),
+    ),
+)
+"""The observation models of the module docstring; readouts are the shield's variables."""
+
+
 def observe(s: LEOSummary, obs_model: str, p: LEOParams, xp: Any) -> Any:
-    """Observation of a summary (see the module docstring)."""
-    wheels = s.wheel_speed_rpm / p.wheel_speed_limit_rpm
-    charge = s.stored_charge_wh / p.battery_capacity_wh
-    rate = s.omega_BN_rad_s / RATE_SCALE_RAD_S
-    if obs_model == "full":
-        return xp.concatenate(
-            [s.sigma_BR_nadir, s.sigma_BN, rate, wheels, charge[:, None]], axis=-1
-        )
-    if obs_model == "ldr":
-        return xp.stack(
-            [
-                xp.sqrt(xp.sum(s.sigma_BR_nadir**2, axis=-1)),
-                xp.sqrt(xp.sum(rate**2, axis=-1)),
-                xp.max(xp.abs(wheels), axis=-1),
-                charge,
-                s.eclipse,
-            ],
-            axis=-1,
-        )
-    raise ValueError(f"obs_model={obs_model!r}: expected 'full' or 'ldr'")
+    """Observation of a summary (see the module docstring); float64, callers cast."""
+    if obs_model not in OBSERVATIONS.models:
+        raise ValueError(f"obs_model={obs_model!r}: expected one of {sorted(OBSERVATIONS.models)}")
+    return OBSERVATIONS.observe(s._asdict(), obs_model, p, xp)
 
 
 def summary_dict(s: LEOSummary) -> dict[str, NDArray[Any]]:
@@ -268,10 +286,11 @@ def _jitted_surrogate_step(params: LEOParams, consts: Any) -> Any:
 
 
 def make_task() -> Task:
+    """The LEO attitude and health task (listed in :data:`opsrl.tasks.BUILTIN_TASKS`)."""
     return Task(
         name="leo",
         mode_names=MODE_NAMES,
-        obs_dims=OBS_DIMS,
+        observations=OBSERVATIONS,
         failure_reasons=FAILURE_REASONS,
         params_type=LEOParams,
         backends={
@@ -283,7 +302,17 @@ def make_task() -> Task:
         },
         default_backend="surrogate",
         process_backends=frozenset({"basilisk"}),
+        safety_model_factory="opsrl.tasks.leo.shield:safety_model",
+        env_ids=(
+            EnvId("opsrl/LEOHealth-v0", "surrogate"),
+            EnvId("opsrl/LEOHealthBasilisk-v0", "basilisk", vector=False),
+        ),
+        tools={
+            "calibrate": Tool(
+                "opsrl.tasks.leo.calibrate:main", "fit the LEO surrogate to Basilisk rollouts"
+            ),
+            "gap": Tool(
+                "opsrl.tasks.leo.gap:main", "measure the surrogate-vs-Basilisk simulation gap"
+            ),
+        },
     )
-
-
-register_task("leo", make_task)

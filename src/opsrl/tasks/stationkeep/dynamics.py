@@ -27,10 +27,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from opsrl.tasks.observation import Feature, ObservationModels, Quantity, Readout
 from opsrl.tasks.stationkeep.params import StationkeepParams
 
 FAILURE_REASONS = ("none", "state_error", "control_error")
 SCIENCE, ORBIT_DETERMINATION, ORBIT_CONTROL = 0, 1, 2
+_VEL_SCALE = ("mean_motion_rad_s", "obs_length_km")  # n L_obs: velocity-like observations
 
 
 class StationkeepState(NamedTuple):
@@ -216,36 +218,53 @@ def step(
     return StationkeepState(x_t, xr_t, xh_t, pd_t), reward, failure, info
 
 
+OBSERVATIONS = ObservationModels(
+    quantities=(
+        Quantity("x_est", 6, "km, km/s"),
+        Quantity("x_ref", 6, "km, km/s"),
+        Quantity("sigma", 6, "km, km/s"),
+        Quantity("control_error", 6, "km, km/s", terms=(("x_est", 1.0), ("x_ref", -1.0))),
+    ),
+    models={
+        # estimate and reference over a_ref (positions) and a_ref n (velocities); sigma
+        "full": (
+            Feature("x_est", scale="ref_sma_km", components=(0, 3)),
+            Feature("x_est", scale=("ref_sma_km", "mean_motion_rad_s"), components=(3, 6)),
+            Feature("x_ref", scale="ref_sma_km", components=(0, 3)),
+            Feature("x_ref", scale=("ref_sma_km", "mean_motion_rad_s"), components=(3, 6)),
+            Feature("sigma", scale="obs_length_km", components=(0, 3)),
+            Feature("sigma", scale=("mean_motion_rad_s", "obs_length_km"), components=(3, 6)),
+        ),
+        # control error e_c = x_hat - x* and sigma over L_obs and n L_obs
+        "error_vector": (
+            Feature("control_error", scale="obs_length_km", components=(0, 3)),
+            Feature("control_error", scale=_VEL_SCALE, components=(3, 6)),
+            Feature("sigma", scale="obs_length_km", components=(0, 3)),
+            Feature("sigma", scale=_VEL_SCALE, components=(3, 6)),
+        ),
+        # the Lyapunov-style reduction: norms of the same four blocks
+        "ldr": (
+            Feature("control_error", "norm", "obs_length_km", (0, 3)),
+            Feature("control_error", "norm", _VEL_SCALE, (3, 6)),
+            Feature("sigma", "norm", "obs_length_km", (0, 3)),
+            Feature("sigma", "norm", _VEL_SCALE, (3, 6)),
+        ),
+    },
+    readouts=(
+        Readout("control_error_km", "control_error", "norm", (0, 3)),
+        Readout("sigma_pos_km", "sigma", "norm", (0, 3)),
+    ),
+)
+"""Observation models (paper Sec. III.A.1, Fig. 14): ``full`` 18, ``error_vector`` 12,
+``ldr`` 4 values; the readouts are what the shield's abstraction classifies."""
+
+
 def observe(state: StationkeepState, obs_model: str, p: StationkeepParams, xp: Any) -> Any:
-    """Observation models (paper Sec. III.A.1, Fig. 14); the truth is never observed.
+    """Observation of the named model (:data:`OBSERVATIONS`); the truth is never observed.
 
-    * ``full`` (18): estimate and reference state (positions / a_ref, velocities / v_ref) and
-      sigma = sqrt(diag P) (Eq. 16's sigma, scaled by L_obs and n L_obs);
-    * ``error_vector`` (12): estimated control error e_c = x_hat - x* and sigma, scaled;
-    * ``ldr`` (4): Lyapunov-style reduction, the norms |e_c,r|, |e_c,v|, |sigma_r|, |sigma_v|.
+    sigma = sqrt(diag P), the estimator's 1-sigma (Eq. 16's sigma); float64, callers cast.
     """
-    n = p.mean_motion_rad_s
-    length = p.obs_length_km
-    scale = xp.asarray([length] * 3 + [n * length] * 3)
-    sigma = xp.sqrt(state.p_diag) / scale
-    if obs_model == "full":
-        a = p.ref_sma_km
-        s = xp.asarray([a] * 3 + [a * n] * 3)
-        return xp.concatenate([state.x_est / s, state.x_ref / s, sigma], axis=-1)
-    err = (state.x_est - state.x_ref) / scale
-    if obs_model == "error_vector":
-        return xp.concatenate([err, sigma], axis=-1)
-    if obs_model == "ldr":
-        return xp.stack(
-            [
-                xp.sqrt(xp.sum(err[:, :3] ** 2, -1)),
-                xp.sqrt(xp.sum(err[:, 3:] ** 2, -1)),
-                xp.sqrt(xp.sum(sigma[:, :3] ** 2, -1)),
-                xp.sqrt(xp.sum(sigma[:, 3:] ** 2, -1)),
-            ],
-            axis=-1,
-        )
-    raise ValueError(f"obs_model={obs_model!r}: expected 'full', 'error_vector' or 'ldr'")
-
-
-OBS_DIMS = {"full": 18, "error_vector": 12, "ldr": 4}
+    if obs_model not in OBSERVATIONS.models:
+        raise ValueError(f"obs_model={obs_model!r}: expected one of {sorted(OBSERVATIONS.models)}")
+    values = {"x_est": state.x_est, "x_ref": state.x_ref, "sigma": xp.sqrt(state.p_diag)}
+    return OBSERVATIONS.observe(values, obs_model, p, xp)

@@ -166,6 +166,17 @@ class StationkeepParams(Params):
         return self.p0_pos_km2 * self.block_scale
 
     # -- initial conditions --------------------------------------------------------------
+    def demonstration_ic(self) -> StationkeepIC:
+        """Table 4's demonstration IC: truth a = 7100 km, reference 7105 km 0.01 rad ahead,
+        estimate at 7110 km (equatorial, same eccentricity; parameters.md)."""
+        mu = self.mu_km3_s2
+        x = elements_to_rv(mu, self.truth_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, 0.0)
+        xr = elements_to_rv(
+            mu, self.ref_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, self.ref_true_anomaly_rad
+        )
+        xe = elements_to_rv(mu, self.est_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, 0.0)
+        return StationkeepIC(x, xr, xe)
+
     def sample(self, rng: np.random.Generator) -> StationkeepIC:
         """One initial condition: the demonstration IC, or a random one (``ic='random'``).
 
@@ -176,12 +187,7 @@ class StationkeepParams(Params):
         """
         mu = self.mu_km3_s2
         if self.ic == "demo":
-            x = elements_to_rv(mu, self.truth_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, 0.0)
-            xr = elements_to_rv(
-                mu, self.ref_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, self.ref_true_anomaly_rad
-            )
-            xe = elements_to_rv(mu, self.est_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, 0.0)
-            return StationkeepIC(x, xr, xe)
+            return self.demonstration_ic()
         a = rng.uniform(7050.0, 7150.0)
         e = rng.uniform(0.0, 0.02)
         inc = rng.uniform(0.0, math.radians(60.0))

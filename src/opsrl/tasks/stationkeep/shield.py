@@ -31,9 +31,6 @@ winning region non-empty for the infinite-horizon ``G !fail``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
-
-import numpy as np
 
 from opsrl.shields.abstraction import Abstraction, Variable
 from opsrl.shields.synthesis import SafetyModel
@@ -76,23 +73,3 @@ def safety_model(params: StationkeepParams | None = None) -> SafetyModel:
         nominal_states=nominal,
         reward_mode=SCIENCE,
     )
-
-
-def obs_summary(obs: Any, obs_model: str, params: StationkeepParams) -> dict[str, Any]:
-    """The summary keys the abstraction reads, recovered from an observation batch."""
-    obs = np.asarray(obs, dtype=float)
-    length = params.obs_length_km
-    if obs_model == "ldr":
-        return {"control_error_km": obs[:, 0] * length, "sigma_pos_km": obs[:, 2] * length}
-    if obs_model == "error_vector":
-        return {
-            "control_error_km": np.linalg.norm(obs[:, :3], axis=1) * length,
-            "sigma_pos_km": np.linalg.norm(obs[:, 6:9], axis=1) * length,
-        }
-    if obs_model == "full":
-        a = params.ref_sma_km
-        return {
-            "control_error_km": np.linalg.norm(obs[:, :3] - obs[:, 6:9], axis=1) * a,
-            "sigma_pos_km": np.linalg.norm(obs[:, 12:15], axis=1) * length,
-        }
-    raise ValueError(f"obs_model={obs_model!r}")

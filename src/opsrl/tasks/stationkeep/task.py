@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.tasks.base import StepOut, Task, register_task
+from opsrl.tasks.base import EnvId, StepOut, Task
 from opsrl.tasks.stationkeep import dynamics
 from opsrl.tasks.stationkeep.params import StationkeepIC, StationkeepParams
 from opsrl.xp import jax_numpy
@@ -133,10 +133,11 @@ _INFO_KEYS = (
 
 
 def make_task() -> Task:
+    """The stationkeeping task (listed in :data:`opsrl.tasks.BUILTIN_TASKS`)."""
     return Task(
         name="stationkeep",
         mode_names=("science", "orbit_determination", "orbit_control"),
-        obs_dims=dynamics.OBS_DIMS,
+        observations=dynamics.OBSERVATIONS,
         failure_reasons=dynamics.FAILURE_REASONS,
         params_type=StationkeepParams,
         backends={
@@ -147,7 +148,6 @@ def make_task() -> Task:
         default_backend="default",
         noise_dim=6,
         noise_modes=frozenset({dynamics.ORBIT_DETERMINATION}),
+        safety_model_factory="opsrl.tasks.stationkeep.shield:safety_model",
+        env_ids=(EnvId("opsrl/Stationkeep-v0"),),
     )
-
-
-register_task("stationkeep", make_task)
