@@ -41,3 +41,17 @@ def test_without_the_plugin_the_task_is_unknown():
     assert "battery_plugin" not in task_names()
     with pytest.raises(ConfigError, match="known tasks"):
         get_task("battery_plugin")
+
+
+def test_import_opsrl_stays_cheap():
+    """Registering every task's Gymnasium ids imports no heavy library."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, opsrl, gymnasium; "
+        "heavy = {m.split('.')[0] for m in sys.modules} & {'numba', 'jax', 'torch', 'Basilisk'}; "
+        "assert not heavy, heavy; assert 'opsrl/Stationkeep-v0' in gymnasium.registry"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
