@@ -22,17 +22,12 @@ import pytest
 
 import opsrl  # noqa: F401  (registers the Gymnasium ids)
 from opsrl.envs.core import BatchCore
-from opsrl.shields.cli import (
-    add_parser,
-    cmd_synth,
-    load_shield,
-    main,
-    prism_paths,
-    synthesize_file,
-    verify_file,
-)
+from opsrl.shields.cli import add_parser, cmd_synth, main
 from opsrl.shields.prism import read_prism_mdp
 from opsrl.shields.runtime import default_shield
+from opsrl.shields.shieldfile import build_document, dump_document, load_shield, prism_paths
+from opsrl.shields.verify import verify_file
+from opsrl.shields.workflow import synthesize_file
 from opsrl.tasks.base import ConfigError
 
 N_EPISODES = 1000
@@ -242,12 +237,11 @@ def test_cli_synth_verify_round_trip(tmp_path: Path, capsys: pytest.CaptureFixtu
 def test_random_game_round_trips_through_the_file(tmp_path: Path) -> None:
     """Exact round trip of the game rows (merged successors may sum to 1 + 2e-16)."""
     from opsrl.shields import random_safety_game
-    from opsrl.shields.cli import _document, _dump
 
     game = random_safety_game(np.random.default_rng(0), 300)
-    doc, allowed = _document(game, 0.8, "G !fail", {"task": None}, None)
+    doc, allowed = build_document(game, 0.8, "G !fail", {"task": None}, None)
     path = tmp_path / "g.json"
-    path.write_text(_dump(doc))
+    path.write_text(dump_document(doc))
     shield, loaded = load_shield(path)
     assert loaded == game and np.array_equal(shield.allowed, allowed)
     if importlib.util.find_spec("stormpy") is not None:

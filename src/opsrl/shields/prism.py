@@ -38,8 +38,14 @@ from numpy.typing import NDArray
 from opsrl.shields.game import SafetyGame
 
 __all__ = [
+    "MAX_PRISM_COMMANDS",
+    "MAX_PRISM_EVALUATIONS",
+    "MAX_PRISM_FILE_BYTES",
+    "MAX_PRISM_TRANSITIONS",
+    "MAX_READ_STATES",
     "PrismParseError",
     "parse_prism_mdp",
+    "read_prism_file",
     "read_prism_mdp",
     "to_prism_mdp",
     "to_prism_smg",
@@ -192,62 +198,116 @@ _TOK = re.compile(
 )
 
 
-_Command = tuple[str, NDArray[np.bool_], list[tuple[float, NDArray[np.int64]]], int]
-"""(action, guard mask, [(probability, successor per state)], line)."""
+_Command = tuple[str, NDArray[np.int64], list[tuple[float, NDArray[np.int64]]], int]
+"""(action, states where the guard holds, [(probability, their successors)], line)."""
+
+MAX_PRISM_FILE_BYTES = 16 * 2**20
+"""Largest PRISM file :func:`read_prism_mdp` reads (16 MiB), checked before reading it."""
 MAX_READ_STATES = 1_000_000
 """Largest product of variable ranges :func:`read_prism_mdp` accepts."""
+MAX_PRISM_COMMANDS = 100_000
+"""Most commands of a model :func:`read_prism_mdp` accepts."""
+MAX_PRISM_EVALUATIONS = 1_000_000_000
+"""Most guard evaluations (commands x states) :func:`read_prism_mdp` makes: every command's
+guard is evaluated in every state, so this bounds the time of a parse (about 10 s)."""
+MAX_PRISM_TRANSITIONS = 4_000_000
+"""Most transitions (rows of the game: states where a guard holds x its updates)."""
+
+
+def _scan(text: str, path: str, hints: _Hints) -> Iterator[tuple[str, str, int]]:
+    """Tokens ``(kind, text, line)`` of PRISM text, one line at a time; ``// @actions`` and
+    ``// @state`` comments go to ``hints``. Ends with one ``eof`` token."""
+    lineno, start = 0, 0
+    while start <= len(text):
+        end = text.find("\n", start)
+        end = len(text) if end < 0 else end
+        raw = text[start:end]
+        lineno += 1
+        start = end + 1
+        code, _, comment = raw.partition("//")
+        if comment.startswith(" @actions"):
+            hints.actions = comment.split()[1:]
+        elif comment.startswith(" @state "):
+            parts = comment[len(" @state ") :].split(" ", 1)
+            if not parts[0].isdigit():
+                raise PrismParseError(path, lineno, f"malformed @state comment {raw.strip()!r}")
+            hints.names[int(parts[0])] = parts[1] if len(parts) > 1 else ""
+        pos = 0
+        while pos < len(code):
+            m = _TOK.match(code, pos)
+            if m is None:
+                raise PrismParseError(path, lineno, f"unexpected character {code[pos]!r}")
+            if m.lastgroup != "ws":
+                yield (m.lastgroup or "", m.group(), lineno)
+            pos = m.end()
+    yield ("eof", "<end of file>", max(lineno - (text.endswith("\n") and lineno > 1), 1))
+
+
+class _Hints:
+    """Action order and state names from ``// @actions`` / ``// @state`` comments."""
+
+    def __init__(self) -> None:
+        self.actions: list[str] | None = None
+        self.names: dict[int, str] = {}
 
 
 class _Parser:
     """Recursive-descent parser for the one-module, bounded-int-variables ``mdp`` subset.
 
     States are all valuations of the module's variables (mixed radix, the first variable most
-    significant); every expression is evaluated at once over all states as a numpy array.
+    significant); every expression is evaluated at once over all states as a numpy array, and
+    a command keeps only the states where its guard holds, so memory is proportional to the
+    model (states + transitions). Tokens are read lazily, a bounded window at a time.
     """
 
     def __init__(self, text: str, path: str) -> None:
         self.path = path
-        self.actions_hint: list[str] | None = None
-        self.names_hint: dict[int, str] = {}
-        self.toks: list[tuple[str, str, int]] = []  # (kind, text, line)
-        for lineno, raw in enumerate(text.splitlines(), start=1):
-            code, _, comment = raw.partition("//")
-            if comment.startswith(" @actions"):
-                self.actions_hint = comment.split()[1:]
-            elif comment.startswith(" @state "):
-                parts = comment[len(" @state ") :].split(" ", 1)
-                if not parts[0].isdigit():
-                    raise PrismParseError(path, lineno, f"malformed @state comment {raw.strip()!r}")
-                self.names_hint[int(parts[0])] = parts[1] if len(parts) > 1 else ""
-            pos = 0
-            while pos < len(code):
-                m = _TOK.match(code, pos)
-                if m is None:
-                    raise PrismParseError(path, lineno, f"unexpected character {code[pos]!r}")
-                if m.lastgroup != "ws":
-                    self.toks.append((m.lastgroup or "", m.group(), lineno))
-                pos = m.end()
-        self.toks.append(("eof", "<end of file>", len(text.splitlines()) or 1))
+        self.hints = _Hints()
+        self._tokens = _scan(text, path, self.hints)
+        self._buf: list[tuple[str, str, int]] = []
+        self._base = 0  # absolute index of _buf[0]
+        self._eof: tuple[str, str, int] | None = None
         self.i = 0
         self.vars: list[tuple[str, int, int]] = []
         self.values: dict[str, NDArray[np.int64]] = {}  # variable -> value in every state
+        self.declared: set[str] = set()  # label names, including labels of no state
+        self.n_rows = 0
+
+    def tok(self, j: int) -> tuple[str, str, int]:
+        """Token at absolute index ``j`` (the ``eof`` token past the end)."""
+        while j - self._base >= len(self._buf):
+            if self._eof is not None:
+                return self._eof
+            t = next(self._tokens)
+            if t[0] == "eof":
+                self._eof = t
+                return t
+            self._buf.append(t)
+        return self._buf[j - self._base]
+
+    def _advance(self) -> None:
+        self.i += 1
+        if self.i - self._base > 4096:  # drop consumed tokens, keep a few for messages
+            drop = self.i - self._base - 8
+            del self._buf[:drop]
+            self._base += drop
 
     # -- token helpers
     def peek(self, ahead: int = 0) -> str:
-        return self.toks[min(self.i + ahead, len(self.toks) - 1)][1]
+        return self.tok(self.i + ahead)[1]
 
     def line(self) -> int:
-        return self.toks[self.i][2]
+        return self.tok(self.i)[2]
 
     def error(self, message: str, line: int | None = None) -> PrismParseError:
         return PrismParseError(self.path, self.line() if line is None else line, message)
 
     def take(self, expected: str | None = None, kind: str | None = None) -> str:
-        k, t, _ = self.toks[self.i]
+        k, t, _ = self.tok(self.i)
         if (expected is not None and t != expected) or (kind is not None and k != kind):
             want = repr(expected) if expected is not None else f"a {kind}"
             raise self.error(f"expected {want}, found {t!r}")
-        self.i += 1
+        self._advance()
         return t
 
     def integer(self) -> int:
@@ -256,7 +316,7 @@ class _Parser:
             self.take("-")
         t = self.take(kind="num")
         if not t.isdigit():
-            raise self.error(f"expected an integer, found {t!r}", self.toks[self.i - 1][2])
+            raise self.error(f"expected an integer, found {t!r}", self.tok(self.i - 1)[2])
         return -int(t) if neg else int(t)
 
     # -- grammar
@@ -265,7 +325,7 @@ class _Parser:
         if model != "mdp":
             raise self.error(f"model type {model!r} not supported (only 'mdp')", 1)
         commands: list[_Command] = []
-        labels: dict[str, NDArray[np.bool_]] = {}
+        labels: dict[str, NDArray[np.int64]] = {}
         seen_module = False
         while self.peek() != "<end of file>":
             kw = self.peek()
@@ -281,6 +341,17 @@ class _Parser:
                         raise self.error(
                             f"expected a command or 'endmodule', found {self.peek()!r}"
                         )
+                    if len(commands) >= MAX_PRISM_COMMANDS:
+                        raise self.error(
+                            f"more than {MAX_PRISM_COMMANDS} commands (the limit, "
+                            "opsrl.shields.prism.MAX_PRISM_COMMANDS)"
+                        )
+                    if (len(commands) + 1) * self.n_states > MAX_PRISM_EVALUATIONS:
+                        raise self.error(
+                            f"{len(commands) + 1} commands x {self.n_states} states exceed "
+                            f"{MAX_PRISM_EVALUATIONS} guard evaluations (the limit, "
+                            "opsrl.shields.prism.MAX_PRISM_EVALUATIONS)"
+                        )
                     commands.append(self.command())
                 self.take("endmodule")
             elif kw == "label":
@@ -292,12 +363,13 @@ class _Parser:
                 if name in ("init", "deadlock"):
                     raise self.error(f"label name {name!r} is reserved", line)
                 self.take("=")
-                labels[name] = self.guard()
+                labels[name] = np.flatnonzero(self.guard())
+                self.declared.add(name)
                 self.take(";")
             elif kw in ("init", "rewards"):
                 end = "end" + kw
                 while self.peek() not in (end, "<end of file>"):
-                    self.i += 1
+                    self._advance()
                 self.take(end)
             else:
                 raise self.error(
@@ -332,8 +404,12 @@ class _Parser:
         if not self.vars:
             raise self.error("the module declares no variable")
         sizes = [hi - lo + 1 for _, lo, hi in self.vars]
-        if int(np.prod(sizes, dtype=np.float64)) > MAX_READ_STATES:
-            raise self.error(f"{int(np.prod(sizes, dtype=np.float64))} states exceed the limit")
+        n = int(np.prod(sizes, dtype=np.float64))
+        if n > MAX_READ_STATES:
+            raise self.error(
+                f"{n} states exceed the limit of {MAX_READ_STATES} "
+                "(opsrl.shields.prism.MAX_READ_STATES)"
+            )
         grids = np.indices(sizes).reshape(len(sizes), -1)
         self.values = {name: grids[k] + lo for k, (name, lo, _) in enumerate(self.vars)}
 
@@ -362,7 +438,15 @@ class _Parser:
         probs = [p for p, _ in updates]
         if any(p < 0 for p in probs) or abs(sum(probs) - 1.0) > 1e-9:
             raise self.error(f"probabilities {probs} do not sum to 1", line)
-        return action, guard, updates, line
+        states = np.flatnonzero(guard)
+        self.n_rows += len(states) * len(updates)
+        if self.n_rows > MAX_PRISM_TRANSITIONS:
+            raise self.error(
+                f"more than {MAX_PRISM_TRANSITIONS} transitions (the limit, "
+                "opsrl.shields.prism.MAX_PRISM_TRANSITIONS)",
+                line,
+            )
+        return action, states, [(p, succ[states]) for p, succ in updates], line
 
     def update(self, guard: NDArray[np.bool_]) -> tuple[float, NDArray[np.int64]]:
         """``p:(x'=e)&(y'=e)`` or ``p:true``; returns p and the successor of every state."""
@@ -417,7 +501,7 @@ class _Parser:
             return out
         if self.peek() in self.values:
             return self.values[self.take()]
-        if self.toks[self.i][0] == "id":
+        if self.tok(self.i)[0] == "id":
             raise self.error(f"unknown variable {self.peek()!r}")
         return np.full(self.n_states, self.integer(), dtype=np.int64)
 
@@ -449,40 +533,39 @@ class _Parser:
             out = self.guard()
             self.take(")")
             return out
-        if self.toks[self.i][0] == "id" and t not in self.values:
+        if self.tok(self.i)[0] == "id" and t not in self.values:
             raise self.error(f"expected a condition on {[v[0] for v in self.vars]}, found {t!r}")
         left = self.expr()
         op = self.take()
         if op not in _COMPARE:
-            raise self.error(f"unsupported operator {op!r}", self.toks[self.i - 1][2])
+            raise self.error(f"unsupported operator {op!r}", self.tok(self.i - 1)[2])
         return np.asarray(_COMPARE[op](left, self.expr()), dtype=bool)
 
     def is_comparison_ahead(self) -> bool:
         """Whether the '(' at the cursor opens an arithmetic term, e.g. ``(x+1)=y``."""
         depth, j = 0, self.i
-        while j < len(self.toks):
-            tok = self.toks[j][1]
+        while self.tok(j)[0] != "eof":
+            tok = self.tok(j)[1]
             depth += (tok == "(") - (tok == ")")
             if depth == 0:
-                return self.toks[j + 1][1] in _COMPARE if j + 1 < len(self.toks) else False
+                return self.tok(j + 1)[1] in _COMPARE
             if tok in ("&", "|", "!", "true", "false") or tok in _COMPARE:
                 return False
             j += 1
         return False
 
-    def build(self, commands: list[_Command], labels: dict[str, NDArray[np.bool_]]) -> SafetyGame:
+    def build(self, commands: list[_Command], labels: dict[str, NDArray[np.int64]]) -> SafetyGame:
         n = self.n_states
-        actions = list(self.actions_hint or [])
+        actions = list(self.hints.actions or [])
         actions += [a for a in dict.fromkeys(c[0] for c in commands) if a not in actions]
         actions = actions or ["tau"]
         a_idx = {a: i for i, a in enumerate(actions)}
         n_choice = np.zeros((n, len(actions)), dtype=np.int64)
         cols: list[list[NDArray[np.generic]]] = [[], [], [], [], []]
-        for action, guard, updates, _ in commands:
-            states = np.flatnonzero(guard)
+        for action, states, updates, _ in commands:
             a = a_idx[action]
             for p, succ in updates:
-                new = (states, np.full(len(states), a), n_choice[states, a], succ[states])
+                new = (states, np.full(len(states), a), n_choice[states, a], succ)
                 for col, arr in zip(cols, (*new, np.full(len(states), p)), strict=True):
                     col.append(arr)
             n_choice[states, a] += 1
@@ -497,10 +580,12 @@ class _Parser:
             default = [
                 ",".join(f"{v}={self.values[v][k]}" for v, _, _ in self.vars) for k in range(n)
             ]
-        names = tuple(self.names_hint.get(k, default[k]) for k in range(n))
-        per_state = tuple(
-            frozenset(lab for lab, mask in labels.items() if mask[k]) for k in range(n)
-        )
+        names = tuple(self.hints.names.get(k, default[k]) for k in range(n))
+        members: list[set[str]] = [set() for _ in range(n)]
+        for lab, states in labels.items():
+            for k in states.tolist():
+                members[k].add(lab)
+        per_state = tuple(frozenset(m) for m in members)
         try:
             return SafetyGame(names, tuple(actions), per_state, src, act, choice, dst, prob)
         except ValueError as e:
@@ -522,6 +607,41 @@ def parse_prism_mdp(text: str, path: str = "<string>") -> SafetyGame:
     return _Parser(text, path).parse()
 
 
+def read_prism_file(path: str | os.PathLike[str]) -> tuple[SafetyGame, frozenset[str]]:
+    """:func:`read_prism_mdp` and the names of every declared label (also those of no state).
+
+    Refused with one :class:`PrismParseError` before anything is parsed: a file over
+    :data:`MAX_PRISM_FILE_BYTES`, a binary file (a NUL byte) and text that is not UTF-8. While
+    parsing, models over :data:`MAX_READ_STATES` states, :data:`MAX_PRISM_COMMANDS` commands,
+    :data:`MAX_PRISM_EVALUATIONS` guard evaluations or :data:`MAX_PRISM_TRANSITIONS`
+    transitions are refused before their arrays are allocated. ``OSError`` propagates.
+    """
+    name = str(path)
+    size = Path(path).stat().st_size
+    if size > MAX_PRISM_FILE_BYTES:
+        raise PrismParseError(
+            name, 1, f"{size} bytes exceed the PRISM file limit of {MAX_PRISM_FILE_BYTES} bytes "
+            "(opsrl.shields.prism.MAX_PRISM_FILE_BYTES)",
+        )  # fmt: skip
+    data = Path(path).read_bytes()
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise PrismParseError(
+            name, data.count(b"\n", 0, nul) + 1,
+            f"binary file (NUL byte at offset {nul}), not a PRISM text model",
+        )  # fmt: skip
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise PrismParseError(
+            name, data.count(b"\n", 0, e.start) + 1,
+            f"not UTF-8 text (byte {e.start}), not a PRISM text model",
+        ) from e  # fmt: skip
+    parser = _Parser(text, name)
+    game = parser.parse()
+    return game, frozenset(parser.declared)
+
+
 def read_prism_mdp(path: str | os.PathLike[str]) -> SafetyGame:
     """Read a one-module PRISM ``mdp`` file with bounded int variables as a :class:`SafetyGame`.
 
@@ -532,6 +652,7 @@ def read_prism_mdp(path: str | os.PathLike[str]) -> SafetyGame:
     decimal or ``a/b``) or ``p:true``. Commands with the same action on the same state are
     environment choices, in file order. ``init``/``rewards`` blocks are skipped; ``const``,
     ``formula``, ``global`` and bool variables are not supported. Raises
-    :class:`PrismParseError` naming the file and line.
+    :class:`PrismParseError` naming the file and line; size limits and binary files as in
+    :func:`read_prism_file`.
     """
-    return parse_prism_mdp(Path(path).read_text(encoding="utf-8"), str(path))
+    return read_prism_file(path)[0]

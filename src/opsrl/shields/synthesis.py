@@ -5,23 +5,28 @@ A task declares (in ``tasks/<task>/shield.py``) a :class:`SafetyModel`: its
 after one decision in each mode given the current labels (expert knowledge, paper Figs. 6-7).
 The product of those per-variable sets is the *support* of each (state, mode). On it:
 
-* ``kind="mdp"``: a safety MDP (Eq. 8). Probabilities are uniform over the support, or, with
-  ``estimate=True``, estimated from simulated transitions of the task's batched backend
-  (random modes from random ICs): observed frequencies, plus a floor for declared-but-unseen
-  successors so nothing the expert allows is ruled out. Observed transitions outside the
-  support are added (and reported in ``SafetyGameBuild.unexpected``): the check of the
-  expert model against the simulator.
+* ``kind="mdp"``: a safety MDP (Eq. 8). Probabilities are uniform over the support, or, given
+  ``counts`` of simulated transitions of the task's batched backend (random modes from random
+  ICs, :func:`opsrl.shields.estimate.estimate_counts`): observed frequencies, plus a floor
+  for declared-but-unseen successors so nothing the expert allows is ruled out. Observed
+  transitions outside the support are added (and reported in ``SafetyGameBuild.unexpected``):
+  the check of the expert model against the simulator.
 * ``kind="game"``: a turn-based game in which the environment picks any supported successor
   adversarially (every successor is its own deterministic choice).
 
-:func:`synthesize` solves ``G !fail`` (Eq. 9) and returns a :class:`Shield`.
+:func:`synthesize` solves ``G !fail`` (Eq. 9) and returns a :class:`Shield`;
+:func:`synthesize_spec` solves a spec over the abstraction's labels. :func:`with_labels`,
+:func:`check_spec_labels` and :func:`spec_game` are the one place where state labels are
+added and a spec turns a game into the game that is solved (relabelled, or the monitor
+product with its projection).
+
+Part of the pure shield core: nothing here imports ``opsrl.envs`` or ``opsrl.agents``.
 """
 
 from __future__ import annotations
 
 import itertools
-from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -29,7 +34,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from opsrl.shields.abstraction import FAIL, Abstraction
-from opsrl.shields.game import SafetyGame, SafetySolution, SpecSolution, solve_safety, solve_spec
+from opsrl.shields.game import (
+    SafetyGame,
+    SafetySolution,
+    SafetySpec,
+    SpecSolution,
+    parse_safety_spec,
+    solve_safety,
+    solve_spec,
+)
+from opsrl.tasks.base import ConfigError
 
 NextLabels = Callable[[str, Mapping[str, str], int], set[str]]
 """(variable name, current labels, mode) -> labels that variable may take next."""
@@ -119,36 +133,6 @@ def build_game(
     return SafetyGameBuild(game, kind, counts, unexpected)
 
 
-def estimate_counts(
-    task: Any,
-    model: SafetyModel,
-    n_envs: int = 256,
-    n_steps: int = 200,
-    seed: int = 0,
-    params: Any = None,
-    backend: str | None = None,
-) -> dict[tuple[int, int, int], int]:
-    """(state, mode, next state) counts from random-mode rollouts of the batched backend."""
-    from opsrl.envs.core import BatchCore
-
-    core = BatchCore(task, n_envs, params=params, backend=backend, autoreset=True)
-    core.seed([seed + i for i in range(n_envs)])
-    core.reset()
-    rng = np.random.default_rng(seed)
-    counter: Counter[tuple[int, int, int]] = Counter()
-    ab = model.abstraction
-    for _ in range(n_steps):
-        s0 = ab.classify(core.summary())
-        modes = rng.integers(core.task.n_modes, size=n_envs)
-        out = core.step(modes)
-        # the summary of the state each spacecraft reached (before any auto-reset)
-        s1 = ab.classify(out.info)
-        s1 = np.where(out.terminated, ab.fail_state, s1)
-        live = s0 != ab.fail_state
-        counter.update(zip(s0[live].tolist(), modes[live].tolist(), s1[live].tolist(), strict=True))
-    return dict(counter)
-
-
 @dataclass(frozen=True)
 class Shield:
     """A memoryless lambda-shield: allowed[s, a] and a fallback strategy action per state."""
@@ -225,21 +209,7 @@ def synthesize_spec(
     ``(s, delta[0, s])`` is the shield's row for s. ``value[s]`` is the product's value from s.
     """
     build = build_game(model, kind, counts)
-    g = build.game
-    labels = [set(ls) for ls in g.labels]
-    for lab, members in model.abstraction.labels().items():
-        for s in members:
-            labels[s].add(lab)
-    game = SafetyGame(
-        g.state_names,
-        g.action_names,
-        tuple(frozenset(x) for x in labels),
-        g.src,
-        g.act,
-        g.choice,
-        g.dst,
-        g.prob,
-    )
+    game = with_labels(build.game, model.abstraction.labels())
     sol = solve_spec(game, spec)
     rows = np.arange(game.n_states)
     m = sol.initial_monitor
@@ -259,3 +229,75 @@ def synthesize_spec(
         model.reward_mode,
     )
     return shield, sol
+
+
+# ---------------------------------------------------------------------- specs on games
+def with_labels(game: SafetyGame, extra: Mapping[str, Iterable[int]]) -> SafetyGame:
+    """The game with the labels ``extra`` ({label: state indices}) added to its states."""
+    labels = [set(ls) for ls in game.labels]
+    for lab, members in extra.items():
+        for s in members:
+            labels[s].add(lab)
+    return SafetyGame(
+        game.state_names, game.action_names, tuple(frozenset(x) for x in labels),
+        game.src, game.act, game.choice, game.dst, game.prob,
+    )  # fmt: skip
+
+
+def checked_spec(text: str) -> SafetySpec:
+    """The parsed spec; :class:`ConfigError` (field ``spec``) if malformed or empty."""
+    try:
+        spec = parse_safety_spec(text)
+    except ValueError as e:
+        raise ConfigError("spec", text, str(e)) from e
+    if not spec.invariants and not spec.implications:
+        raise ConfigError("spec", text, "is empty")
+    return spec
+
+
+def spec_labels(spec: SafetySpec) -> list[str]:
+    """The labels a spec reads, in order of appearance (with repeats)."""
+    used = [lab for lab, _ in spec.invariants]
+    for p, q in spec.implications:
+        used += [p[0], q[0]]
+    return used
+
+
+def check_spec_labels(spec: SafetySpec, known: Iterable[str]) -> None:
+    """:class:`ConfigError` naming the first label of ``spec`` not in ``known`` (or fail)."""
+    names = set(known) | {FAIL}
+    for lab in spec_labels(spec):
+        if lab not in names:
+            raise ConfigError("spec", lab, f"unknown label; the game has {sorted(names)}")
+
+
+def spec_game(game: SafetyGame, spec: SafetySpec) -> tuple[SafetyGame, dict[str, int] | None]:
+    """The game on which ``spec`` is solved as ``G !fail``, and the projection if any.
+
+    Invariants only (``G lit``): the game itself with ``fail`` = the states violating one of
+    them, projection None. With obligations ``G (p -> X q)``: the product with the spec's
+    monitor (``fail`` = its violation sink) and the projection {game state name: product
+    index of (s, monitor after reading s)}. For conjunctions of ``G lit`` and ``G (p -> X q)``
+    the monitor state after any non-violating prefix ending in s is ``delta[0, s]`` (the
+    obligations s creates), so the product's rows at the projected states are a memoryless
+    shield over the game's states (:func:`synthesize_spec`).
+    """
+    check_spec_labels(spec, set().union(*game.labels))
+    if spec.implications:
+        sol = solve_spec(game, spec)
+        n_m = sol.n_monitor
+        proj = {
+            name: int(s * n_m + sol.initial_monitor[s]) for s, name in enumerate(game.state_names)
+        }
+        return sol.product, proj
+    bad = np.zeros(game.n_states, dtype=bool)
+    for lab, positive in spec.invariants:
+        bad |= game.label_mask(lab) != positive
+    new = tuple(
+        frozenset((ls - {FAIL}) | ({FAIL} if b else set()))
+        for ls, b in zip(game.labels, bad, strict=True)
+    )
+    return SafetyGame(
+        game.state_names, game.action_names, new,
+        game.src, game.act, game.choice, game.dst, game.prob,
+    ), None  # fmt: skip

@@ -5,30 +5,47 @@ the environment can do together is ``Pmax [F "fail"]`` on the shield-restricted 
 allowed action and every environment choice is MDP non-determinism). :func:`verify_with_stormpy`
 asks Storm for that number per state, from the PRISM text of :mod:`opsrl.shields.prism` or,
 for large games, from Storm's explicit DRN format (:func:`to_drn`); :func:`compare_with_stormpy`
-checks it against our own solver run with ``controller="min"`` on the same restricted game.
-stormpy is imported lazily, inside :func:`verify_with_stormpy`.
+checks it against our own solver run with ``controller="min"`` on the same restricted game;
+:func:`verify_file` does all of that for a shield file. stormpy is imported lazily, where Storm
+is called.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from opsrl.shields.abstraction import FAIL
 from opsrl.shields.game import SafetyGame, solve_safety
-from opsrl.shields.prism import to_prism_mdp, write_prism
+from opsrl.shields.prism import PrismParseError, read_prism_mdp, to_prism_mdp, write_prism
+from opsrl.shields.shieldfile import read_shield_file
+from opsrl.shields.synthesis import Shield
+from opsrl.tasks.base import ConfigError
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "PRISM_MAX_STATES",
+    "VERIFY_TOL",
     "VerificationReport",
+    "VerifyResult",
     "compare_with_stormpy",
+    "storm_prism_file",
     "to_drn",
+    "verify_file",
     "verify_with_stormpy",
+    "worst_case_fail",
 ]
+
+VERIFY_TOL = 1e-9
+"""Largest |Storm - ours| per state that :func:`verify_file` accepts."""
 
 
 PRISM_MAX_STATES = 2_000
@@ -100,25 +117,53 @@ def verify_with_stormpy(
         else:
             text = to_prism_mdp(restricted, all_initial=True, always_labels=(fail,))
             path = write_prism(Path(tmp) / "shielded.prism", text)
-            program = stormpy.parse_prism_program(str(path))
-            options = stormpy.BuilderOptions()
-            options.set_build_state_valuations()
-            options.set_build_all_labels()
-            model = stormpy.build_model(program, options=options)
-            prop = stormpy.parse_property(f'P{optimum}=? [F "{fail}"]', program)
+            out = storm_prism_file(path, game.n_states, fail=fail, optimum=optimum,
+                                   precision=precision)  # fmt: skip
+            if out is None:
+                raise RuntimeError(f"Storm built another number of states for {game.n_states}")
+            return out
+    values = _check(stormpy, model, prop, optimum, precision)
+    if model.nr_states != game.n_states:
+        raise RuntimeError(f"Storm built {model.nr_states} states for a game of {game.n_states}")
+    return values
+
+
+def _check(stormpy: Any, model: Any, prop: Any, optimum: str, precision: float) -> FloatArray:
+    """Storm's sound minmax solver at absolute ``precision``: the value in every state."""
     env = stormpy.environments.sound()
     minmax = env.solver().min_max()
     minmax.precision = stormpy.Rational(precision)
     minmax.relative_termination_criterion = False
     result = stormpy.model_checking(model, prop, only_initial_states=False, environment=env)
-    values = np.asarray(result.get_value_vector(), dtype=np.float64)
-    if model.nr_states != game.n_states:
-        raise RuntimeError(f"Storm built {model.nr_states} states for a game of {game.n_states}")
-    if via == "drn":
-        return values
+    return np.asarray(result.get_value_vector(), dtype=np.float64)
+
+
+def storm_prism_file(
+    path: str | os.PathLike[str],
+    n_states: int,
+    *,
+    fail: str = "fail",
+    optimum: Literal["max", "min"] = "max",
+    precision: float = 1e-12,
+) -> FloatArray | None:
+    """Per-state ``P{optimum}=? [F fail]`` of a one-variable PRISM ``mdp`` file whose
+    states are all initial (:func:`opsrl.shields.prism.to_prism_mdp` with
+    ``all_initial=True``), indexed by the variable's value; None if Storm builds another
+    number of states than ``n_states``."""
+    import stormpy  # lazy: optional heavy dependency
+
+    program = stormpy.parse_prism_program(str(path))
+    options = stormpy.BuilderOptions()
+    options.set_build_state_valuations()
+    options.set_build_all_labels()
+    model = stormpy.build_model(program, options=options)
+    if model.nr_states != n_states:
+        return None
+    prop = stormpy.parse_property(f'P{optimum}=? [F "{fail}"]', program)
+    values = _check(stormpy, model, prop, optimum, precision)
     var = program.modules[0].integer_variables[0].expression_variable
     s_of_state = np.asarray(model.state_valuations.get_int64_values(var), dtype=np.int64)
-    out = np.empty(game.n_states)
+    out = np.empty(n_states)
     out[s_of_state] = values
     return out
 
@@ -130,6 +175,12 @@ class VerificationReport:
     storm_fail: NDArray[np.float64]
     ours_fail: NDArray[np.float64]
     tol: float
+
+    @property
+    def agree(self) -> BoolArray:
+        """Per state: within ``tol``, and exactly 0 (or 1) on both sides or on neither."""
+        s, o = self.storm_fail, self.ours_fail
+        return (np.abs(s - o) <= self.tol) & ((s == 0) == (o == 0)) & ((s == 1) == (o == 1))
 
     @property
     def max_abs_error(self) -> float:
@@ -147,7 +198,7 @@ class VerificationReport:
     @property
     def ok(self) -> bool:
         """Agreement to ``tol`` everywhere and exactly on the qualitative states."""
-        return self.max_abs_error <= self.tol and len(self.qualitative_mismatch) == 0
+        return bool(np.all(self.agree))
 
 
 def compare_with_stormpy(
@@ -164,7 +215,96 @@ def compare_with_stormpy(
     game (the agent may take any allowed action; the environment is adversarial), whose
     qualitative states are exact 0 / 1 from graph algorithms.
     """
-    restricted = game if allowed is None else game.restrict(allowed)
-    ours = 1.0 - solve_safety(restricted, fail, controller="min").value
     storm = verify_with_stormpy(game, allowed, fail=fail, optimum="max", via=via)
-    return VerificationReport(storm, ours, tol)
+    return VerificationReport(storm, worst_case_fail(game, allowed, fail), tol)
+
+
+def worst_case_fail(
+    game: SafetyGame, allowed: BoolArray | None = None, fail: str = "fail"
+) -> FloatArray:
+    """Ours: ``1 -`` the worst-case safety value (``controller="min"``) under ``allowed``."""
+    restricted = game if allowed is None else game.restrict(allowed)
+    return 1.0 - solve_safety(restricted, fail, controller="min").value
+
+
+# ---------------------------------------------------------------------- shield files
+@dataclass(frozen=True)
+class VerifyResult:
+    """A shield file checked: Storm against ours per state, and the stored values and table
+    against a re-solve of the game (``file_problem``: a ``--prism-mdp`` file that is not the
+    shield-restricted MDP of the shield file)."""
+
+    game: SafetyGame
+    shield: Shield
+    report: VerificationReport
+    stored_ok: bool
+    table_ok: bool
+    file_problem: str | None
+
+    @property
+    def storm_fail(self) -> FloatArray:
+        """Storm's ``Pmax [F fail]`` under the shield, per game state."""
+        return self.report.storm_fail
+
+    @property
+    def ours_fail(self) -> FloatArray:
+        """``1 -`` our worst-case safety value under the shield, per game state."""
+        return self.report.ours_fail
+
+    @property
+    def agree(self) -> BoolArray:
+        """Per game state: Storm and ours agree (:attr:`VerificationReport.agree`)."""
+        return self.report.agree
+
+    @property
+    def ok(self) -> bool:
+        """Everything agrees and the files are consistent."""
+        return self.report.ok and self.stored_ok and self.table_ok and not self.file_problem
+
+
+def verify_file(
+    path: str | os.PathLike[str], prism_mdp: str | os.PathLike[str] | None = None
+) -> VerifyResult:
+    """Check a shield file with Storm.
+
+    Rebuilds the shield-restricted MDP from the file's game rows, has Storm compute
+    ``Pmax [F "fail"]`` in every state (the worst an agent choosing only allowed actions, and
+    the environment, can do) and compares it with :func:`worst_case_fail` on the same
+    restricted game: agreement to 1e-9 and exactly on qualitative (0 / 1) states. Also
+    re-solves the game and checks the stored values and table. With ``prism_mdp`` Storm
+    reads that file itself (written by ``shield synth --prism``), after checking that it is
+    the same restricted MDP. Raises :class:`ConfigError` for unreadable inputs.
+    """
+    try:
+        import stormpy  # noqa: F401
+    except ImportError as e:
+        raise ConfigError("verify", str(path), "needs stormpy (pip install stormpy==2.0.0)") from e
+    sf = read_shield_file(path)
+    shield, game = sf.shield, sf.game
+    restricted = game.restrict(shield.allowed)
+    ours = worst_case_fail(restricted)
+    problem = None
+    storm: FloatArray | None = None
+    if prism_mdp is not None:
+        mpath = Path(prism_mdp)
+        try:
+            on_disk = read_prism_mdp(mpath)
+        except PrismParseError as e:
+            raise ConfigError("prism_mdp", str(mpath), str(e)) from e
+        if on_disk != restricted:
+            problem = f"{mpath} is not the shield-restricted MDP of {path}"
+        else:
+            storm = storm_prism_file(mpath, game.n_states)
+            if storm is None:
+                raise ConfigError(
+                    "prism_mdp", str(mpath),
+                    f"Storm built another number of states than the shield's {game.n_states} "
+                    "(write it with `shield synth --prism`: every state initial)",
+                )  # fmt: skip
+    if storm is None:
+        storm = verify_with_stormpy(restricted, fail=FAIL)
+    sol = solve_safety(game, FAIL)
+    stored_ok = bool(np.all(np.abs(sol.value - shield.value) <= VERIFY_TOL))
+    table_ok = bool(np.array_equal(sol.shield_table(shield.lam), shield.allowed))
+    report = VerificationReport(storm, ours, VERIFY_TOL)
+    return VerifyResult(game, shield, report, stored_ok, table_ok, problem)

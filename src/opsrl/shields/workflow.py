@@ -1,0 +1,154 @@
+"""Shield files for tasks: synthesis from a task's safety model, and loading for a task.
+
+The integration layer between the pure shield core (game, spec, PRISM, shield file) and the
+tasks: :func:`synthesize_file` is ``opsrl shield synth`` without writing (a task's declared
+safety MDP or game, optionally with probabilities estimated by simulation, or a user's PRISM
+model); :func:`task_shield_from_file` is what ``opsrl train --shield-file`` and
+``opsrl evaluate --shield-file`` run behind: the file's runtime table, refused with one
+:class:`~opsrl.tasks.base.ConfigError` if it was made for another task or abstraction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+from opsrl.shields.estimate import estimate_counts
+from opsrl.shields.prism import PrismParseError, read_prism_file
+from opsrl.shields.runtime import safety_model
+from opsrl.shields.shieldfile import SynthResult, read_shield_file, synthesize_document
+from opsrl.shields.synthesis import Shield, build_game, checked_spec, spec_labels, with_labels
+from opsrl.tasks.base import ConfigError, get_task, task_names
+
+__all__ = ["synthesize_file", "task_shield_from_file"]
+
+
+def synthesize_file(
+    *,
+    task: str | None = None,
+    from_prism: str | os.PathLike[str] | None = None,
+    lam: float = 1.0,
+    kind: str | None = None,
+    spec: str = "G !fail",
+    estimate: bool = False,
+    episodes: int = 256,
+    steps: int = 200,
+    seed: int = 0,
+) -> SynthResult:
+    """Compute the shield document and both PRISM texts of a task or a PRISM file.
+
+    ``kind``: ``"mdp"`` (default; the expert safety MDP, uniform over the declared successors
+    or, with ``estimate``, frequencies of ``episodes`` x ``steps`` simulated random-mode
+    transitions from seed ``seed``) or ``"game"`` (adversarial environment). ``from_prism``:
+    a one-module PRISM ``mdp`` whose ``label "fail"`` marks failure. Writes nothing.
+    """
+    if isinstance(lam, bool) or not (isinstance(lam, int | float) and 0.0 <= lam <= 1.0):
+        raise ConfigError("lambda", lam, "must lie in [0, 1]")
+    parsed = checked_spec(spec)
+    if (task is None) == (from_prism is None):
+        raise ConfigError("task", task, "give exactly one of --task or --from-prism")
+    if from_prism is not None:
+        if kind is not None:
+            raise ConfigError(
+                "kind",
+                kind,
+                "does not apply to --from-prism (the file's commands decide: "
+                "several with the same action in a state are environment choices)",
+            )
+        if estimate:
+            raise ConfigError("estimate", True, "needs --task (simulated transitions)")
+        path = Path(from_prism)
+        try:
+            game, declared = read_prism_file(path)
+        except OSError as e:
+            raise ConfigError("from_prism", str(path), f"cannot read: {e.strerror}") from e
+        except PrismParseError as e:
+            raise ConfigError("from_prism", str(path), str(e)) from e
+        for lab in spec_labels(parsed):
+            if lab not in declared:
+                why = f'declares no label "{lab}" (the spec {spec!r} needs it)'
+                raise ConfigError("from_prism", str(path), why)
+        source: dict[str, Any] = {
+            "task": None, "kind": None, "from_prism": str(path), "estimate": None,
+        }  # fmt: skip
+        return synthesize_document(game, lam, spec, source)
+    if task not in task_names():
+        raise ConfigError("task", task, f"choose one of {task_names()}")
+    kind = kind or "mdp"
+    if kind not in ("mdp", "game"):
+        raise ConfigError("kind", kind, "must be 'mdp' or 'game'")
+    for name, val in (("episodes", episodes), ("steps", steps)):
+        if isinstance(val, bool) or not isinstance(val, int) or val < 1:
+            raise ConfigError(name, val, "must be a positive integer")
+    model = safety_model(task)
+    counts = None
+    if estimate:
+        counts = estimate_counts(task, model, n_envs=episodes, n_steps=steps, seed=seed)
+    build = build_game(model, kind, counts)  # type: ignore[arg-type]
+    est = None
+    if estimate:
+        est = {"episodes": episodes, "steps": steps, "seed": seed,
+               "unexpected": [list(u) for u in build.unexpected]}  # fmt: skip
+    source = {"task": task, "kind": kind, "from_prism": None, "estimate": est}
+    ab = model.abstraction
+    return synthesize_document(
+        with_labels(build.game, ab.labels()), lam, spec, source, ab,
+        [ab.state_names[s] for s in model.nominal_states], model.reward_mode,
+    )  # fmt: skip
+
+
+def task_shield_from_file(path: str | os.PathLike[str], task: str) -> Shield:
+    """The runtime shield of a shield file, for ``task``.
+
+    Accepted: a file synthesised for ``task`` (any kind, lambda or spec), or one imported
+    from PRISM whose states and modes are exactly the task's abstraction states and modes
+    (e.g. a ``shield synth --prism`` export, edited and re-imported); it then classifies with
+    the task's abstraction. Refused with a :class:`ConfigError` (field ``shield_file``):
+    another task, another abstraction (variables, summary keys, thresholds, labels), other
+    modes, other states.
+    """
+    sf = read_shield_file(path)
+    where = str(path)
+    model = safety_model(task)
+    ab, modes = model.abstraction, tuple(get_task(task).mode_names)
+    src_task = sf.source.get("task")
+    if src_task is not None and src_task != task:
+        raise ConfigError("shield_file", where, f"was made for task {src_task!r}, not {task!r}")
+    if sf.shield.mode_names != modes:
+        raise ConfigError(
+            "shield_file", where, f"has modes {list(sf.shield.mode_names)}; task {task!r} has "
+            f"{list(modes)}",
+        )  # fmt: skip
+    file_ab = sf.shield.abstraction
+    if file_ab is not None and file_ab != ab:
+        raise ConfigError("shield_file", where, _abstraction_difference(file_ab, ab, task))
+    if sf.state_names != ab.state_names:
+        raise ConfigError(
+            "shield_file", where, f"its states {list(sf.state_names)[:6]}... are not task "
+            f"{task!r}'s abstraction states {list(ab.state_names)[:6]}...",
+        )  # fmt: skip
+    shield = sf.runtime_shield()
+    return shield if file_ab is not None else dataclasses.replace(shield, abstraction=ab)
+
+
+def _abstraction_difference(got: Any, want: Any, task: str) -> str:
+    names = [v.name for v in want.variables]
+    if [v.name for v in got.variables] != names:
+        return (
+            f"its abstraction has variables {[v.name for v in got.variables]}; task {task!r}'s "
+            f"has {names}"
+        )
+    for g, w in zip(got.variables, want.variables, strict=True):
+        for field in ("key", "thresholds", "labels", "failure"):
+            if getattr(g, field) != getattr(w, field):
+                return (
+                    f"its variable {g.name!r} has {field} {_show(getattr(g, field))}; task "
+                    f"{task!r}'s abstraction has {_show(getattr(w, field))}"
+                )
+    return f"its abstraction differs from task {task!r}'s"
+
+
+def _show(x: Any) -> Any:
+    return sorted(x) if isinstance(x, frozenset) else list(x) if isinstance(x, tuple) else x
