@@ -32,8 +32,10 @@ import numpy as np
 
 from opsrl.envs.core import BatchCore
 from opsrl.shields import solve_safety
-from opsrl.shields.cli import _dump, synthesize_file, verify_file
 from opsrl.shields.runtime import default_shield
+from opsrl.shields.shieldfile import dump_document as _dump
+from opsrl.shields.verify import verify_file
+from opsrl.shields.workflow import synthesize_file
 
 
 def _median_time(fn: Any, repeats: int) -> float:
@@ -73,7 +75,8 @@ def scaled_game(n_states: int, repeats: int) -> dict[str, float]:
 def scaled_files(n_states: int) -> dict[str, float]:
     """The same game through the shield file: document + JSON, load + validate, verify_file."""
     from opsrl.shields import random_safety_game
-    from opsrl.shields.cli import _document, load_shield
+    from opsrl.shields.shieldfile import build_document as _document
+    from opsrl.shields.shieldfile import load_shield
 
     game = random_safety_game(np.random.default_rng(0), n_states)
     t0 = time.perf_counter()
@@ -110,7 +113,7 @@ def overhead(task: str, n_envs: int, steps: int, repeats: int) -> dict[str, floa
     """Per-step time with and without the shield, and the shield's own work per step."""
     rng = np.random.default_rng(0)
     cores = {
-        flag: BatchCore(task, n_envs, shield=True if flag else None, autoreset=True)
+        flag: BatchCore(task, n_envs, shield=default_shield(task) if flag else None, autoreset=True)
         for flag in (False, True)
     }
     for core in cores.values():

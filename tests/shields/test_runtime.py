@@ -70,7 +70,7 @@ def test_leo_shield_forbids_desat_while_tumbling_near_wheel_limit():
 
 
 def test_runtime_shield_replaces_disallowed_modes():
-    core = BatchCore("stationkeep", 3, ic="demo", shield=True)
+    core = BatchCore("stationkeep", 3, ic="demo", shield=default_shield("stationkeep"))
     core.seed([0, 1, 2])
     core.reset()
     # demo IC: control error ~71 km (high) with a 17 km sigma (high) -> estimation forced

@@ -11,13 +11,16 @@ Per-spacecraft generators make a batched run identical to N single runs seeded t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from opsrl.tasks.base import ConfigError, Params, Task, get_task
+
+if TYPE_CHECKING:
+    from opsrl.shields.protocol import RuntimeShield
 
 
 @dataclass
@@ -61,7 +64,7 @@ class BatchCore:
         backend: str | None = None,
         ic: str | None = None,
         autoreset: bool = True,
-        shield: Any = None,
+        shield: RuntimeShield | None = None,
         intervention_penalty: float = 0.0,
         **param_overrides: Any,
     ) -> None:
@@ -84,11 +87,12 @@ class BatchCore:
         self.t = np.zeros(n_envs, dtype=np.int64)
         self.ep_return = np.zeros(n_envs)
         self.ep_interventions = np.zeros(n_envs, dtype=np.int64)
-        if shield is True:
-            from opsrl.shields.runtime import default_shield
-
-            shield = default_shield(self.task.name)
-        self.shield = shield or None
+        if isinstance(shield, bool):
+            raise TypeError(
+                "BatchCore takes a shield object (filter, mask) or None; shield=True is "
+                "resolved by OpsEnv / OpsVectorEnv (opsrl.envs.env.resolve_shield)"
+            )
+        self.shield: RuntimeShield | None = shield
         self.intervention_penalty = float(intervention_penalty)
 
     # -- seeding and reset ---------------------------------------------------------------

@@ -9,7 +9,18 @@ import numpy as np
 from gymnasium import spaces
 
 from opsrl.envs.core import BatchCore
-from opsrl.tasks.base import Params
+from opsrl.tasks.base import Params, Task
+
+
+def resolve_shield(task: str | Task, shield: Any) -> Any:
+    """The shield an environment runs behind: ``True`` is the task's default lambda = 1
+    shield (:func:`opsrl.shields.runtime.default_shield`), a shield object is used as is,
+    ``None`` / ``False`` is none. What ``gymnasium.make(id, shield=...)`` resolves."""
+    if shield is True:
+        from opsrl.shields.runtime import default_shield
+
+        return default_shield(task if isinstance(task, str) else task.name)
+    return shield or None
 
 
 class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
@@ -44,7 +55,8 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
     ``n_decisions`` decisions.
 
     ## Shield
-    ``shield=True`` applies the task's default post-posed shield (paper Fig. 2); ``info``
+    ``shield=True`` applies the task's default post-posed shield (paper Fig. 2), a shield
+    object (e.g. from :func:`opsrl.shields.workflow.task_shield_from_file`) that one; ``info``
     then reports ``shield_intervened`` and ``episode_interventions``.
 
     ## Arguments
@@ -66,6 +78,7 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
         ic: str | None = None,
         backend: str | None = None,
         render_mode: str | None = None,
+        shield: Any = None,
         **param_overrides: Any,
     ) -> None:
         self.core = BatchCore(
@@ -76,6 +89,7 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
             backend=backend,
             ic=ic,
             autoreset=False,
+            shield=resolve_shield(task, shield),
             **param_overrides,
         )
         self.task = self.core.task

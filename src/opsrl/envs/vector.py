@@ -18,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
 
 from opsrl.envs.core import BatchCore
+from opsrl.envs.env import resolve_shield
 from opsrl.tasks.base import Params
 
 
@@ -49,6 +50,7 @@ class OpsVectorEnv(gymnasium.vector.VectorEnv):
         ic: str | None = None,
         backend: str | None = None,
         render_mode: str | None = None,
+        shield: Any = None,
         **param_overrides: Any,
     ) -> None:
         self.core = BatchCore(
@@ -58,6 +60,7 @@ class OpsVectorEnv(gymnasium.vector.VectorEnv):
             params=params,
             backend=backend,
             ic=ic,
+            shield=resolve_shield(task, shield),
             **param_overrides,
         )
         self.num_envs = num_envs
