@@ -34,7 +34,8 @@ def _train_config(args: argparse.Namespace) -> Any:
         "obs_model": args.obs_model,
         "n_envs": args.n_envs,
         "backend": args.backend,
-        "shield": True if args.shield else None,
+        "shield": True if (args.shield or args.shield_file) else None,
+        "shield_file": str(Path(args.shield_file).resolve()) if args.shield_file else None,
         "shield_lambda": args.shield_lambda,
         "intervention_penalty": args.intervention_penalty,
         "action_masking": True if args.action_masking else None,
@@ -90,6 +91,7 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
             "backend": args.backend or cfg.backend,
             "task_params": dict(cfg.task_params),
             "lam": cfg.shield_lambda if (cfg.shield or args.shield) else None,
+            "shield_file": cfg.shield_file,
         }
     name = args.policy or "random"
     if name not in BASELINES:
@@ -117,7 +119,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ConfigError("ic", args.ic, "must be 'demo' or 'random'")
     spec = _policy_for(args)
     shield = None
-    if spec["lam"] is not None:
+    shield_file = args.shield_file or spec.get("shield_file")
+    if shield_file:
+        from opsrl.shields.workflow import task_shield_from_file
+
+        shield = task_shield_from_file(shield_file, spec["task"])
+    elif spec["lam"] is not None:
         from opsrl.shields.runtime import default_shield
 
         shield = default_shield(spec["task"], spec["lam"])
@@ -211,6 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="shielded PPO: train behind the task's post-posed shield (S-DRL)",
     )
+    t.add_argument(
+        "--shield-file",
+        dest="shield_file",
+        metavar="PATH",
+        help="train behind this shield file (from `opsrl shield synth`) instead (implies --shield)",
+    )
     t.add_argument("--shield-lambda", dest="shield_lambda", type=float)
     t.add_argument("--intervention-penalty", dest="intervention_penalty", type=float)
     t.add_argument(
@@ -239,6 +252,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--shield",
         action="store_true",
         help="run behind the task's shield (runs trained with --shield always are)",
+    )
+    e.add_argument(
+        "--shield-file",
+        dest="shield_file",
+        metavar="PATH",
+        help="run behind this shield file (from `opsrl shield synth`) instead",
     )
     e.add_argument("--json", help="also write the results here")
     e.set_defaults(func=cmd_evaluate)

@@ -65,6 +65,10 @@ class TrainConfig:
     """Train (and evaluate) behind the task's post-posed shield: shielded PPO (paper S-DRL)."""
     shield_lambda: float = 1.0
     """lambda of the lambda-shield: allow a iff value(s, a) >= lambda * max_b value(s, b)."""
+    shield_file: str | None = None
+    """Shield file (``opsrl shield synth``: synthesised, PRISM-imported or for a spec) to run
+    behind instead of the task's default shield; implies ``shield``, and its own lambda
+    applies. One made for another task or abstraction is refused."""
     intervention_penalty: float = 0.0
     """Subtracted from the reward of every decision in which the shield replaced the mode."""
     action_masking: bool = False
@@ -117,8 +121,16 @@ class TrainConfig:
             raise ConfigError("shield_lambda", self.shield_lambda, "must be in [0, 1]")
         if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0):
             raise ConfigError("intervention_penalty", self.intervention_penalty, "must be >= 0")
-        if self.action_masking and not self.shield:
-            raise ConfigError("action_masking", True, "needs shield: true")
+        if self.shield_file is not None:
+            if not isinstance(self.shield_file, str) or not self.shield_file:
+                raise ConfigError("shield_file", self.shield_file, "must be a file path")
+            if self.shield_lambda != 1.0:
+                raise ConfigError(
+                    "shield_lambda", self.shield_lambda, "does not apply with shield_file "
+                    "(the file holds its own lambda)",
+                )  # fmt: skip
+        if self.action_masking and not (self.shield or self.shield_file):
+            raise ConfigError("action_masking", True, "needs shield: true (or shield_file)")
         if not isinstance(self.task_params, dict):
             raise ConfigError("task_params", self.task_params, "must be a mapping")
         # Validate task parameters now, not halfway through a run.

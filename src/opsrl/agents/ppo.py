@@ -56,6 +56,13 @@ def save_checkpoint(model: BaseAlgorithm, run_dir: Path, status: str) -> None:
 
 
 def _shield_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    if cfg.shield_file is not None:
+        from opsrl.shields.workflow import task_shield_from_file
+
+        return {
+            "shield": task_shield_from_file(cfg.shield_file, cfg.task),
+            "intervention_penalty": cfg.intervention_penalty,
+        }
     if not cfg.shield:
         return {}
     from opsrl.shields.runtime import default_shield

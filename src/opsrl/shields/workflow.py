@@ -137,17 +137,17 @@ def _abstraction_difference(got: Any, want: Any, task: str) -> str:
     names = [v.name for v in want.variables]
     if [v.name for v in got.variables] != names:
         return (
-            f"its abstraction has variables {[v.name for v in got.variables]}; task {task!r}'s "
-            f"has {names}"
+            f"its abstraction has variables {[v.name for v in got.variables]}; the abstraction "
+            f"of task {task!r} has {names}"
         )
     for g, w in zip(got.variables, want.variables, strict=True):
         for field in ("key", "thresholds", "labels", "failure"):
             if getattr(g, field) != getattr(w, field):
                 return (
-                    f"its variable {g.name!r} has {field} {_show(getattr(g, field))}; task "
-                    f"{task!r}'s abstraction has {_show(getattr(w, field))}"
+                    f"its variable {g.name!r} has {field} {_show(getattr(g, field))!r}; the "
+                    f"abstraction of task {task!r} has {_show(getattr(w, field))!r}"
                 )
-    return f"its abstraction differs from task {task!r}'s"
+    return f"its abstraction differs from the abstraction of task {task!r}"
 
 
 def _show(x: Any) -> Any:
