@@ -214,6 +214,10 @@ MAX_PRISM_TRANSITIONS = 4_000_000
 """Most transitions (rows of the game: states where a guard holds x its updates)."""
 
 
+_COMMENT = re.compile(r"//[^\n]*")
+_ARROW = re.compile(r"->")
+
+
 def _scan(text: str, path: str, hints: _Hints) -> Iterator[tuple[str, str, int]]:
     """Tokens ``(kind, text, line)`` of PRISM text, one line at a time; ``// @actions`` and
     ``// @state`` comments go to ``hints``. Ends with one ``eof`` token."""
@@ -272,6 +276,15 @@ class _Parser:
         self.values: dict[str, NDArray[np.int64]] = {}  # variable -> value in every state
         self.declared: set[str] = set()  # label names, including labels of no state
         self.n_rows = 0
+        # commands = arrows outside comments: counted before anything is parsed or allocated
+        arrows = list(_ARROW.finditer(_COMMENT.sub("", text)))
+        self.n_commands = len(arrows)
+        if self.n_commands > MAX_PRISM_COMMANDS:
+            line = text.count("\n", 0, arrows[MAX_PRISM_COMMANDS].start()) + 1
+            raise PrismParseError(
+                path, line, f"{self.n_commands} commands exceed the limit of {MAX_PRISM_COMMANDS} "
+                "(opsrl.shields.prism.MAX_PRISM_COMMANDS)",
+            )  # fmt: skip
 
     def tok(self, j: int) -> tuple[str, str, int]:
         """Token at absolute index ``j`` (the ``eof`` token past the end)."""
@@ -409,6 +422,11 @@ class _Parser:
             raise self.error(
                 f"{n} states exceed the limit of {MAX_READ_STATES} "
                 "(opsrl.shields.prism.MAX_READ_STATES)"
+            )
+        if n * self.n_commands > MAX_PRISM_EVALUATIONS:
+            raise self.error(
+                f"{self.n_commands} commands x {n} states exceed {MAX_PRISM_EVALUATIONS} guard "
+                "evaluations (the limit, opsrl.shields.prism.MAX_PRISM_EVALUATIONS)"
             )
         grids = np.indices(sizes).reshape(len(sizes), -1)
         self.values = {name: grids[k] + lo for k, (name, lo, _) in enumerate(self.vars)}

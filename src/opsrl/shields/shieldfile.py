@@ -428,12 +428,70 @@ def read_shield_file(path: str | os.PathLike[str]) -> ShieldFile:
             "shield", str(path), f"{path}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}"
         ) from e
     doc = _Doc(path, text, root)
+    _validate(doc, root)
+    return _check(doc, root)
+
+
+def _schema_error(doc: _Doc, err: Any, prefix: JsonPath = ()) -> NoReturn:
+    message = err.message if len(err.message) <= 200 else err.message[:197] + "..."
+    doc.error((*prefix, *err.absolute_path), f"{message} (schema {SCHEMA})", err.instance)
+
+
+def _validate(doc: _Doc, root: Any) -> None:
+    """Check ``root`` against the schema with ``jsonschema``; the first error is raised.
+
+    The two long arrays (``states`` and ``game.rows``, most of a large file) are validated
+    item by item by ``jsonschema`` only where a plain type check finds an item suspect: the
+    same verdicts, without ``jsonschema``'s per-element cost on hundreds of thousands of
+    well-formed items.
+    """
+    long_arrays: dict[JsonPath, list[Any]] = {}
+    if isinstance(root, dict):
+        game = root.get("game")
+        if isinstance(root.get("states"), list):
+            long_arrays[("states",)] = root["states"]
+            root = {**root, "states": []}
+        if isinstance(game, dict) and isinstance(game.get("rows"), list):
+            long_arrays[("game", "rows")] = game["rows"]
+            root = {**root, "game": {**game, "rows": []}}
     err = next(iter(_validator().iter_errors(root)), None)
     if err is not None:
-        where = tuple(err.absolute_path)
-        message = err.message if len(err.message) <= 200 else err.message[:197] + "..."
-        doc.error(where, f"{message} (schema {SCHEMA})", err.instance)
-    return _check(doc, root)
+        _schema_error(doc, err)
+    for where, items in long_arrays.items():
+        plain = _plain_row if where == ("game", "rows") else _plain_state
+        item_validator = _item_validator(where)
+        for i, item in enumerate(items):
+            if plain(item):
+                continue
+            err = next(iter(item_validator.iter_errors(item)), None)
+            if err is not None:
+                _schema_error(doc, err, (*where, i))
+
+
+@functools.cache
+def _item_validator(where: JsonPath) -> Any:
+    import jsonschema
+
+    sub: dict[str, Any] = schema()
+    for key in where:
+        sub = sub["properties"][key]
+    return jsonschema.Draft202012Validator(sub["items"])
+
+
+_MAX_PROB = 1.0 + 1e-9  # the schema's rows[i][4] maximum
+
+
+def _plain_row(row: Any) -> bool:
+    """True for a row ``[int >= 0] * 4 + [0 < float <= 1 + 1e-9]`` (what the writer writes);
+    False: let the schema decide."""
+    if type(row) is not list or len(row) != 5:
+        return False
+    a, b, c, d, p = row
+    return (
+        type(a) is int and type(b) is int and type(c) is int and type(d) is int
+        and a >= 0 and b >= 0 and c >= 0 and d >= 0
+        and type(p) is float and 0.0 < p <= _MAX_PROB
+    )  # fmt: skip
 
 
 def _check(doc: _Doc, root: dict[str, Any]) -> ShieldFile:
@@ -606,3 +664,24 @@ def synthesize_document(
     except ValueError as e:
         raise ConfigError("prism", None, f"cannot write the game as PRISM: {e}") from e
     return SynthResult(doc, solved, allowed, smg, mdp)
+
+
+def _is_number(x: Any) -> bool:
+    return type(x) is float or type(x) is int
+
+
+def _plain_state(st: Any) -> bool:
+    """True for a state object as the writer writes it; False: let the schema decide."""
+    if type(st) is not dict or len(st) != 5:
+        return False
+    try:
+        name, value, allowed = st["name"], st["value"], st["allowed"]
+        strategy, q_value = st["strategy"], st["q_value"]
+    except KeyError:
+        return False
+    return (
+        type(name) is str and _is_number(value) and 0 <= value <= 1
+        and type(allowed) is list and all(type(a) is str for a in allowed)
+        and (strategy is None or type(strategy) is str)
+        and type(q_value) is list and all(q is None or _is_number(q) for q in q_value)
+    )  # fmt: skip
