@@ -121,10 +121,34 @@ def test_heuristic_is_algorithm_2():
     assert lh.act(lobs, np.zeros(3, dtype=int)).tolist() == [0, 1, 2]
 
 
-def test_shielded_ppo_with_masking_trains(tmp_path):
+def test_shielded_ppo_with_masking_trains(tmp_path, monkeypatch):
+    """MaskablePPO samples only allowed modes: every mode it chose during training was
+    allowed by the shield's mask in that state (while the masks did forbid modes in some
+    states). The one exception is the lumped ``fail`` state of the abstraction, which has no
+    allowed mode at all (it is absorbing in the safety game) and which a spacecraft can
+    occupy for a few decisions before the backend terminates its episode.
+    """
     from opsrl.agents import ppo
     from opsrl.config import TrainConfig
 
+    chosen, masks, states = [], [], []
+    real_make = ppo.make_vec_env
+
+    def recording_make(cfg):
+        venv = real_make(cfg)
+        core = venv.core
+        real_step = core.step
+
+        def step(actions):
+            masks.append(core.action_masks().copy())
+            chosen.append(np.asarray(actions).reshape(-1).copy())
+            states.append(core.shield.classify(core.summary()))
+            return real_step(actions)
+
+        core.step = step
+        return venv
+
+    monkeypatch.setattr(ppo, "make_vec_env", recording_make)
     cfg = TrainConfig(
         timesteps=1024,
         n_envs=8,
@@ -135,6 +159,13 @@ def test_shielded_ppo_with_masking_trains(tmp_path):
     )
     res = ppo.train(cfg, tmp_path / "run", progress=False)
     assert res["status"] == "done"
+    m, a, q = np.stack(masks), np.stack(chosen), np.stack(states)
+    assert m.shape == (1024 // 8, 8, 3) and a.shape == q.shape == (1024 // 8, 8)
+    fail = q == sk_shield.ABSTRACTION.fail_state
+    np.testing.assert_array_equal(~m.any(axis=2), fail)  # no allowed mode only in fail
+    ok = np.take_along_axis(m, a[..., None], axis=2)[..., 0]
+    assert np.all(ok | fail), f"disallowed modes chosen at (step, env) {np.argwhere(~ok & ~fail)}"
+    assert np.sum(~m.all(axis=2) & ~fail) >= 10  # masks forbade modes (measured: 24 of 1024)
     _, model = ppo.load_run(tmp_path / "run")
     assert type(model).__name__ == "MaskablePPO"
 

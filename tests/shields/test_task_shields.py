@@ -87,26 +87,31 @@ def test_shielded_random_policy_has_no_avoidable_failures(task: str) -> None:
 
 @pytest.mark.parametrize("task", TASKS)
 def test_unshielded_random_policy_fails_more_than_shielded(task: str) -> None:
-    """What holds today: the shield never makes things worse, and on stationkeeping it helps.
+    """The shield never makes things worse; shielded random runs never fail and never leave
+    the winning region.
 
-    Measured (1,000 episodes, nominal parameters, random ICs): stationkeeping 0.5-1.1 %
-    unshielded failures (4 of them avoidable) vs. 0 shielded; LEO surrogate 0 vs. 0.
+    Measured (1,000 episodes, nominal parameters, random ICs): stationkeeping 11 unshielded
+    failures (4 from the winning region, all 11 preventable) vs. 0 shielded, with 1,056
+    interventions; LEO surrogate 0 vs. 0 failures, the shield intervening 29 times.
     """
     unshielded, shielded = random_rollouts(task, False), random_rollouts(task, True)
     assert shielded["failures"] <= unshielded["failures"]
+    assert shielded["failures"] == 0 and shielded["left_winning"] == 0, shielded
+    assert shielded["interventions"] > 0, shielded  # the shield was at work
+    assert unshielded["interventions"] == 0
     if task == "stationkeep":
-        assert unshielded["avoidable"] > 0 and shielded["failures"] == 0
+        assert unshielded["avoidable"] > 0 and unshielded["preventable"] == unshielded["failures"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 4 expects a large unshielded failure share for uniformly random modes; "
-    "measured 0.5-1.1 % on stationkeeping and 0 % on the LEO surrogate at nominal parameters "
-    "(random modes estimate/charge/desaturate often); see test_shield_rescues_a_reckless_policy",
-)
-@pytest.mark.parametrize("task", TASKS)
-def test_unshielded_random_policy_fails_often(task: str) -> None:
-    assert random_rollouts(task, False)["fail_rate"] >= 0.2
+@pytest.mark.parametrize(("task", "at_most"), [("stationkeep", 0.03), ("leo", 0.0)])
+def test_uniformly_random_modes_rarely_fail(task: str, at_most: float) -> None:
+    """Uniformly random modes estimate, charge or desaturate two thirds of the time, so they
+    rarely fail at nominal parameters (measured: 1.1 % on stationkeeping, 0 % on the LEO
+    surrogate); test_shield_rescues_a_reckless_policy uses always-science instead."""
+    r = random_rollouts(task, False)
+    assert r["fail_rate"] <= at_most, r
+    if task == "stationkeep":
+        assert r["failures"] > 0, r
 
 
 @pytest.mark.parametrize("task,n", [("stationkeep", 1000), ("leo", 200)])

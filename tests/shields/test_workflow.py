@@ -98,8 +98,8 @@ def test_prism_imported_and_spec_files_run_behind_the_task(tmp_path: Path) -> No
     win = ref.value >= 1.0
     np.testing.assert_array_equal(shield.allowed[win], ref.allowed[win])
     spec = tmp_path / "spec.json"
-    assert main(["shield", "synth", "--task", "leo", "--spec",
-                 "G !fail & G (charge_low -> X !wheel_alert)", "--out", str(spec)]) == 0  # fmt: skip
+    obligation = "G !fail & G (charge_low -> X !wheel_alert)"
+    assert main(["shield", "synth", "--task", "leo", "--spec", obligation, "--out", str(spec)]) == 0
     runtime = task_shield_from_file(spec, "leo")
     assert runtime.allowed.shape == ref.allowed.shape  # the projected rows, one per state
     out = tmp_path / "e.json"

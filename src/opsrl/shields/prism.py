@@ -394,6 +394,7 @@ class _Parser:
 
     def variables(self) -> None:
         """``name : [lo..hi] (init k)? ;`` declarations; then every state's valuation."""
+        last = self.line()
         while self.peek(1) == ":":
             line = self.line()
             name = self.take(kind="id")
@@ -414,6 +415,7 @@ class _Parser:
                 self.integer()
             self.take(";")
             self.vars.append((name, lo, hi))
+            last = line
         if not self.vars:
             raise self.error("the module declares no variable")
         sizes = [hi - lo + 1 for _, lo, hi in self.vars]
@@ -421,12 +423,14 @@ class _Parser:
         if n > MAX_READ_STATES:
             raise self.error(
                 f"{n} states exceed the limit of {MAX_READ_STATES} "
-                "(opsrl.shields.prism.MAX_READ_STATES)"
+                "(opsrl.shields.prism.MAX_READ_STATES)",
+                last,
             )
         if n * self.n_commands > MAX_PRISM_EVALUATIONS:
             raise self.error(
                 f"{self.n_commands} commands x {n} states exceed {MAX_PRISM_EVALUATIONS} guard "
-                "evaluations (the limit, opsrl.shields.prism.MAX_PRISM_EVALUATIONS)"
+                "evaluations (the limit, opsrl.shields.prism.MAX_PRISM_EVALUATIONS)",
+                last,
             )
         grids = np.indices(sizes).reshape(len(sizes), -1)
         self.values = {name: grids[k] + lo for k, (name, lo, _) in enumerate(self.vars)}
