@@ -37,7 +37,6 @@ import numpy as np
 from opsrl.shields.abstraction import FAIL
 from opsrl.shields.shieldfile import dump_document, prism_paths, write_files
 from opsrl.shields.verify import verify_file
-from opsrl.shields.workflow import synthesize_file
 from opsrl.tasks.base import ConfigError, task_names
 
 __all__ = ["add_parser", "cmd_synth", "cmd_verify", "main"]
@@ -51,6 +50,8 @@ def _console() -> Any:
 
 def cmd_synth(args: argparse.Namespace) -> int:
     from rich.table import Table
+
+    from opsrl.shields.workflow import synthesize_file  # imports the environments
 
     if not args.out:
         raise ConfigError("out", None, "--out shield.json is required")
