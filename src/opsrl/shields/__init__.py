@@ -1,6 +1,11 @@
 """Safety shields: safety games, their solution, PRISM export and Storm verification.
 
 Paper Sec. II.B (shielded DRL), Sec. III.C-D (safety MDP, ``G !fail``, game solution).
+
+The pure core (``abstraction``, ``game``, ``synthesis``, ``prism``, ``verify``, ``shieldfile``,
+``protocol``) imports nothing from :mod:`opsrl.envs` or :mod:`opsrl.agents`; the integration
+layer (``estimate``: transition counts by simulation, ``runtime``: default shields and
+wrappers, ``workflow``: shield files for tasks, ``cli``) may.
 """
 
 from opsrl.shields.game import (

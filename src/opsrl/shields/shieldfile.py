@@ -56,6 +56,7 @@ import json
 import math
 import os
 import re
+import reprlib
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -308,9 +309,17 @@ def _path_text(path: JsonPath) -> str:
     return out or "shield"
 
 
+_REPR = reprlib.Repr()  # Python 3.11: attributes, not keyword arguments
+_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist = 2, 4, 6
+_REPR.maxstring = _REPR.maxother = 40
+
+
 def _short(value: Any) -> Any:
-    text = repr(value)
-    return value if len(text) <= 60 else text[:57] + "..."
+    """The value itself if short, else a bounded text of it (never the repr of a whole file)."""
+    text = _REPR.repr(value)
+    if len(text) > 60:
+        return text[:57] + "..."
+    return value if "..." not in text else text
 
 
 def _get(root: Any, path: JsonPath) -> Any:
