@@ -228,3 +228,16 @@ def test_shield_vecenv_wrapper_installs_the_shield():
     venv.reset()
     venv.step(np.array([0, 2]))  # demo IC: both errors high -> estimation is forced
     assert venv.venv.core.ep_interventions.tolist() == [1, 1]
+
+
+def test_shield_true_is_resolved_by_the_entry_points_not_by_batch_core():
+    with pytest.raises(TypeError, match="resolved by OpsEnv / OpsVectorEnv"):
+        BatchCore("stationkeep", 2, shield=True)
+    assert BatchCore("stationkeep", 2, shield=None).shield is None
+    env = gymnasium.make("opsrl/Stationkeep-v0", shield=True)
+    assert env.unwrapped.core.shield is default_shield("stationkeep")
+    own = default_shield("stationkeep", 0.5)
+    venv = gymnasium.make_vec(
+        "opsrl/Stationkeep-v0", num_envs=2, vectorization_mode="vector_entry_point", shield=own
+    )
+    assert venv.unwrapped.core.shield is own

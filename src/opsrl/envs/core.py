@@ -87,12 +87,12 @@ class BatchCore:
         self.t = np.zeros(n_envs, dtype=np.int64)
         self.ep_return = np.zeros(n_envs)
         self.ep_interventions = np.zeros(n_envs, dtype=np.int64)
-        if isinstance(shield, bool):
+        if shield is True:
             raise TypeError(
                 "BatchCore takes a shield object (filter, mask) or None; shield=True is "
                 "resolved by OpsEnv / OpsVectorEnv (opsrl.envs.env.resolve_shield)"
             )
-        self.shield: RuntimeShield | None = shield
+        self.shield: RuntimeShield | None = shield or None
         self.intervention_penalty = float(intervention_penalty)
 
     # -- seeding and reset ---------------------------------------------------------------
