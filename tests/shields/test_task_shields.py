@@ -398,6 +398,15 @@ def test_missing_shield_file(tmp_path: Path) -> None:
     assert main(["verify", str(tmp_path / "none.json")]) == 2
 
 
+def test_verify_with_a_missing_prism_file(tmp_path: Path) -> None:
+    pytest.importorskip("stormpy")
+    out = tmp_path / "s.json"
+    assert main(["synth", "--task", "leo", "--out", str(out)]) == 0
+    with pytest.raises(ConfigError, match="cannot read") as e:
+        verify_file(out, tmp_path / "none.mdp.prism")
+    assert e.value.field == "prism_mdp"
+
+
 # ---------------------------------------------------------------------- user PRISM models
 USER_MDP = """// a user's battery/wheel model
 mdp

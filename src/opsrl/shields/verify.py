@@ -289,6 +289,8 @@ def verify_file(
         mpath = Path(prism_mdp)
         try:
             on_disk = read_prism_mdp(mpath)
+        except OSError as e:
+            raise ConfigError("prism_mdp", str(mpath), f"cannot read: {e.strerror}") from e
         except PrismParseError as e:
             raise ConfigError("prism_mdp", str(mpath), str(e)) from e
         if on_disk != restricted:
