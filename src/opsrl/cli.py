@@ -7,27 +7,33 @@ written for a run that could not start.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import json
 import shutil
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-from rich.table import Table
-
 from opsrl.tasks.base import ConfigError
 
-console = Console(stderr=True)
+
+@functools.cache
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(stderr=True)
 
 
-def _train_config(args: argparse.Namespace) -> Any:
-    from opsrl.config import TrainConfig, from_dict, load_yaml
+def _say(msg: str) -> None:
+    _console().print(msg, highlight=False)
 
-    base: dict[str, Any] = {}
-    if args.config:
-        base = load_yaml(Path(args.config))
-    cli = {
+
+def _cli_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """TrainConfig fields given on the command line (None: not given)."""
+    return {
         "task": args.task,
         "timesteps": args.timesteps,
         "seed": args.seed,
@@ -39,37 +45,124 @@ def _train_config(args: argparse.Namespace) -> Any:
         "intervention_penalty": args.intervention_penalty,
         "action_masking": True if args.action_masking else None,
     }
+
+
+def _config_file(args: argparse.Namespace) -> dict[str, Any]:
+    from opsrl.config import load_yaml
+
+    if not args.config:
+        return {}
+    base = load_yaml(Path(args.config))
+    if not base:
+        _say(f"[yellow]{args.config} is empty: using the default configuration")
+    return base
+
+
+def _train_config(args: argparse.Namespace) -> Any:
+    from opsrl.config import TrainConfig, from_dict
+
+    base = _config_file(args)
+    cli = _cli_fields(args)
     merged = {**base, **{k: v for k, v in cli.items() if v is not None}}
     return from_dict(merged, source=args.config or "command line") if merged else TrainConfig()
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from opsrl.agents.ppo import load_run, train
+def _resume_config(args: argparse.Namespace) -> Any:
+    """The stored config of ``--resume DIR`` with a new ``--timesteps``; ConfigError naming
+    every other requested field that differs from the stored one."""
+    from opsrl.agents import rundir
+    from opsrl.config import from_dict, load_yaml
 
+    run = Path(args.resume)
+    if args.force:
+        raise ConfigError("force", True, "--resume continues a run; --force would replace it")
+    if args.out and Path(args.out).absolute() != run.absolute():
+        raise ConfigError("out", args.out, f"--resume writes into {run}; drop --out")
+    if not rundir.is_run_dir(run):
+        raise ConfigError(
+            "resume", str(run), f"not an opsrl run directory (no {rundir.STATUS} marker)"
+        )
+    path = run / rundir.CONFIG
+    if not path.exists():
+        raise ConfigError("resume", str(run), f"holds no {rundir.CONFIG}")
+    stored = from_dict(load_yaml(path), source=str(path))
+    asked = {**_config_file(args), **{k: v for k, v in _cli_fields(args).items() if v is not None}}
+    now = stored.to_dict()
+    conflicts = [
+        f"{k}={v!r} (stored: {now.get(k)!r})"
+        for k, v in asked.items()
+        if k != "timesteps" and (list(v) if isinstance(v, tuple) else v) != now.get(k)
+    ]
+    if conflicts:
+        raise ConfigError(
+            "resume",
+            str(run),
+            f"conflicts with the stored configuration: {', '.join(conflicts)}; a resume "
+            "continues the stored run and may only change --timesteps",
+        )
+    if "timesteps" in asked:
+        return stored.replace(timesteps=asked["timesteps"])
+    return stored
+
+
+def _interrupted_message(e: Any) -> str:
+    name = signal.Signals(e.signum).name
+    if e.checkpoint_timesteps is not None:
+        return (
+            f"[yellow]interrupted by {name}: checkpoint of step {e.checkpoint_timesteps:,} "
+            f"saved in {e.run_dir}; continue with `opsrl train --resume {e.run_dir}`"
+        )
+    if e.run_dir is not None:
+        return (
+            f"[yellow]interrupted by {name} before the first PPO update: no checkpoint was "
+            f"saved; `opsrl train --resume {e.run_dir}` starts the run again from step 0"
+        )
+    return f"[yellow]interrupted by {name} before the run directory was created: nothing written"
+
+
+def _train(cfg: Any, out: Path, args: argparse.Namespace, *, resume: bool = False) -> Any:
+    """Run :func:`opsrl.agents.ppo.train`; None (after a message) if interrupted."""
+    from opsrl.agents.ppo import Interrupted, train
+
+    try:
+        return train(
+            cfg,
+            out,
+            force=args.force,
+            progress=not args.no_progress,
+            resume=resume,
+            export_sb3=getattr(args, "export_sb3", False),
+            report=_say,
+        )
+    except Interrupted as e:
+        _say(_interrupted_message(e))
+        args.exit_code = e.exit_code
+        return None
+
+
+def cmd_train(args: argparse.Namespace) -> int:
     if args.resume:
-        cfg, _ = load_run(Path(args.resume))
-        if args.timesteps is not None:
-            cfg = cfg.replace(timesteps=args.timesteps)
+        cfg = _resume_config(args)
         out = Path(args.resume)
     else:
         if not args.out:
             raise ConfigError("out", None, "--out DIR is required (or --resume DIR)")
         cfg = _train_config(args)
         out = Path(args.out)
-    try:
-        res = train(
-            cfg, out, force=args.force, progress=not args.no_progress, resume=bool(args.resume)
-        )
-    except KeyboardInterrupt:
-        console.print(
-            f"[yellow]interrupted: checkpoint saved in {out}; continue with "
-            f"`opsrl train --resume {out}`"
-        )
-        return 130
-    console.print(
-        f"trained {res['num_timesteps']} steps in {res['wall_s']:.1f} s "
-        f"({res['env_steps_per_s']:.0f} env steps/s) -> {out / 'model.zip'}"
+    res = _train(cfg, out, args, resume=bool(args.resume))
+    if res is None:
+        return int(args.exit_code)
+    _say(
+        f"trained {res['trained_timesteps']:,} steps ({res['num_timesteps']:,} in all) in "
+        f"{res['wall_s']:.1f} s ({res['env_steps_per_s']:,.0f} env steps/s) -> {out}"
     )
+    if res["recent_episodes"]:
+        _say(
+            f"last {res['recent_episodes']} training episodes (stochastic policy, as in "
+            f"rollout/ep_rew_mean): mean reward {res['recent_mean_reward']:.4f}, failure rate "
+            f"{res['recent_failure_rate']:.0%}"
+        )
+    _say(f"evaluate: opsrl evaluate --run {out}   TensorBoard: tensorboard --logdir {out / 'tb'}")
     return 0
 
 
@@ -81,7 +174,17 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
     if args.run:
         from opsrl.agents.ppo import load_run
 
+        if args.policy:
+            raise ConfigError("policy", args.policy, "--run evaluates the run's policy; drop one")
         cfg, model = load_run(Path(args.run))
+        for field, given in (("task", args.task), ("obs_model", args.obs_model)):
+            if given is not None and given != getattr(cfg, field):
+                raise ConfigError(
+                    field,
+                    given,
+                    f"--run {args.run} was trained with {field}={getattr(cfg, field)!r} and is "
+                    "evaluated on it; drop the option",
+                )
         name = f"{'shielded ' if cfg.shield else ''}ppo ({args.run})"
         return {
             "policy": SB3Policy(model, name=name),
@@ -109,12 +212,15 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from opsrl.agents.evaluate import evaluate
+    from opsrl.agents import rundir
+    from opsrl.agents.evaluate import MAX_EPISODES, evaluate
 
-    if args.episodes < 1:
-        raise ConfigError("episodes", args.episodes, "must be >= 1")
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        raise ConfigError("episodes", args.episodes, f"must be in [1, {MAX_EPISODES:,}]")
     if args.ic not in ("demo", "random"):
         raise ConfigError("ic", args.ic, "must be 'demo' or 'random'")
+    if args.json:
+        rundir.check_writable(Path(args.json), "json")  # before a long evaluation
     spec = _policy_for(args)
     shield = None
     if spec["lam"] is not None:
@@ -134,11 +240,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     print_results([res])
     if args.json:
-        Path(args.json).write_text(json.dumps(res.to_dict(), indent=2))
+        try:
+            rundir.atomic_write(Path(args.json), json.dumps(res.to_dict(), indent=2))
+        except OSError as e:
+            raise ConfigError("json", args.json, f"cannot write: {e.strerror or e}") from e
     return 0
 
 
 def print_results(results: list[Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
     table = Table(title="episode reward over evaluation episodes (mean +/- 1 sigma)")
     for col in ("policy", "task", "IC", "episodes", "reward", "failure rate"):
         table.add_column(col)
@@ -155,21 +267,21 @@ def print_results(results: list[Any]) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from opsrl.agents import rundir
     from opsrl.agents.evaluate import evaluate
     from opsrl.agents.policy import SB3Policy, baseline_policy
-    from opsrl.agents.ppo import train
+    from opsrl.agents.ppo import load_run
     from opsrl.config import TrainConfig
 
     out = Path(args.out)
     cfg = TrainConfig(task="stationkeep", timesteps=args.timesteps, seed=args.seed)
-    console.print(
+    _say(
         f"[bold]opsrl demo[/]: PPO on Mars stationkeeping, {cfg.timesteps} decisions, "
         f"{cfg.n_envs} batched environments -> {out}"
     )
-    train(cfg, out, force=True, progress=not args.no_progress)
-    from stable_baselines3 import PPO
-
-    model = PPO.load(out / "model.zip", device="cpu")
+    if _train(cfg, out, args) is None:
+        return int(args.exit_code)
+    _, model = load_run(out)
     results = []
     for ic in ("demo", "random"):
         for pol in (
@@ -180,7 +292,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ):
             results.append(evaluate(pol, "stationkeep", episodes=100, ic=ic, seed=1000))
     print_results(results)
-    (out / "demo_results.json").write_text(json.dumps([r.to_dict() for r in results], indent=2))
+    rundir.atomic_write(
+        out / "demo_results.json", json.dumps([r.to_dict() for r in results], indent=2)
+    )
     return 0
 
 
@@ -199,55 +313,171 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="opsrl", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    t = sub.add_parser("train", help="train PPO (paper Table 3 baseline), optionally shielded")
-    t.add_argument("--task")
-    t.add_argument("--timesteps", type=int)
-    t.add_argument("--seed", type=int)
-    t.add_argument("--obs-model", dest="obs_model")
-    t.add_argument("--n-envs", dest="n_envs", type=int)
-    t.add_argument("--backend", help="task backend (leo: surrogate | basilisk)")
+    from opsrl.agents.evaluate import MAX_EPISODES
+    from opsrl.config import MAX_TIMESTEPS, TrainConfig
+
+    d0 = TrainConfig()
+
+    def dflt(name: str) -> str:
+        return f"(default: {getattr(d0, name)!r}, or the value in --config)"
+
+    t = sub.add_parser(
+        "train",
+        help="train PPO (paper Table 3 baseline), optionally shielded",
+        description="Train PPO into a run directory. Options override --config; unset ones "
+        "take opsrl.config.TrainConfig's defaults (paper Table 3).",
+    )
+    t.add_argument("--task", help=f"task to train on {dflt('task')}")
+    t.add_argument(
+        "--timesteps",
+        type=int,
+        help=f"environment decisions to train, all environments together, at most "
+        f"{MAX_TIMESTEPS:,}; rounded up to whole rollouts of n_envs x n_steps {dflt('timesteps')}",
+    )
+    t.add_argument("--seed", type=int, help=f"seed of torch and the environments {dflt('seed')}")
+    t.add_argument(
+        "--obs-model",
+        dest="obs_model",
+        help=f"observation model: full | error_vector | ldr (per task) {dflt('obs_model')}",
+    )
+    t.add_argument(
+        "--n-envs", dest="n_envs", type=int, help=f"parallel environments {dflt('n_envs')}"
+    )
+    t.add_argument(
+        "--backend",
+        help="task backend, leo: surrogate | basilisk (default: the task's default backend)",
+    )
     t.add_argument(
         "--shield",
         action="store_true",
-        help="shielded PPO: train behind the task's post-posed shield (S-DRL)",
+        help="shielded PPO: train behind the task's post-posed shield (S-DRL) (default: off)",
     )
-    t.add_argument("--shield-lambda", dest="shield_lambda", type=float)
-    t.add_argument("--intervention-penalty", dest="intervention_penalty", type=float)
+    t.add_argument(
+        "--shield-lambda",
+        dest="shield_lambda",
+        type=float,
+        help=f"lambda of the lambda-shield, in [0, 1] {dflt('shield_lambda')}",
+    )
+    t.add_argument(
+        "--intervention-penalty",
+        dest="intervention_penalty",
+        type=float,
+        help=f"reward subtracted per shield intervention, >= 0 {dflt('intervention_penalty')}",
+    )
     t.add_argument(
         "--action-masking",
         dest="action_masking",
         action="store_true",
-        help="preemptive shield via sb3-contrib MaskablePPO (needs --shield)",
+        help="preemptive shield via sb3-contrib MaskablePPO (needs --shield) (default: off)",
     )
-    t.add_argument("--config", help="YAML file of TrainConfig fields")
-    t.add_argument("--out")
-    t.add_argument("--resume", metavar="DIR")
-    t.add_argument("--force", action="store_true", help="replace an existing run directory")
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument(
+        "--config",
+        metavar="FILE",
+        help="YAML file of TrainConfig fields (default: none; an empty file means defaults)",
+    )
+    t.add_argument(
+        "--out",
+        metavar="DIR",
+        help="new run directory, parents created as needed (required unless --resume)",
+    )
+    t.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the run in DIR from its last checkpoint (from step 0 if it has none); "
+        "only --timesteps may change (default: none)",
+    )
+    t.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing run directory opsrl created (never another directory) "
+        "(default: off)",
+    )
+    t.add_argument(
+        "--export-sb3",
+        dest="export_sb3",
+        action="store_true",
+        help="also write model.zip for stable-baselines3 users; it holds pickles: share it "
+        "only with people who trust you (opsrl never reads it) (default: off)",
+    )
+    t.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
     t.set_defaults(func=cmd_train)
 
-    e = sub.add_parser("evaluate", help="evaluate a run or a baseline policy")
-    e.add_argument("--run")
-    e.add_argument("--policy", help="baseline: random | always-science | heuristic")
-    e.add_argument("--task")
-    e.add_argument("--obs-model", dest="obs_model")
-    e.add_argument("--backend", help="task backend (e.g. evaluate a surrogate run on basilisk)")
-    e.add_argument("--episodes", type=int, default=100)
-    e.add_argument("--ic", default="random")
-    e.add_argument("--seed", type=int, default=0)
+    e = sub.add_parser(
+        "evaluate",
+        help="evaluate a run or a baseline policy",
+        description="Evaluate a trained run (--run) or a baseline (--policy) over episodes "
+        "seeded seed, seed + 1, ...",
+    )
+    e.add_argument(
+        "--run",
+        metavar="DIR",
+        help="run directory to evaluate, on its own task and observation model (default: none)",
+    )
+    e.add_argument(
+        "--policy",
+        choices=["random", "always-science", "heuristic"],
+        help="baseline policy, without --run (default: random)",
+    )
+    e.add_argument("--task", help="task of a baseline (default: stationkeep)")
+    e.add_argument(
+        "--obs-model",
+        dest="obs_model",
+        help="observation model of a baseline: full | error_vector | ldr (default: ldr)",
+    )
+    e.add_argument(
+        "--backend",
+        help="task backend, e.g. evaluate a surrogate run on basilisk (default: the run's, or "
+        "the task's default)",
+    )
+    e.add_argument(
+        "--episodes",
+        type=int,
+        default=100,
+        help=f"episodes, 1 to {MAX_EPISODES:,} (default: %(default)s)",
+    )
+    e.add_argument(
+        "--ic",
+        default="random",
+        choices=["demo", "random"],
+        help="initial conditions: the fixed demonstration IC or random ones (default: %(default)s)",
+    )
+    e.add_argument(
+        "--seed", type=int, default=0, help="seed of the first episode (default: %(default)s)"
+    )
     e.add_argument(
         "--shield",
         action="store_true",
-        help="run behind the task's shield (runs trained with --shield always are)",
+        help="run behind the task's shield (runs trained with --shield always are) (default: off)",
     )
-    e.add_argument("--json", help="also write the results here")
+    e.add_argument(
+        "--json",
+        metavar="FILE",
+        help="also write the results here; checked before evaluating (default: none)",
+    )
     e.set_defaults(func=cmd_evaluate)
 
-    d = sub.add_parser("demo", help="train and evaluate PPO on stationkeeping, print the table")
-    d.add_argument("--out", default="runs/demo")
-    d.add_argument("--timesteps", type=int, default=1_000_000)
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--no-progress", action="store_true")
+    d = sub.add_parser(
+        "demo",
+        help="train and evaluate PPO on stationkeeping, print the table",
+        description="Train PPO on Mars stationkeeping and compare it with the baselines "
+        "(paper Table 4).",
+    )
+    d.add_argument(
+        "--out", metavar="DIR", default="runs/demo", help="run directory (default: %(default)s)"
+    )
+    d.add_argument(
+        "--timesteps",
+        type=int,
+        default=1_000_000,
+        help="environment decisions to train (default: %(default)s)",
+    )
+    d.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
+    d.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing run directory opsrl created (default: off)",
+    )
+    d.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
     d.set_defaults(func=cmd_demo)
 
     import importlib.util
@@ -266,13 +496,47 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM outside training: stop like Ctrl-C (exit 143), without a traceback."""
+
+    signum = signal.SIGTERM
+    exit_code = 128 + signal.SIGTERM
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Terminated("SIGTERM")
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
     try:
-        return int(args.func(args))
-    except ConfigError as e:
-        print(f"opsrl: error: {e}", file=sys.stderr)
-        return 2
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def main(argv: list[str] | None = None) -> int:
+    with _sigterm_as_interrupt():
+        try:
+            try:
+                args = build_parser().parse_args(argv)
+            except SystemExit as e:  # argparse: --help (0) or a usage error (2), printed
+                return int(e.code or 0)
+            return int(args.func(args))
+        except ConfigError as e:
+            print(f"opsrl: error: {e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt as e:
+            print(
+                f"opsrl: interrupted{' by SIGTERM' if isinstance(e, _Terminated) else ''}",
+                file=sys.stderr,
+            )
+            return int(getattr(e, "exit_code", 130))
 
 
 if __name__ == "__main__":

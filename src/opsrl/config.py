@@ -16,6 +16,10 @@ import yaml
 
 from opsrl.tasks.base import ConfigError, get_task, task_names
 
+MAX_TIMESTEPS = 1_000_000_000
+"""Largest ``timesteps`` accepted: about 16 hours at the ~17,000 env steps/s PPO trains here
+(README, benchmark table); a longer run is a mistake more often than a plan."""
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -71,6 +75,14 @@ class TrainConfig:
     """Preemptive shield: sb3-contrib MaskablePPO never samples disallowed modes."""
 
     def __post_init__(self) -> None:
+        for name in ("task", "obs_model"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(name, getattr(self, name), "must be a string")
+        if self.backend is not None and not isinstance(self.backend, str):
+            raise ConfigError("backend", self.backend, "must be a string (or null: default)")
+        for name in ("shield", "action_masking"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(name, getattr(self, name), "must be true or false")
         if self.task not in task_names():
             raise ConfigError("task", self.task, f"known tasks: {task_names()}")
         get_task(self.task).check_obs_model(self.obs_model)
@@ -90,6 +102,13 @@ class TrainConfig:
                 raise ConfigError(name, v, "must be an integer")
             if v < lo:
                 raise ConfigError(name, v, f"must be >= {lo}")
+        if self.timesteps > MAX_TIMESTEPS:
+            raise ConfigError(
+                "timesteps",
+                self.timesteps,
+                f"must be <= {MAX_TIMESTEPS:,} (about {self.timesteps / 17_000 / 3600:,.0f} h "
+                "at ~17,000 env steps/s; opsrl.config.MAX_TIMESTEPS)",
+            )
         floats = {
             "gamma": (0.0, 1.0),
             "clip_range": (0.0, 1.0),
@@ -105,14 +124,24 @@ class TrainConfig:
                 raise ConfigError(name, x, "must be a finite number")
             if not low <= x <= high:
                 raise ConfigError(name, x, f"must be in [{low}, {high}]")
-        if not self.net_arch or any(not isinstance(h, int) or h < 1 for h in self.net_arch):
-            raise ConfigError("net_arch", self.net_arch, "must be positive layer widths")
+        if (
+            not isinstance(self.net_arch, tuple)
+            or not self.net_arch
+            or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch)
+        ):
+            raise ConfigError(
+                "net_arch", self.net_arch, "must be a list of positive layer widths, e.g. [64, 64]"
+            )
         if (self.n_envs * self.n_steps) % self.n_minibatches:
             raise ConfigError(
                 "n_minibatches",
                 self.n_minibatches,
                 f"must divide n_envs * n_steps = {self.n_envs * self.n_steps}",
             )
+        for name in ("shield_lambda", "intervention_penalty"):
+            x = getattr(self, name)
+            if isinstance(x, bool) or not isinstance(x, int | float):
+                raise ConfigError(name, x, "must be a number")
         if not 0.0 <= float(self.shield_lambda) <= 1.0:
             raise ConfigError("shield_lambda", self.shield_lambda, "must be in [0, 1]")
         if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0):
@@ -166,6 +195,20 @@ def load_yaml(path: Path) -> dict[str, Any]:
         data = yaml.safe_load(path.read_text())
     except FileNotFoundError as e:
         raise ConfigError("config", str(path), "file not found") from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            "config",
+            str(path),
+            f"not a text (UTF-8) YAML file: byte {e.start} is {e.object[e.start]:#04x}",
+        ) from e
+    except OSError as e:
+        raise ConfigError("config", str(path), f"cannot read: {e.strerror or e}") from e
+    except yaml.reader.ReaderError as e:
+        raise ConfigError(
+            "config",
+            str(path),
+            f"not a text YAML file: character {e.character!r} at byte {e.position}",
+        ) from e
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "unknown line"

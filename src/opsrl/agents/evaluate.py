@@ -9,7 +9,12 @@ import numpy as np
 
 from opsrl.agents.policy import Policy
 from opsrl.envs.core import BatchCore
-from opsrl.tasks.base import get_task
+from opsrl.tasks.base import ConfigError, get_task
+
+MAX_EPISODES = 1_000_000
+"""Largest evaluation accepted (about 10 minutes for stationkeeping's batched backend here)."""
+BATCH_EPISODES = 10_000
+"""Episodes stepped together: bounds memory (a batch's state) for large evaluations."""
 
 
 @dataclass(frozen=True)
@@ -62,17 +67,37 @@ def evaluate(
 ) -> EvalResult:
     """Run ``episodes`` episodes (spacecraft i seeded ``seed + i``) and collect returns.
 
-    Batched backends step all episodes together; backends holding one simulation per process
-    (Basilisk) run them one after another in this process.
+    Batched backends step up to :data:`BATCH_EPISODES` episodes together; backends holding one
+    simulation per process (Basilisk) run them one after another in this process. More than
+    :data:`MAX_EPISODES` episodes raise :class:`ConfigError`.
     """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError("episodes", episodes, "must be an integer >= 1")
+    if episodes > MAX_EPISODES:
+        raise ConfigError(
+            "episodes",
+            episodes,
+            f"must be <= {MAX_EPISODES:,} (opsrl.agents.evaluate.MAX_EPISODES)",
+        )
     t = get_task(task)
-    chunk = 1 if (backend or t.default_backend) in t.process_backends else episodes
-    core = BatchCore(
-        t, chunk, obs_model=obs_model, backend=backend, ic=ic, shield=shield, **(task_params or {})
-    )
+    process = (backend or t.default_backend) in t.process_backends
+    chunk = 1 if process else min(episodes, BATCH_EPISODES)
+    cores: dict[int, BatchCore] = {}
     returns, lengths, failures = [], [], []
     for start in range(0, episodes, chunk):
-        r, n, f = _run_batch(policy, core, [seed + i for i in range(start, start + chunk)])
+        n_batch = min(chunk, episodes - start)
+        if n_batch not in cores:
+            cores[n_batch] = BatchCore(
+                t,
+                n_batch,
+                obs_model=obs_model,
+                backend=backend,
+                ic=ic,
+                shield=shield,
+                **(task_params or {}),
+            )
+        core = cores[n_batch]
+        r, n, f = _run_batch(policy, core, [seed + i for i in range(start, start + n_batch)])
         returns.append(r)
         lengths.append(n)
         failures.append(f)

@@ -1,17 +1,30 @@
 """PPO training with stable-baselines3 on the batched environment (paper Sec. II.A, Table 3).
 
-A run directory holds ``config.yaml`` (resolved), ``model.zip``, ``checkpoint.zip`` (resumable),
-``metrics.csv``, TensorBoard logs under ``tb/``, ``status.json`` and ``results.json``.
-Ctrl-C saves a checkpoint; :func:`train` with ``resume=True`` continues from it.
+The run directory (:mod:`opsrl.agents.rundir`) holds ``config.yaml`` (resolved),
+``checkpoint.safetensors`` (policy and optimizer tensors plus the counters needed to resume),
+``metrics.csv``, TensorBoard logs under ``tb/``, ``status.json`` (the marker) and
+``results.json``. Nothing in it is a pickle: :func:`load_run` rebuilds the algorithm from the
+config and loads the tensors.
+
+Checkpoints are taken at rollout boundaries (after a PPO update, before the next rollout), so a
+checkpoint at step S matches the rows of ``metrics.csv`` up to S exactly. Ctrl-C or SIGTERM
+saves the last boundary and raises :class:`Interrupted`; ``train(..., resume=True)`` continues
+from the checkpoint (or from step 0 if the run died before its first update).
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
+import csv
 import functools
-import json
-import shutil
+import math
+import signal
+import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import torch
@@ -21,38 +34,79 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv
 
+from opsrl.agents import rundir
 from opsrl.config import TrainConfig, from_dict, load_yaml
 from opsrl.envs.core import BatchCore
 from opsrl.envs.vector import OpsSB3VecEnv
 from opsrl.tasks.base import ConfigError, get_task
 
-
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
-
-
-class _Checkpoint(BaseCallback):
-    """Saves ``checkpoint.zip`` every ``every`` timesteps (atomically)."""
-
-    def __init__(self, run_dir: Path, every: int) -> None:
-        super().__init__()
-        self.run_dir, self.every = run_dir, every
-        self._next = every
-
-    def _on_step(self) -> bool:
-        if self.every and self.num_timesteps >= self._next:
-            save_checkpoint(self.model, self.run_dir, "running")
-            self._next += self.every
-        return True
+RESUMABLE_CHANGES = frozenset({"timesteps", "checkpoint_every", "torch_threads"})
+"""Config fields a resume may change; any other difference from the checkpoint is refused."""
+EPISODE_WINDOW = 100
+"""Training episodes behind the end-of-training summary (SB3's ``rollout/ep_rew_mean`` window)."""
 
 
-def save_checkpoint(model: BaseAlgorithm, run_dir: Path, status: str) -> None:
-    tmp = run_dir / "checkpoint.tmp.zip"
-    model.save(tmp)
-    tmp.replace(run_dir / "checkpoint.zip")
-    _write_json(run_dir / "status.json", {"status": status, "num_timesteps": model.num_timesteps})
+class Interrupted(KeyboardInterrupt):
+    """Training stopped by SIGINT (Ctrl-C) or SIGTERM.
+
+    Attributes:
+        signum: the signal.
+        checkpoint_timesteps: timesteps of the checkpoint now on disk, None if there is none.
+        run_dir: the run directory, None if it was not created yet.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.checkpoint_timesteps: int | None = None
+        self.run_dir: Path | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """128 + signal number: 130 for SIGINT, 143 for SIGTERM."""
+        return 128 + self.signum
+
+
+class _Signals:
+    """SIGINT and SIGTERM raise :class:`Interrupted` once; later signals, and any arriving inside
+    :meth:`deferred` (while a checkpoint is written), are noted and do not interrupt."""
+
+    def __init__(self, note: Callable[[str], None] | None = None) -> None:
+        self.fired: int | None = None
+        self._defer = 0
+        self._pending: int | None = None
+        self._old: dict[int, Any] = {}
+        self._note = note
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        if self.fired is not None or self._defer:
+            self._pending = self._pending or signum
+            if self._note is not None:
+                self._note("saving the checkpoint; it takes a moment")
+            return
+        self.fired = signum
+        raise Interrupted(signum)
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        self._defer += 1
+        try:
+            yield
+        finally:
+            self._defer -= 1
+        if not self._defer and self._pending is not None and self.fired is None:
+            self.fired, self._pending = self._pending, None
+            raise Interrupted(self.fired)
 
 
 def _shield_kwargs(cfg: TrainConfig) -> dict[str, Any]:
@@ -112,123 +166,463 @@ def algorithm(cfg: TrainConfig) -> type[Any]:
     return PPO
 
 
-def _logger(run_dir: Path) -> Logger:
-    metrics = run_dir / "metrics.csv"
-    if metrics.exists():  # resuming: keep the earlier part, merged at the end
-        k = len(list(run_dir.glob("metrics.part*.csv")))
-        metrics.replace(run_dir / f"metrics.part{k}.csv")
-    return Logger(
-        str(run_dir), [CSVOutputFormat(str(metrics)), TensorBoardOutputFormat(str(run_dir / "tb"))]
+def build_model(cfg: TrainConfig, env: VecEnv | None, seed: int | None) -> Any:
+    """A fresh PPO (MaskablePPO) with the hyperparameters of ``cfg`` (Table 3).
+
+    Without ``env`` the spaces come from the task (what :class:`OpsSB3VecEnv` declares): enough
+    to load tensors and predict, as :func:`load_run` does.
+    """
+    kwargs: dict[str, Any] = {
+        "learning_rate": cfg.learning_rate,
+        "n_steps": cfg.n_steps,
+        "batch_size": cfg.batch_size,
+        "n_epochs": cfg.n_epochs,
+        "gamma": cfg.gamma,
+        "gae_lambda": cfg.gae_lambda,
+        "clip_range": cfg.clip_range,
+        "ent_coef": cfg.ent_coef,
+        "vf_coef": cfg.vf_coef,
+        "max_grad_norm": cfg.max_grad_norm,
+        "policy_kwargs": {"net_arch": list(cfg.net_arch)},
+        "seed": seed,
+        "device": "cpu",
+        "verbose": 0,
+    }
+    if env is not None:
+        return algorithm(cfg)("MlpPolicy", env, **kwargs)
+    import numpy as np
+    from gymnasium import spaces
+
+    task = get_task(cfg.task)
+    model = algorithm(cfg)("MlpPolicy", None, _init_setup_model=False, **kwargs)
+    model.observation_space = spaces.Box(
+        -np.inf, np.inf, (task.obs_dims[cfg.obs_model],), np.float32
     )
+    model.action_space = spaces.Discrete(task.n_modes)
+    model.n_envs = 1
+    model._setup_model()
+    return model
 
 
-def _merge_metrics(run_dir: Path) -> None:
-    parts = sorted(run_dir.glob("metrics.part*.csv"))
-    if not parts:
-        return
-    import pandas as pd
+# --- checkpoint contents ----------------------------------------------------------------------
 
-    frames = [
-        pd.read_csv(p)
-        for p in [*parts, run_dir / "metrics.csv"]
-        if p.exists() and p.stat().st_size > 0
+
+def _tensors(model: BaseAlgorithm) -> dict[str, torch.Tensor]:
+    """Copies of the policy's and the optimizer's tensors, named ``policy/...``,
+    ``optimizer/<param index>/<state>``."""
+    out = {f"policy/{k}": v.detach().clone() for k, v in model.policy.state_dict().items()}
+    for i, st in model.policy.optimizer.state_dict()["state"].items():
+        for k, v in st.items():
+            t = v if torch.is_tensor(v) else torch.tensor(v)
+            out[f"optimizer/{i}/{k}"] = t.detach().clone()
+    return out
+
+
+def _check_fits(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where: str) -> None:
+    expected = {f"policy/{k}": tuple(v.shape) for k, v in model.policy.state_dict().items()}
+    params = [p for g in model.policy.optimizer.param_groups for p in g["params"]]
+    for i, p in enumerate(params):
+        for k in ("exp_avg", "exp_avg_sq"):
+            if f"optimizer/{i}/{k}" in tensors:
+                expected[f"optimizer/{i}/{k}"] = tuple(p.shape)
+    stored_policy = {k for k in tensors if k.startswith("policy/")}
+    problems = [f"missing {k}" for k in sorted(set(expected) - set(tensors))]
+    problems += [f"unexpected {k}" for k in sorted(stored_policy - set(expected))]
+    problems += [
+        f"{k} is {tuple(tensors[k].shape)}, config.yaml needs {shape}"
+        for k, shape in expected.items()
+        if k in tensors and tuple(tensors[k].shape) != shape
     ]
-    merged = pd.concat(frames, ignore_index=True)
-    tmp = run_dir / "metrics.tmp.csv"
-    merged.to_csv(tmp, index=False)
-    tmp.replace(run_dir / "metrics.csv")
-    for p in parts:
-        p.unlink()
+    opt_idx = {int(k.split("/")[1]) for k in tensors if k.startswith("optimizer/")}
+    problems += [f"optimizer state for parameter {i}" for i in opt_idx if i >= len(params)]
+    if problems:
+        raise ConfigError(
+            "checkpoint",
+            where,
+            "its tensors do not fit the network config.yaml describes ("
+            + "; ".join(problems[:4])
+            + "): was config.yaml edited? restore it or retrain with --force",
+        )
+
+
+def _load_tensors(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where: str) -> None:
+    _check_fits(model, tensors, where)
+    model.policy.load_state_dict(
+        {k.removeprefix("policy/"): v for k, v in tensors.items() if k.startswith("policy/")}
+    )
+    opt: dict[int, dict[str, torch.Tensor]] = {}
+    for k, v in tensors.items():
+        if k.startswith("optimizer/"):
+            _, i, name = k.split("/", 2)
+            opt.setdefault(int(i), {})[name] = v
+    if opt:
+        sd = model.policy.optimizer.state_dict()
+        sd["state"] = opt
+        model.policy.optimizer.load_state_dict(sd)
+
+
+def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
+    """ConfigError naming the fields where ``cfg`` differs from the checkpoint's config."""
+    now = cfg.to_dict()
+    diff = [
+        f"{k}={now.get(k)!r} ({what}: {v!r})"
+        for k, v in stored.items()
+        if k not in RESUMABLE_CHANGES and now.get(k) != v
+    ]
+    if diff:
+        raise ConfigError(
+            "config",
+            where,
+            f"differs from the configuration the checkpoint was trained with: {', '.join(diff)}",
+        )
+
+
+def _jsonable(entry: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in entry.items():
+        if isinstance(v, bool | str):
+            out[k] = v
+        elif isinstance(v, int) or (hasattr(v, "dtype") and v.dtype.kind in "iu"):
+            out[k] = int(v)
+        else:
+            with contextlib.suppress(TypeError, ValueError):
+                out[k] = float(v)
+    return out
+
+
+class _RunLogger(Logger):
+    """SB3's logger, continuing ``time/iterations`` and ``time/time_elapsed`` across resumes."""
+
+    def __init__(self, run_dir: Path, iterations0: int, elapsed0_s: float) -> None:
+        super().__init__(
+            str(run_dir),
+            [
+                _AppendingCSV(run_dir / rundir.METRICS),
+                TensorBoardOutputFormat(str(run_dir / rundir.TENSORBOARD)),
+            ],
+        )
+        self.iterations0, self.elapsed0_s = iterations0, elapsed0_s
+
+    def record(self, key: str, value: Any, exclude: str | tuple[str, ...] | None = None) -> None:
+        if key == "time/iterations":
+            value = value + self.iterations0
+        elif key == "time/time_elapsed":
+            value = int(value + self.elapsed0_s)
+        super().record(key, value, exclude)
+
+    def pending(self) -> dict[str, Any]:
+        """Values recorded (by the last PPO update) but not yet written to a row."""
+        return {
+            "values": {k: float(v) for k, v in self.name_to_value.items()},
+            "counts": dict(self.name_to_count),
+            "excluded": {k: list(v) for k, v in self.name_to_excluded.items()},
+        }
+
+    def restore(self, pending: dict[str, Any]) -> None:
+        self.name_to_value.update(pending.get("values", {}))
+        self.name_to_count.update(pending.get("counts", {}))
+        self.name_to_excluded.update({k: tuple(v) for k, v in pending.get("excluded", {}).items()})
+
+
+class _AppendingCSV(CSVOutputFormat):
+    """stable-baselines3's CSV writer, continuing an existing ``metrics.csv`` (same header)."""
+
+    def __init__(self, path: Path) -> None:
+        exists = path.exists() and path.stat().st_size > 0
+        self.file = open(path, "r+" if exists else "w+")
+        self.keys: list[str] = []
+        if exists:
+            self.keys = next(csv.reader([self.file.readline()]))
+            self.file.seek(0, 2)
+        self.separator = ","
+        self.quotechar = '"'
+
+
+class _Checkpoint(BaseCallback):
+    """Snapshots the model at every rollout boundary (in memory), writes one every
+    ``cfg.checkpoint_every`` timesteps, and keeps the last training episodes' outcomes."""
+
+    def __init__(
+        self,
+        run_dir: Path,
+        cfg: TrainConfig,
+        signals: _Signals,
+        elapsed0_s: float,
+        episodes: list[dict[str, Any]],
+        saved_at: int | None,
+    ) -> None:
+        super().__init__()
+        self.run_dir, self.cfg, self.signals = run_dir, cfg, signals
+        self.elapsed0_s = elapsed0_s
+        self.episodes: collections.deque[dict[str, Any]] = collections.deque(
+            episodes, maxlen=EPISODE_WINDOW
+        )
+        self.snapshot: tuple[dict[str, torch.Tensor], dict[str, Any]] | None = None
+        self.saved_at = saved_at
+        every = cfg.checkpoint_every
+        self._next = ((saved_at or 0) // every + 1) * every if every else 0
+
+    def take(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        model = self.model
+        assert isinstance(model.logger, _RunLogger)
+        state = {
+            "num_timesteps": int(model.num_timesteps),
+            "n_updates": int(getattr(model, "_n_updates", 0)),
+            "time_elapsed_s": self.elapsed0_s + (time.time_ns() - model.start_time) / 1e9,
+            "ep_info_buffer": [_jsonable(e) for e in (model.ep_info_buffer or [])],
+            "ep_success_buffer": [float(x) for x in (model.ep_success_buffer or [])],
+            "episodes": list(self.episodes),
+            "logger_pending": model.logger.pending(),
+            "config": self.cfg.to_dict(),
+        }
+        return _tensors(model), state
+
+    def write(self, snap: tuple[dict[str, torch.Tensor], dict[str, Any]], status: str) -> None:
+        with self.signals.deferred():
+            rundir.save_checkpoint(self.run_dir, *snap)
+            self.saved_at = snap[1]["num_timesteps"]
+            rundir.write_status(self.run_dir, status, self.saved_at, checkpoint=True)
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps == 0:
+            return  # nothing learnt yet: a resume restarts from step 0 anyway
+        self.snapshot = self.take()
+        if self._next and self.model.num_timesteps >= self._next:
+            self.write(self.snapshot, "running")
+            self._next = (self.model.num_timesteps // self.cfg.checkpoint_every + 1) * (
+                self.cfg.checkpoint_every
+            )
+
+    def _on_step(self) -> bool:
+        for info in self.locals.get("infos", ()):
+            ep = info.get("episode")
+            if ep is not None:
+                reason = info.get("failure_reason", ep.get("failure_reason", ""))
+                self.episodes.append({"r": float(ep["r"]), "failed": reason not in ("", "none")})
+        return True
+
+
+def rollout_steps(cfg: TrainConfig, done: int = 0) -> int:
+    """Timesteps a run trains to reach ``cfg.timesteps`` from ``done``: PPO collects whole
+    rollouts of ``n_envs * n_steps`` decisions, so the request is rounded up to them."""
+    per = cfg.n_envs * cfg.n_steps
+    return math.ceil(max(0, cfg.timesteps - done) / per) * per
 
 
 def train(
-    cfg: TrainConfig, out: Path, *, force: bool = False, progress: bool = True, resume: bool = False
+    cfg: TrainConfig,
+    out: Path,
+    *,
+    force: bool = False,
+    progress: bool = True,
+    resume: bool = False,
+    export_sb3: bool = False,
+    report: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Train PPO per ``cfg`` into run directory ``out``; returns the results summary.
 
-    Raises :class:`ConfigError` before touching the disk if the directory exists (without
-    ``force``/``resume``) or anything in the configuration is invalid.
+    Raises :class:`ConfigError` before writing anything if ``out`` may not be created or
+    replaced (see :func:`opsrl.agents.rundir.check_out`), another process writes it, or the
+    configuration is invalid; with ``resume``, if ``cfg`` differs from the checkpoint's config
+    beyond :data:`RESUMABLE_CHANGES`. SIGINT/SIGTERM raise :class:`Interrupted` after saving the
+    last rollout-boundary checkpoint. ``export_sb3`` also writes ``model.zip`` (a pickle-based
+    stable-baselines3 file for trusted use; opsrl never reads it). ``report`` receives progress
+    messages meant for a user.
     """
     out = Path(out)
+    say = report or (lambda _msg: None)
     if resume:
-        if not (out / "checkpoint.zip").exists():
-            raise ConfigError("resume", str(out), "no checkpoint.zip to resume from")
-    elif out.exists() and any(out.iterdir()):
-        if not force:
-            raise ConfigError("out", str(out), "run directory exists; pass --force to replace")
+        if not rundir.is_run_dir(out):
+            raise ConfigError(
+                "resume", str(out), f"not an opsrl run directory (no {rundir.STATUS} marker)"
+            )
+    else:
+        rundir.check_out(out, force=force)
     torch.set_num_threads(cfg.torch_threads)
     # Argument validation of torch distributions costs ~25% of PPO's time at this size.
     torch.distributions.Distribution.set_default_validate_args(False)
-    venv = make_vec_env(cfg)  # validates task, backend and parameters before any write
-    if not resume:
-        if out.exists():
-            shutil.rmtree(out)
-        out.mkdir(parents=True)
-        cfg.save(out / "config.yaml")
-        model = algorithm(cfg)(
-            "MlpPolicy",
-            venv,
-            learning_rate=cfg.learning_rate,
-            n_steps=cfg.n_steps,
-            batch_size=cfg.batch_size,
-            n_epochs=cfg.n_epochs,
-            gamma=cfg.gamma,
-            gae_lambda=cfg.gae_lambda,
-            clip_range=cfg.clip_range,
-            ent_coef=cfg.ent_coef,
-            vf_coef=cfg.vf_coef,
-            max_grad_norm=cfg.max_grad_norm,
-            policy_kwargs={"net_arch": list(cfg.net_arch)},
-            seed=cfg.seed,
-            device="cpu",
-            verbose=0,
-        )
+    lock: rundir.RunLock | None = None
+    venv: VecEnv | None = None
+    claimed = False
+    with _Signals(note=say) as signals:
+        try:
+            if resume:
+                lock = rundir.open_for_resume(out)
+                ckpt = rundir.load_checkpoint(out)
+                stored = ckpt[1]["config"] if ckpt else _read_config(out)[0].to_dict()
+                _check_config(cfg, stored, "stored", str(out / rundir.CONFIG))
+                venv = make_vec_env(cfg)
+                claimed = True
+                with signals.deferred():
+                    cfg.save(out / rundir.CONFIG)  # records a new --timesteps
+                    if ckpt is None:
+                        rundir.clear_progress(out)
+                        rundir.write_status(out, "created", 0)
+            else:
+                ckpt = None
+                venv = make_vec_env(cfg)  # validates task, backend and parameters first
+                with signals.deferred():
+                    lock = rundir.claim(out, force=force)
+                    claimed = True
+                    cfg.save(out / rundir.CONFIG)
+            return _train_session(cfg, out, venv, ckpt, signals, progress, export_sb3, say)
+        except Interrupted as e:
+            e.run_dir = out if claimed else None
+            if claimed and e.checkpoint_timesteps is None:
+                st = rundir.read_status(out) or {}
+                e.checkpoint_timesteps = st.get("num_timesteps") if st.get("checkpoint") else None
+            raise
+        finally:
+            if venv is not None:
+                venv.close()
+            if lock is not None:
+                lock.release()
+
+
+def _train_session(
+    cfg: TrainConfig,
+    out: Path,
+    venv: VecEnv,
+    ckpt: tuple[dict[str, torch.Tensor], dict[str, Any]] | None,
+    signals: _Signals,
+    progress: bool,
+    export_sb3: bool,
+    say: Callable[[str], None],
+) -> dict[str, Any]:
+    per = cfg.n_envs * cfg.n_steps
+    if ckpt is None:
+        model = build_model(cfg, venv, cfg.seed)
+        state: dict[str, Any] = {"num_timesteps": 0}
     else:
-        model = algorithm(cfg).load(out / "checkpoint.zip", env=venv, device="cpu")
-    model.set_logger(_logger(out))
+        tensors, state = ckpt
+        done = state["num_timesteps"]
+        # A new seed per resume point: the resumed run does not replay the first run's noise.
+        model = build_model(cfg, venv, cfg.seed + done)
+        _load_tensors(model, tensors, str(out / rundir.CHECKPOINT))
+        model.num_timesteps = done
+        model._n_updates = state.get("n_updates", 0)
+        model.ep_info_buffer = collections.deque(
+            state.get("ep_info_buffer", []), maxlen=model._stats_window_size
+        )
+        model.ep_success_buffer = collections.deque(
+            state.get("ep_success_buffer", []), maxlen=model._stats_window_size
+        )
+        kept = rundir.cut_metrics(out, done)
+        say(f"resuming {out} at step {done:,} ({kept} rows of {rundir.METRICS} kept)")
     done_before = model.num_timesteps
-    remaining = cfg.timesteps - done_before
+    logger = _RunLogger(out, done_before // per, state.get("time_elapsed_s", 0.0))
+    logger.restore(state.get("logger_pending", {}))
+    model.set_logger(logger)
+    to_train = rollout_steps(cfg, done_before)
+    if to_train:
+        rounded = (
+            ""
+            if done_before + to_train == cfg.timesteps
+            else (
+                f", rounded up from {cfg.timesteps:,} to whole rollouts of "
+                f"{cfg.n_envs} environments x {cfg.n_steps} steps"
+            )
+        )
+        say(f"training to {done_before + to_train:,} timesteps{rounded}")
+    cb = _Checkpoint(
+        out,
+        cfg,
+        signals,
+        state.get("time_elapsed_s", 0.0),
+        state.get("episodes", []),
+        saved_at=done_before if ckpt is not None else None,
+    )
+    rundir.write_status(out, "running", done_before, checkpoint=ckpt is not None)
     t0 = time.perf_counter()
     status = "done"
+    stop: Interrupted | None = None
     try:
-        if remaining > 0:
+        if to_train:
             model.learn(
-                remaining,
-                callback=_Checkpoint(out, cfg.checkpoint_every),
-                reset_num_timesteps=not resume,
+                to_train,
+                callback=cb,
+                reset_num_timesteps=ckpt is None,
                 progress_bar=progress,
             )
-    except KeyboardInterrupt:
-        status = "interrupted"
+    except Interrupted as e:
+        status, stop = "interrupted", e
     wall = time.perf_counter() - t0
-    save_checkpoint(model, out, status)
-    _merge_metrics(out)
-    steps = model.num_timesteps - done_before
-    results = {
-        "status": status,
-        "num_timesteps": model.num_timesteps,
-        "wall_s": wall,
-        "env_steps_per_s": steps / wall if wall > 0 else float("nan"),
-    }
-    if status == "done":
-        tmp = out / "model.tmp.zip"
-        model.save(tmp)
-        tmp.replace(out / "model.zip")
-    _write_json(out / "results.json", results)
-    if status == "interrupted":
-        raise KeyboardInterrupt
+    with signals.deferred():
+        if stop is None:
+            if to_train:
+                cb.write(cb.take(), "done")
+            else:
+                rundir.write_status(out, "done", done_before, checkpoint=True)
+            if export_sb3:
+                tmp = out / f".{rundir.SB3_EXPORT}.tmp.zip"
+                model.save(tmp)
+                tmp.replace(out / rundir.SB3_EXPORT)
+        else:
+            if cb.snapshot is not None and cb.snapshot[1]["num_timesteps"] != cb.saved_at:
+                cb.write(cb.snapshot, "interrupted")
+            elif cb.saved_at is not None:
+                rundir.write_status(out, "interrupted", cb.saved_at, checkpoint=True)
+            else:
+                rundir.write_status(out, "interrupted", 0, checkpoint=False)
+        logger.close()
+        if stop is not None:
+            rundir.cut_metrics(out, cb.saved_at or 0)
+        trained = (cb.saved_at or 0) - done_before if stop else model.num_timesteps - done_before
+        eps = list(cb.episodes)
+        results = {
+            "status": status,
+            "num_timesteps": int(cb.saved_at or 0) if stop else int(model.num_timesteps),
+            "wall_s": wall,
+            "env_steps_per_s": (model.num_timesteps - done_before) / wall if wall > 0 else 0.0,
+            "trained_timesteps": int(trained),
+            "recent_episodes": len(eps),
+            "recent_mean_reward": (sum(e["r"] for e in eps) / len(eps) if eps else float("nan")),
+            "recent_failure_rate": (
+                sum(e["failed"] for e in eps) / len(eps) if eps else float("nan")
+            ),
+        }
+        rundir.atomic_write(out / rundir.RESULTS, _json(results))
+    if stop is not None:
+        stop.checkpoint_timesteps = cb.saved_at
+        raise stop
     return results
 
 
-def load_run(run_dir: Path) -> tuple[TrainConfig, PPO]:
-    """The resolved config and trained (or last checkpointed) model of a run directory."""
+def _json(data: dict[str, Any]) -> str:
+    import json
+
+    return json.dumps(data, indent=2)
+
+
+def _read_config(run_dir: Path) -> tuple[TrainConfig, Path]:
+    path = run_dir / rundir.CONFIG
+    if not path.exists():
+        raise ConfigError("run", str(run_dir), f"not a run directory (no {rundir.CONFIG})")
+    return from_dict(load_yaml(path), source=str(path)), path
+
+
+def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
+    """The resolved config and the last checkpointed (at the end: trained) model of a run.
+
+    The model is rebuilt from ``config.yaml`` and its tensors loaded from
+    ``checkpoint.safetensors``; nothing is unpickled (``model.zip`` is never read). Raises
+    :class:`ConfigError` for a directory that is not a run, a run without a checkpoint yet, a
+    damaged checkpoint, or a ``config.yaml`` that no longer matches the checkpoint.
+    """
     run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").exists():
-        raise ConfigError("run", str(run_dir), "not a run directory (no config.yaml)")
-    cfg = from_dict(load_yaml(run_dir / "config.yaml"), source=str(run_dir / "config.yaml"))
-    path = run_dir / "model.zip"
-    if not path.exists():
-        path = run_dir / "checkpoint.zip"
-    if not path.exists():
-        raise ConfigError("run", str(run_dir), "holds no model.zip or checkpoint.zip")
-    return cfg, algorithm(cfg).load(path, device="cpu")
+    if not run_dir.is_dir():
+        raise ConfigError("run", str(run_dir), "no such directory")
+    cfg, cfg_path = _read_config(run_dir)
+    ckpt = rundir.load_checkpoint(run_dir)
+    if ckpt is None:
+        raise ConfigError(
+            "run",
+            str(run_dir),
+            f"holds no {rundir.CHECKPOINT} yet (training has not finished its first update)",
+        )
+    tensors, state = ckpt
+    _check_config(cfg, state.get("config", {}), "checkpoint", str(cfg_path))
+    model = build_model(cfg, None, cfg.seed)
+    _load_tensors(model, tensors, str(run_dir / rundir.CHECKPOINT))
+    model.num_timesteps = state["num_timesteps"]
+    return cfg, model

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple, Protocol, TypeVar
@@ -47,6 +48,9 @@ class Params:
             if not f.init:
                 continue
             v = getattr(self, f.name)
+            numeric = isinstance(f.default, int | float) and not isinstance(f.default, bool)
+            if numeric and (isinstance(v, bool) or not isinstance(v, numbers.Real)):
+                raise ConfigError(f.name, v, "must be a number")
             if isinstance(v, bool) or not isinstance(v, int | float):
                 continue
             if not math.isfinite(v):
