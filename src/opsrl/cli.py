@@ -28,7 +28,7 @@ def _console() -> Any:
 
 
 def _say(msg: str) -> None:
-    _console().print(msg, highlight=False)
+    _console().print(msg, highlight=False, soft_wrap=True)
 
 
 def _cli_fields(args: argparse.Namespace) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -24,8 +25,9 @@ def test_short_ppo_run_writes_loadable_model(tmp_path):
     out = tmp_path / "run"
     res = ppo.train(TrainConfig(**SMALL), out, progress=False)
     assert res["status"] == "done" and res["num_timesteps"] >= 3072
-    for name in ("config.yaml", "model.zip", "checkpoint.zip", "metrics.csv", "results.json"):
+    for name in ("config.yaml", "checkpoint.safetensors", "metrics.csv", "results.json"):
         assert (out / name).exists(), name
+    assert not (out / "model.zip").exists()  # the pickle-based SB3 export is opt-in
     assert any((out / "tb").iterdir())
     metrics = pd.read_csv(out / "metrics.csv")
     assert metrics["time/total_timesteps"].max() >= 3072
@@ -40,8 +42,8 @@ def test_same_seed_same_training(tmp_path):
     a = ppo.train(cfg, tmp_path / "a", progress=False)
     b = ppo.train(cfg, tmp_path / "b", progress=False)
     assert a["num_timesteps"] == b["num_timesteps"]
-    pa = PPO.load(tmp_path / "a" / "model.zip").policy.state_dict()
-    pb = PPO.load(tmp_path / "b" / "model.zip").policy.state_dict()
+    pa = ppo.load_run(tmp_path / "a")[1].policy.state_dict()
+    pb = ppo.load_run(tmp_path / "b")[1].policy.state_dict()
     for k in pa:
         assert (pa[k] == pb[k]).all(), k
 
@@ -52,22 +54,25 @@ def test_interrupt_saves_checkpoint_and_resume_continues(tmp_path, monkeypatch):
 
     def interrupt(self):
         if self.num_timesteps >= 1024:
-            raise KeyboardInterrupt
+            raise ppo.Interrupted(signal.SIGINT)
         return original(self)
 
     monkeypatch.setattr(ppo._Checkpoint, "_on_step", interrupt)
     cfg = TrainConfig(**SMALL)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(ppo.Interrupted) as info:
         ppo.train(cfg, out, progress=False)
+    # Rollouts of 8 x 64 = 512: step 1024 is the last of rollout 2, so the last rollout
+    # boundary (after the first update) is step 512, and that is what the checkpoint holds.
+    assert info.value.checkpoint_timesteps == 512 and info.value.exit_code == 130
     status = json.loads((out / "status.json").read_text())
-    assert status["status"] == "interrupted" and 1024 <= status["num_timesteps"] < 3072
-    assert not (out / "model.zip").exists()
+    assert status["status"] == "interrupted" and status["num_timesteps"] == 512
+    assert pd.read_csv(out / "metrics.csv")["time/total_timesteps"].tolist() == [512]
     monkeypatch.setattr(ppo._Checkpoint, "_on_step", original)
     res = ppo.train(cfg, out, progress=False, resume=True)
-    assert res["status"] == "done" and res["num_timesteps"] >= 3072
-    metrics = pd.read_csv(out / "metrics.csv")  # both parts kept
-    assert metrics["time/total_timesteps"].min() <= 1536
-    assert metrics["time/total_timesteps"].max() >= 3072
+    assert res["status"] == "done" and res["num_timesteps"] == 3072
+    metrics = pd.read_csv(out / "metrics.csv")  # one file, continued
+    assert metrics["time/total_timesteps"].tolist() == list(range(512, 3073, 512))
+    assert metrics["time/iterations"].tolist() == list(range(1, 7))
 
 
 def test_baselines_evaluate():
