@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/opsrl demo
+	$(VENV)/bin/opsrl demo --force
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -112,10 +112,12 @@ def test_empty_config_says_defaults_are_used(tmp_path, capsys):
     cfg = tmp_path / "empty.yaml"
     cfg.write_text("# nothing here\n")
     out = tmp_path / "run"
-    args = ["train", "--config", str(cfg), "--timesteps", "512", "--out", str(out), *SMALL]
+    args = ["train", "--config", str(cfg), "--timesteps", "1024", "--out", str(out), *SMALL]
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "is empty: using the default configuration" in err
+    assert "last " in err and "training episodes" in err and "failure rate" in err
+    assert f"tensorboard --logdir {out / 'tb'}" in err
     assert yaml.safe_load((out / "config.yaml").read_text())["n_steps"] == 64
 
 
@@ -155,6 +157,8 @@ def test_resume_refuses_conflicting_flags_and_records_timesteps(run_dir, tmp_pat
     d = tmp_path / "run"
     shutil.copytree(run_dir, d)
     before = (d / rundir.CHECKPOINT).read_bytes()
+    conflicting = tmp_path / "c.yaml"
+    conflicting.write_text("net_arch: [32, 32]\nn_envs: 8\n")  # n_envs agrees: no conflict
     for flags, needle in (
         (["--seed", "3"], "seed=3 (stored: 0)"),
         (["--task", "leo"], "task='leo' (stored: 'stationkeep')"),
@@ -163,6 +167,7 @@ def test_resume_refuses_conflicting_flags_and_records_timesteps(run_dir, tmp_pat
         (["--n-envs", "4", "--seed", "1"], "seed=1 (stored: 0), n_envs=4 (stored: 8)"),
         (["--force"], "--force would replace it"),
         (["--out", str(tmp_path / "other")], "drop --out"),
+        (["--config", str(conflicting)], "net_arch=[32, 32] (stored: [64, 64])"),
     ):
         assert main(["train", "--resume", str(d), "--no-progress", *flags]) == 2, flags
         err = capsys.readouterr().err

@@ -241,3 +241,33 @@ def test_rollout_steps_rounds_up_to_whole_rollouts():
     assert ppo.rollout_steps(cfg) == 3072  # ceil(3000 / 512) * 512
     assert ppo.rollout_steps(cfg, 2048) == 1024
     assert ppo.rollout_steps(cfg, 3072) == 0
+
+
+def test_progress_bar_total_is_what_is_trained(tmp_path, monkeypatch):
+    """SB3's bar counts to ``learn``'s total: opsrl hands it the rounded-up steps."""
+    from stable_baselines3.common import callbacks
+
+    seen = {}
+
+    class Bar:
+        def __init__(self, total):
+            self.total, self.n = total, 0
+
+        def update(self, k):
+            self.n += k
+
+        def refresh(self):
+            pass
+
+        def close(self):
+            seen["bar"] = self
+
+    def start(self):
+        self.pbar = Bar(self.locals["total_timesteps"] - self.model.num_timesteps)
+
+    monkeypatch.setattr(callbacks.ProgressBarCallback, "_on_training_start", start)
+    msgs = []
+    cfg = TrainConfig(**{**SMALL, "timesteps": 1500})
+    ppo.train(cfg, tmp_path / "run", progress=True, report=msgs.append)
+    assert seen["bar"].total == seen["bar"].n == 1536  # ceil(1500 / 512) * 512
+    assert "rounded up from 1,500 to whole rollouts of 8 environments x 64 steps" in msgs[0]

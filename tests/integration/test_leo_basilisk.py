@@ -466,4 +466,4 @@ def test_ppo_trains_on_basilisk_through_subprocesses(tmp_path):
     )
     res = ppo.train(cfg, tmp_path / "run", progress=False)
     assert res["status"] == "done" and res["num_timesteps"] >= 256
-    assert (tmp_path / "run" / "model.zip").exists()
+    assert (tmp_path / "run" / "checkpoint.safetensors").exists()

@@ -12,7 +12,8 @@ from opsrl.envs.core import BatchCore
 from opsrl.tasks.base import ConfigError, get_task
 
 MAX_EPISODES = 1_000_000
-"""Largest evaluation accepted (about 10 minutes for stationkeeping's batched backend here)."""
+"""Largest evaluation accepted: about half an hour of stationkeeping on 2 shared cores (10,000
+random-policy episodes, 995,000 decisions, took 19 s) and hours on the LEO surrogate."""
 BATCH_EPISODES = 10_000
 """Episodes stepped together: bounds memory (a batch's state) for large evaluations."""
 

@@ -474,7 +474,8 @@ def train(
             raise
         finally:
             if venv is not None:
-                venv.close()
+                with contextlib.suppress(Exception):  # workers may be gone after a Ctrl-C
+                    venv.close()
             if lock is not None:
                 lock.release()
 
