@@ -113,6 +113,13 @@ def test_damaged_checkpoint_is_one_clear_error(trained, tmp_path, damage):
         ppo.train(TrainConfig(**SMALL), d, progress=False, resume=True)
 
 
+def test_a_run_with_only_pickles_is_refused_not_loaded(trained, tmp_path):
+    d = _copy(trained, tmp_path / "run")
+    (d / rundir.CHECKPOINT).unlink()
+    with pytest.raises(ConfigError, match=r"never loads model.zip \(stable-baselines3 pickles"):
+        ppo.load_run(d)
+
+
 def test_edited_config_yaml_is_refused_naming_the_field(trained, tmp_path):
     d = _copy(trained, tmp_path / "run")
     raw = yaml.safe_load((d / "config.yaml").read_text())

@@ -616,11 +616,14 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
     cfg, cfg_path = _read_config(run_dir)
     ckpt = rundir.load_checkpoint(run_dir)
     if ckpt is None:
-        raise ConfigError(
-            "run",
-            str(run_dir),
-            f"holds no {rundir.CHECKPOINT} yet (training has not finished its first update)",
+        pickles = [n for n in (rundir.SB3_EXPORT, "checkpoint.zip") if (run_dir / n).exists()]
+        why = (
+            f"holds no {rundir.CHECKPOINT}; opsrl never loads {' or '.join(pickles)} "
+            "(stable-baselines3 pickles can run code): retrain the run with this opsrl"
+            if pickles
+            else f"holds no {rundir.CHECKPOINT} yet (training has not finished its first update)"
         )
+        raise ConfigError("run", str(run_dir), why)
     tensors, state = ckpt
     _check_config(cfg, state.get("config", {}), "checkpoint", str(cfg_path))
     model = build_model(cfg, None, cfg.seed)
