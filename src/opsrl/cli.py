@@ -415,8 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--policy",
-        choices=["random", "always-science", "heuristic"],
-        help="baseline policy, without --run (default: random)",
+        help="baseline policy, without --run: random | always-science | heuristic "
+        "(default: random)",
     )
     e.add_argument("--task", help="task of a baseline (default: stationkeep)")
     e.add_argument(
@@ -523,10 +523,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 def main(argv: list[str] | None = None) -> int:
     with _sigterm_as_interrupt():
         try:
-            try:
-                args = build_parser().parse_args(argv)
-            except SystemExit as e:  # argparse: --help (0) or a usage error (2), printed
-                return int(e.code or 0)
+            args = build_parser().parse_args(argv)
             return int(args.func(args))
         except ConfigError as e:
             print(f"opsrl: error: {e}", file=sys.stderr)
