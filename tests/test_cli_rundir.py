@@ -226,6 +226,23 @@ def test_damaged_checkpoint_for_evaluate_and_resume(run_dir, tmp_path, capsys, d
     assert path.stat().st_size < len(data) or damage == "garbage"
 
 
+def test_edited_config_yaml_is_one_message_for_evaluate_and_resume(run_dir, tmp_path, capsys):
+    import shutil
+
+    d = tmp_path / "run"
+    shutil.copytree(run_dir, d)
+    raw = yaml.safe_load((d / "config.yaml").read_text())
+    (d / "config.yaml").write_text(yaml.safe_dump({**raw, "net_arch": [32, 32]}))
+    for args in (
+        ["evaluate", "--run", str(d), "--episodes", "2"],
+        ["train", "--resume", str(d), "--timesteps", "1024", "--no-progress"],
+    ):
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert "net_arch=[32, 32] (checkpoint: [64, 64])" in err and err.count("\n") == 1, err
+    assert rundir.load_checkpoint(d)[1]["num_timesteps"] == 512
+
+
 def test_every_option_has_a_description_and_default():
     sub = next(a for a in build_parser()._actions if a.dest == "cmd")
     for name in ("train", "evaluate", "demo"):

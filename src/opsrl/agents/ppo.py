@@ -262,7 +262,8 @@ def _load_tensors(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where:
 
 
 def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
-    """ConfigError naming the fields where ``cfg`` differs from the checkpoint's config."""
+    """ConfigError naming the fields (beyond :data:`RESUMABLE_CHANGES`) where ``cfg`` differs
+    from ``stored``, the config of the checkpoint (or of ``config.yaml``) called ``what``."""
     now = cfg.to_dict()
     diff = [
         f"{k}={now.get(k)!r} ({what}: {v!r})"
@@ -273,7 +274,8 @@ def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: st
         raise ConfigError(
             "config",
             where,
-            f"differs from the configuration the checkpoint was trained with: {', '.join(diff)}",
+            f"differs from the configuration of the {what}: {', '.join(diff)}; restore it, or "
+            "start a new run",
         )
 
 
@@ -449,8 +451,10 @@ def train(
             if resume:
                 lock = rundir.open_for_resume(out)
                 ckpt = rundir.load_checkpoint(out)
-                stored = ckpt[1]["config"] if ckpt else _read_config(out)[0].to_dict()
-                _check_config(cfg, stored, "stored", str(out / rundir.CONFIG))
+                if ckpt is not None:
+                    _check_config(cfg, ckpt[1]["config"], "checkpoint", str(out / rundir.CONFIG))
+                else:
+                    _check_config(cfg, _read_config(out)[0].to_dict(), rundir.CONFIG, str(out))
                 venv = make_vec_env(cfg)
                 claimed = True
                 with signals.deferred():
