@@ -396,8 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--export-sb3",
         dest="export_sb3",
         action="store_true",
-        help="also write model.zip for stable-baselines3 users; it holds pickles: share it "
-        "only with people who trust you (opsrl never reads it) (default: off)",
+        help="also write model.zip for stable-baselines3 users; it holds pickles, which run "
+        "code when loaded: load one only from a source you trust (opsrl never reads it) "
+        "(default: off)",
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
     t.set_defaults(func=cmd_train)
