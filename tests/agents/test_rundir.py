@@ -278,3 +278,18 @@ def test_progress_bar_total_is_what_is_trained(tmp_path, monkeypatch):
     ppo.train(cfg, tmp_path / "run", progress=True, report=msgs.append)
     assert seen["bar"].total == seen["bar"].n == 1536  # ceil(1500 / 512) * 512
     assert "rounded up from 1,500 to whole rollouts of 8 environments x 64 steps" in msgs[0]
+
+
+def test_resume_adds_columns_and_carries_the_pending_update_metrics(tmp_path):
+    """512 steps: no episode has ended (they last 100 decisions), so the first session's
+    metrics.csv lacks rollout/ep_rew_mean and the resumed session adds the column; the first
+    update's train/* values, logged after its row, land in the resumed session's first row."""
+    out = tmp_path / "run"
+    cfg = TrainConfig(**{**SMALL, "timesteps": 512})
+    ppo.train(cfg, out, progress=False)
+    assert "rollout/ep_rew_mean" not in (out / "metrics.csv").read_text().splitlines()[0]
+    ppo.train(cfg.replace(timesteps=2048), out, progress=False, resume=True)
+    m = pd.read_csv(out / "metrics.csv")
+    assert m["time/total_timesteps"].tolist() == [512, 1024, 1536, 2048]
+    assert m["train/n_updates"].tolist()[1:] == [4, 8, 12] and np.isnan(m["train/n_updates"][0])
+    assert np.isnan(m["rollout/ep_rew_mean"][0]) and m["rollout/ep_rew_mean"].notna().any()
