@@ -391,7 +391,10 @@ def test_sigkill_resumes_from_the_last_checkpoint_and_cuts_metrics(tmp_path, cap
         st = rundir.read_status(run)
         if not (st and st.get("checkpoint") and (run / "metrics.csv").exists()):
             return False
-        steps = _metrics_steps(run)
+        try:
+            steps = _metrics_steps(run)
+        except (ValueError, KeyError):  # read while the writer rewrites the file
+            return False
         return bool(steps) and steps[-1] > st["num_timesteps"]
 
     try:
