@@ -168,7 +168,7 @@ def test_cli_train_and_evaluate(task, tmp_path, capsys):
     run = tmp_path / "run"
     args = ["train", "--task", task, "--timesteps", "2048", "--n-envs", "4", "--seed", "1"]
     assert main([*args, "--out", str(run), "--no-progress"]) == 0
-    assert (run / "model.zip").exists()
+    assert (run / "checkpoint.safetensors").exists() and not (run / "model.zip").exists()
     res = tmp_path / "eval.json"
     assert main(["evaluate", "--run", str(run), "--episodes", "3", "--json", str(res)]) == 0
     d = json.loads(res.read_text())

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+import numbers
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -59,6 +60,9 @@ class Params:
             if not f.init:
                 continue
             v = getattr(self, f.name)
+            numeric = isinstance(f.default, int | float) and not isinstance(f.default, bool)
+            if numeric and (isinstance(v, bool) or not isinstance(v, numbers.Real)):
+                raise ConfigError(f.name, v, "must be a number")
             if isinstance(v, bool) or not isinstance(v, int | float):
                 continue
             if not math.isfinite(v):
