@@ -31,11 +31,11 @@ from typing import Any
 import numpy as np
 
 from opsrl.envs.core import BatchCore
+from opsrl.envs.shield_workflow import synthesize_file
+from opsrl.envs.shielding import default_shield
 from opsrl.shields import solve_safety
-from opsrl.shields.runtime import default_shield
 from opsrl.shields.shieldfile import dump_document as _dump
 from opsrl.shields.verify import verify_file
-from opsrl.shields.workflow import synthesize_file
 
 
 def _median_time(fn: Any, repeats: int) -> float:

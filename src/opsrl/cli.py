@@ -228,11 +228,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     shield = None
     shield_file = args.shield_file or spec.get("shield_file")
     if shield_file:
-        from opsrl.shields.workflow import task_shield_from_file
+        from opsrl.envs.shield_workflow import task_shield_from_file
 
         shield = task_shield_from_file(shield_file, spec["task"])
     elif spec["lam"] is not None:
-        from opsrl.shields.runtime import default_shield
+        from opsrl.envs.shielding import default_shield
 
         shield = default_shield(spec["task"], spec["lam"])
     res = evaluate(
@@ -510,10 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
     d.set_defaults(func=cmd_demo)
 
-    import importlib.util
+    from opsrl.shield_cli import add_parser as add_shield_parser
 
-    if importlib.util.find_spec("opsrl.shields.cli") is not None:
-        importlib.import_module("opsrl.shields.cli").add_parser(sub)
+    add_shield_parser(sub)
 
     tools: dict[str, list[Any]] = {}
     for task in loaded_tasks():

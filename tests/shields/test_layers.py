@@ -1,7 +1,9 @@
 """The pure shield core imports nothing from the environments or agents (issue 8).
 
 Checked on the source (every ``import`` statement, also those inside functions): the core
-modules import only each other, ``opsrl.tasks.base`` (ConfigError) and third-party packages.
+modules import only each other, ``opsrl.errors`` (ConfigError) and third-party packages.
+``make lint`` checks the same with import-linter's contracts in pyproject.toml, together with
+the package layers and the absence of import cycles.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ SHIELDS = Path(opsrl.shields.__file__).parent
 CORE = ("__init__", "abstraction", "game", "prism", "protocol", "shieldfile", "synthesis", "verify")
 ALLOWED = {f"opsrl.shields.{m}" for m in CORE if m != "__init__"} | {
     "opsrl.shields",
-    "opsrl.tasks.base",
+    "opsrl.errors",
 }
 
 
@@ -44,4 +46,4 @@ def test_envs_core_depends_only_on_the_shield_protocol() -> None:
 
 
 def test_shield_cli_is_argument_parsing_only() -> None:
-    assert len((SHIELDS / "cli.py").read_text().splitlines()) < 250
+    assert len((SHIELDS.parent / "shield_cli.py").read_text().splitlines()) < 250

@@ -9,8 +9,8 @@ import pytest
 import opsrl  # noqa: F401
 from opsrl.agents.heuristic import heuristic_policy
 from opsrl.envs.core import BatchCore
+from opsrl.envs.shielding import ShieldWrapper, default_shield
 from opsrl.shields.abstraction import Abstraction, Variable
-from opsrl.shields.runtime import ShieldWrapper, default_shield
 from opsrl.tasks.leo import shield as leo_shield
 from opsrl.tasks.stationkeep import shield as sk_shield
 
@@ -220,8 +220,8 @@ def test_spec_shield_equals_plain_for_g_not_fail_and_enforces_implication():
 
 
 def test_shield_vecenv_wrapper_installs_the_shield():
+    from opsrl.envs.shielding import ShieldVecEnv
     from opsrl.envs.vector import OpsSB3VecEnv
-    from opsrl.shields.runtime import ShieldVecEnv
 
     venv = ShieldVecEnv(OpsSB3VecEnv(BatchCore("stationkeep", 2, ic="demo")))
     venv.seed(0)

@@ -21,13 +21,14 @@ import numpy as np
 import pytest
 
 import opsrl  # noqa: F401  (registers the Gymnasium ids)
+from opsrl.cli import main as opsrl_main
 from opsrl.envs.core import BatchCore
-from opsrl.shields.cli import add_parser, cmd_synth, main
+from opsrl.envs.shield_workflow import synthesize_file
+from opsrl.envs.shielding import default_shield
+from opsrl.shield_cli import add_parser, cmd_synth
 from opsrl.shields.prism import read_prism_mdp
-from opsrl.shields.runtime import default_shield
 from opsrl.shields.shieldfile import build_document, dump_document, load_shield, prism_paths
 from opsrl.shields.verify import verify_file
-from opsrl.shields.workflow import synthesize_file
 from opsrl.tasks.base import ConfigError
 
 N_EPISODES = 1000
@@ -289,7 +290,7 @@ def test_cli_spec_with_next_obligation_round_trip(tmp_path: Path, task: str) -> 
     # A 'G (p -> X q)' spec is solved on the monitor product; the file stores the product game
     # (Storm verifies it) and a projection that gives the memoryless per-state table, which
     # must equal the Python API's synthesize_spec.
-    from opsrl.shields.runtime import safety_model
+    from opsrl.envs.shielding import safety_model
     from opsrl.shields.synthesis import synthesize_spec
 
     model = safety_model(task)
@@ -471,3 +472,8 @@ def test_verify_rejects_a_prism_file_of_another_shield(tmp_path: Path) -> None:
     res = verify_file(b, tmp_path / "a.mdp.prism")
     assert res.file_problem is not None and not res.ok
     assert main(["verify", str(b), "--prism-mdp", str(tmp_path / "a.mdp.prism")]) == 1
+
+
+def main(argv: list[str]) -> int:
+    """``opsrl shield ARGV`` through the CLI's entry function."""
+    return opsrl_main(["shield", *argv])

@@ -17,9 +17,9 @@ import pytest
 import yaml
 
 from opsrl.cli import main
-from opsrl.shields.runtime import default_shield
+from opsrl.envs.shield_workflow import task_shield_from_file
+from opsrl.envs.shielding import default_shield
 from opsrl.shields.shieldfile import load_shield
-from opsrl.shields.workflow import task_shield_from_file
 from opsrl.tasks.base import ConfigError
 
 HAS_STORM = importlib.util.find_spec("stormpy") is not None

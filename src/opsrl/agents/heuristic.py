@@ -42,7 +42,7 @@ def heuristic_policy(
     task: str, obs_model: str = "ldr", params: Any = None, lam: float = 1.0
 ) -> HeuristicPolicy:
     """The greedy-safe heuristic of a task with its default shield."""
-    from opsrl.shields.runtime import default_shield
+    from opsrl.envs.shielding import default_shield
     from opsrl.tasks.base import get_task
 
     t = get_task(task)

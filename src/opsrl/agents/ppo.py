@@ -111,7 +111,7 @@ class _Signals:
 
 def _shield_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.shield_file is not None:
-        from opsrl.shields.workflow import task_shield_from_file
+        from opsrl.envs.shield_workflow import task_shield_from_file
 
         return {
             "shield": task_shield_from_file(cfg.shield_file, cfg.task),
@@ -119,7 +119,7 @@ def _shield_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         }
     if not cfg.shield:
         return {}
-    from opsrl.shields.runtime import default_shield
+    from opsrl.envs.shielding import default_shield
 
     return {
         "shield": default_shield(cfg.task, cfg.shield_lambda),

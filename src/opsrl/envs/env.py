@@ -14,10 +14,10 @@ from opsrl.tasks.base import Params, Task
 
 def resolve_shield(task: str | Task, shield: Any) -> Any:
     """The shield an environment runs behind: ``True`` is the task's default lambda = 1
-    shield (:func:`opsrl.shields.runtime.default_shield`), a shield object is used as is,
+    shield (:func:`opsrl.envs.shielding.default_shield`), a shield object is used as is,
     ``None`` / ``False`` is none. What ``gymnasium.make(id, shield=...)`` resolves."""
     if shield is True:
-        from opsrl.shields.runtime import default_shield
+        from opsrl.envs.shielding import default_shield
 
         return default_shield(task if isinstance(task, str) else task.name)
     return shield or None
@@ -56,7 +56,7 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
 
     ## Shield
     ``shield=True`` applies the task's default post-posed shield (paper Fig. 2), a shield
-    object (e.g. from :func:`opsrl.shields.workflow.task_shield_from_file`) that one; ``info``
+    object (e.g. from :func:`opsrl.envs.shield_workflow.task_shield_from_file`) that one; ``info``
     then reports ``shield_intervened`` and ``episode_interventions``.
 
     ## Arguments

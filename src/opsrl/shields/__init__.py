@@ -2,10 +2,13 @@
 
 Paper Sec. II.B (shielded DRL), Sec. III.C-D (safety MDP, ``G !fail``, game solution).
 
-The pure core (``abstraction``, ``game``, ``synthesis``, ``prism``, ``verify``, ``shieldfile``,
-``protocol``) imports nothing from :mod:`opsrl.envs` or :mod:`opsrl.agents`; the integration
-layer (``estimate``: transition counts by simulation, ``runtime``: default shields and
-wrappers, ``workflow``: shield files for tasks, ``cli``) may.
+This package is the pure core (``abstraction``, ``game``, ``synthesis``, ``prism``, ``verify``,
+``shieldfile``, ``protocol``): it imports only :mod:`opsrl.errors`, never the tasks, the
+environments or the agents (an import-linter contract in pyproject.toml). The integration
+layer sits where it may import what it needs: :mod:`opsrl.envs.shielding` (the tasks' default
+shields and the runtime wrappers), :mod:`opsrl.envs.shield_estimate` (transition counts by
+simulation), :mod:`opsrl.envs.shield_workflow` (shield files for tasks) and
+:mod:`opsrl.shield_cli` (``opsrl shield``).
 """
 
 from opsrl.shields.game import (

@@ -66,11 +66,11 @@ from typing import Any, NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
+from opsrl.errors import ConfigError
 from opsrl.shields.abstraction import FAIL, Abstraction, Variable
 from opsrl.shields.game import PROB_TOL, SafetyGame, solve_safety
 from opsrl.shields.prism import to_prism_mdp, to_prism_smg
 from opsrl.shields.synthesis import Shield, checked_spec, spec_game
-from opsrl.tasks.base import ConfigError
 
 __all__ = [
     "MAX_SHIELD_FILE_BYTES",

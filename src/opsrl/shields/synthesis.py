@@ -7,7 +7,7 @@ The product of those per-variable sets is the *support* of each (state, mode). O
 
 * ``kind="mdp"``: a safety MDP (Eq. 8). Probabilities are uniform over the support, or, given
   ``counts`` of simulated transitions of the task's batched backend (random modes from random
-  ICs, :func:`opsrl.shields.estimate.estimate_counts`): observed frequencies, plus a floor
+  ICs, :func:`opsrl.envs.shield_estimate.estimate_counts`): observed frequencies, plus a floor
   for declared-but-unseen successors so nothing the expert allows is ruled out. Observed
   transitions outside the support are added (and reported in ``SafetyGameBuild.unexpected``):
   the check of the expert model against the simulator.
@@ -33,6 +33,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from opsrl.errors import ConfigError
 from opsrl.shields.abstraction import FAIL, Abstraction
 from opsrl.shields.game import (
     SafetyGame,
@@ -43,7 +44,6 @@ from opsrl.shields.game import (
     solve_safety,
     solve_spec,
 )
-from opsrl.tasks.base import ConfigError
 
 NextLabels = Callable[[str, Mapping[str, str], int], set[str]]
 """(variable name, current labels, mode) -> labels that variable may take next."""

@@ -21,12 +21,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from opsrl.errors import ConfigError
 from opsrl.shields.abstraction import FAIL
 from opsrl.shields.game import SafetyGame, solve_safety
 from opsrl.shields.prism import PrismParseError, read_prism_mdp, to_prism_mdp, write_prism
 from opsrl.shields.shieldfile import read_shield_file
 from opsrl.shields.synthesis import Shield
-from opsrl.tasks.base import ConfigError
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

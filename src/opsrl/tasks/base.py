@@ -29,19 +29,12 @@ from typing import Any, ClassVar, NamedTuple, Protocol, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from opsrl.errors import ConfigError
 from opsrl.tasks import BUILTIN_TASKS
 from opsrl.tasks.observation import ObservationModels
 
 State = Any  # a NamedTuple of arrays shaped (N, ...)
 P = TypeVar("P", bound="Params")
-
-
-class ConfigError(ValueError):
-    """Bad user input: names the offending field and value. The CLI maps it to exit code 2."""
-
-    def __init__(self, field: str, value: object, why: str) -> None:
-        self.field, self.value, self.why = field, value, why
-        super().__init__(f"{field}={value!r}: {why}")
 
 
 @dataclass(frozen=True)

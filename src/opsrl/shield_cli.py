@@ -13,7 +13,7 @@ the declared successors or, with ``--estimate``, frequencies from simulated tran
 ``--kind game``: the environment picks successors adversarially) or imports a user's
 one-module PRISM ``mdp`` (``--from-prism``; its ``label "fail"`` marks failure), solves
 ``--spec`` (default ``G !fail``; conjunctions of ``G lit`` and ``G (lit -> X lit)`` over the
-state labels) and writes the lambda-shield (:func:`opsrl.shields.workflow.synthesize_file`;
+state labels) and writes the lambda-shield (:func:`opsrl.envs.shield_workflow.synthesize_file`;
 the file format is :mod:`opsrl.shields.shieldfile`). ``--prism BASE`` also writes
 ``BASE.smg.prism`` (the game, for PRISM-games) and ``BASE.mdp.prism`` (the shield-restricted
 MDP, every state initial). Nothing is overwritten without ``--force``; all outputs are
@@ -39,7 +39,7 @@ from opsrl.shields.shieldfile import dump_document, prism_paths, write_files
 from opsrl.shields.verify import verify_file
 from opsrl.tasks.base import ConfigError, task_names
 
-__all__ = ["add_parser", "cmd_synth", "cmd_verify", "main"]
+__all__ = ["add_parser", "cmd_synth", "cmd_verify"]
 
 
 def _console() -> Any:
@@ -51,7 +51,7 @@ def _console() -> Any:
 def cmd_synth(args: argparse.Namespace) -> int:
     from rich.table import Table
 
-    from opsrl.shields.workflow import synthesize_file  # imports the environments
+    from opsrl.envs.shield_workflow import synthesize_file  # imports the environments
 
     if not args.out:
         raise ConfigError("out", None, "--out shield.json is required")
@@ -202,14 +202,3 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     v.add_argument("--max-rows", dest="max_rows", type=int, default=60)
     v.set_defaults(func=cmd_verify)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``opsrl shield ...`` on its own (``python -m opsrl.shields.cli synth ...``)."""
-    from opsrl.cli import main as opsrl_main
-
-    return opsrl_main(["shield", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -15,9 +15,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from opsrl.shields.estimate import estimate_counts
+from opsrl.envs.shield_estimate import estimate_counts
+from opsrl.envs.shielding import safety_model
 from opsrl.shields.prism import PrismParseError, read_prism_file
-from opsrl.shields.runtime import safety_model
 from opsrl.shields.shieldfile import SynthResult, read_shield_file, synthesize_document
 from opsrl.shields.synthesis import Shield, build_game, checked_spec, spec_labels, with_labels
 from opsrl.tasks.base import ConfigError, get_task, task_names
