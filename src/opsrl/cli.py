@@ -263,7 +263,51 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("task", help="leo")
         c.add_argument("rest", nargs=argparse.REMAINDER, help="options of the tool (--help)")
         c.set_defaults(func=_leo_tool(module))
+
+    cmp = sub.add_parser(
+        "compare", help="paper Table 4 and Fig. 9: heuristic, GA, PPO, shielded PPO, random"
+    )
+    cmp.add_argument("--task", required=True)
+    cmp.add_argument("--preset", default="quick", help="quick | paper")
+    cmp.add_argument("--out", required=True, help="directory; an interrupted compare resumes")
+    cmp.add_argument("--seed", type=int, default=0)
+    cmp.add_argument("--workers", type=int, help="processes for Basilisk episodes")
+    cmp.add_argument("--no-progress", action="store_true")
+    cmp.set_defaults(func=cmd_compare)
+    rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
+    rep.add_argument("dir")
+    rep.set_defaults(func=cmd_report)
     return p
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from opsrl.report import write_report
+    from opsrl.studies.compare import compare
+
+    out = Path(args.out)
+    try:
+        compare(
+            args.task,
+            args.preset,
+            out,
+            seed=args.seed,
+            progress=not args.no_progress,
+            workers=args.workers,
+            log=lambda m: console.print(m, highlight=False),
+        )
+    except KeyboardInterrupt:
+        console.print(f"[yellow]interrupted: finished parts kept in {out}; rerun to resume")
+        return 130
+    print((out / "table4.md").read_text())
+    console.print(f"report: {write_report(out)}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from opsrl.report import write_report
+
+    console.print(f"report: {write_report(Path(args.dir))}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

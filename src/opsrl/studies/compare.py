@@ -254,7 +254,9 @@ def _worker_eval(args: tuple[dict[str, Any], str, str, int, str]) -> dict[str, A
     return evaluate_agent(*args)
 
 
-def trace_episode(spec: dict[str, Any], task: str, seed: int = EVAL_SEED) -> dict[str, Any]:
+def trace_episode(
+    spec: dict[str, Any], task: str, name: str | None = None, seed: int = EVAL_SEED
+) -> dict[str, Any]:
     """One demonstration-IC episode of an agent, step by step, for the report's timeline."""
     from opsrl.shields.runtime import default_shield
 
@@ -285,7 +287,7 @@ def trace_episode(spec: dict[str, Any], task: str, seed: int = EVAL_SEED) -> dic
         for v in ab.variables
     ]
     return {
-        "agent": policy.name,
+        "agent": name or policy.name,
         "mode_names": list(t.mode_names),
         "modes": modes,
         "proposed": proposed,
@@ -468,7 +470,7 @@ def compare(
         evals.update(_run_parallel(out, jobs, workers, log))
 
     for name, spec in specs.items():  # demonstration traces, on disk for the report
-        _part(out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name), log)
+        _part(out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name, name), log)
 
     curves = {n: read_metrics(out / n) for n in ("ppo", "shielded_ppo")}
     fig9 = {
