@@ -66,6 +66,10 @@ def table4_figure(results: dict[str, Any]) -> Figure:
     fig, ax = plt.subplots(figsize=(10, 4.2))
     width = 0.8 / len(cols)
     x = np.arange(len(agents))
+
+    def offset(j: int) -> float:
+        return (j - (len(cols) - 1) / 2) * width
+
     for j, c in enumerate(cols):
         means = [results["agents"][a]["evaluations"].get(c, {}).get("mean", np.nan) for a in agents]
         stds = [results["agents"][a]["evaluations"].get(c, {}).get("std", 0.0) for a in agents]
@@ -80,21 +84,12 @@ def table4_figure(results: dict[str, Any]) -> Figure:
             alpha=0.85,
         )
     paper = results.get("paper_table4", {})
+    first = True
     for i, a in enumerate(agents):
-        if a in paper:
-            for k, v in enumerate(paper[a]):
-                ax.plot(
-                    i + (k - 0.5) * 0.4,
-                    v,
-                    "kD",
-                    ms=5,
-                    label="paper Table 4"
-                    if (i, k) == (0, 0) or (a == agents[0] and k == 0)
-                    else None,
-                )
-    handles, labels = ax.get_legend_handles_labels()
-    uniq = dict(zip(labels, handles, strict=True))
-    ax.legend(uniq.values(), uniq.keys(), fontsize=8, ncol=3, loc="lower left")
+        for k, v in enumerate(paper.get(a, ())):  # beside the first backend's demo / random
+            ax.plot(i + offset(k), v, "kD", ms=6, label="paper Table 4" if first else None)
+            first = False
+    ax.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.18))
     ax.set_xticks(x, agents, rotation=15)
     ax.set_ylabel("episode reward (max 1, failure -1)")
     ax.axhline(0, color="k", lw=0.5)
@@ -155,7 +150,16 @@ def training_figure(results: dict[str, Any]) -> Figure:
             axes[1, 0].plot(c["failure_interactions"], c["failure_rate"], color=colour, label=name)
     col = next((f9[n]["column"] for n in ("PPO", "shielded PPO") if f9.get(n)), "reward")
     axes[0, 0].set_ylabel(col)
-    axes[0, 0].legend(fontsize=8)
+    if axes[0, 0].get_legend_handles_labels()[0]:
+        axes[0, 0].legend(fontsize=8)
+    else:
+        axes[0, 0].text(
+            0.5,
+            0.5,
+            "no finished training episode logged",
+            ha="center",
+            transform=axes[0, 0].transAxes,
+        )
     axes[0, 0].grid(alpha=0.3)
     if has_fail:
         axes[1, 0].set_ylabel("failure rate")
@@ -218,15 +222,18 @@ def trace_figure(trace: dict[str, Any]) -> Figure:
         ax.plot(t[: len(y)], y, color="k", lw=1)
         lim = limits.get(k)
         if lim:
+            failure = set(lim.get("failure", []))
             for j, th in enumerate(lim["thresholds"]):
-                style = "--" if j == 0 else ":"
-                ax.axhline(th, color="C3", ls=style, lw=1)
+                lo, hi = lim["labels"][j], lim["labels"][j + 1]
+                safety = lo in failure or hi in failure
+                ax.axhline(th, color="C3" if safety else "C1", ls="-" if safety else "--", lw=1)
+                kind = "safety" if safety else "operational"
                 ax.text(
                     t[-1],
                     th,
-                    f" {lim['labels'][j + 1]} > {th:g}",
+                    f"{kind} limit {th:g} ({lo} | {hi})",
                     fontsize=7,
-                    color="C3",
+                    color="C3" if safety else "C1",
                     va="bottom",
                     ha="right",
                 )

@@ -251,7 +251,10 @@ def _worker_eval(args: tuple[dict[str, Any], str, str, int, str]) -> dict[str, A
     import torch
 
     torch.set_num_threads(1)
-    return evaluate_agent(*args)
+    t0 = time.perf_counter()
+    d = evaluate_agent(*args)
+    d["wall_s"] = time.perf_counter() - t0
+    return d
 
 
 def trace_episode(
@@ -283,7 +286,12 @@ def trace_episode(
             break
     ab = (shield or default_shield(t.name)).abstraction
     limits = [
-        {"key": v.key, "thresholds": list(v.thresholds), "labels": list(v.labels)}
+        {
+            "key": v.key,
+            "thresholds": list(v.thresholds),
+            "labels": list(v.labels),
+            "failure": sorted(v.failure),
+        }
         for v in ab.variables
     ]
     return {
@@ -469,8 +477,12 @@ def compare(
                     )
         evals.update(_run_parallel(out, jobs, workers, log))
 
+    trace_wall = 0.0
     for name, spec in specs.items():  # demonstration traces, on disk for the report
-        _part(out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name, name), log)
+        tr = _part(
+            out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name, name), log
+        )
+        trace_wall += tr["wall_s"]
 
     curves = {n: read_metrics(out / n) for n in ("ppo", "shielded_ppo")}
     fig9 = {
@@ -513,7 +525,15 @@ def compare(
             "train-ppo": trained["ppo"]["wall_s"],
             "train-shielded_ppo": trained["shielded_ppo"]["wall_s"],
             "ga": ga["wall_s"],
-            "evaluations": sum(e["wall_s"] for e in evals.values()),
+            **{
+                f"evaluations-{b} (sum over processes)"
+                if b in t.process_backends
+                else f"evaluations-{b}": sum(
+                    e["wall_s"] for (_, w), e in evals.items() if w.startswith(f"{b}-")
+                )
+                for b in [t.default_backend, *sorted(t.process_backends)]
+            },
+            "traces": trace_wall,
             "this_call": time.perf_counter() - t_start,
         },
     }
@@ -539,13 +559,11 @@ def _run_parallel(
     n = workers or max(1, min(len(jobs), os.cpu_count() or 1))
     ctx = multiprocessing.get_context("forkserver")
     done: dict[tuple[str, str], dict[str, Any]] = {}
-    t0 = time.perf_counter()
     with concurrent.futures.ProcessPoolExecutor(n, mp_context=ctx, max_tasks_per_child=1) as ex:
         futs = {ex.submit(_worker_eval, args): (ident, key) for ident, key, args in jobs}
         for fut in concurrent.futures.as_completed(futs):
             ident, key = futs[fut]
             d = fut.result()
-            d["wall_s"] = time.perf_counter() - t0
             _write_json(out / "parts" / f"{key}.json", d)
             log(f"{key}: {d['mean']:.4f} ({len(d['returns'])} episodes)")
             done[ident] = d
