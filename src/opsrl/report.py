@@ -129,7 +129,7 @@ def fig9_figure(results: dict[str, Any]) -> Figure:
         ax.set_title(f"Fig. 9: PPO/GA interactions to {what} = {r['ratio']:.3g}")
     else:
         ax.set_title("Fig. 9: best reward so far")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
     ax.grid(alpha=0.3, which="both")
     return fig
 

@@ -153,3 +153,38 @@ def test_bad_preset_is_a_config_error(tmp_path: Path) -> None:
 
     assert main(["compare", "--task", "leo", "--preset", "huge", "--out", str(tmp_path)]) == 2
     assert main(["compare", "--task", "nope", "--out", str(tmp_path)]) == 2
+
+
+def test_a_compare_dir_refuses_other_settings(compare_dir: dict[str, Any], tmp_path: Path) -> None:
+    from opsrl.tasks.base import ConfigError
+
+    other = Preset(ppo_timesteps=6144, ga_generations=3, ga_noise_seeds=2, episodes=4)
+    with pytest.raises(ConfigError, match="other settings"):
+        cmp.compare(
+            "leo",
+            "quick",
+            compare_dir["out"],
+            progress=False,
+            preset_override=other,
+            process_backends=False,
+        )
+    (tmp_path / "x.txt").write_text("user data")
+    with pytest.raises(ConfigError, match="not a compare directory"):
+        cmp.compare("leo", "quick", tmp_path, progress=False, preset_override=other)
+    assert (tmp_path / "x.txt").read_text() == "user data"
+
+
+@pytest.mark.slow
+@pytest.mark.basilisk
+def test_compare_on_basilisk_in_parallel_processes(tmp_path: Path) -> None:
+    pytest.importorskip("Basilisk")
+    tiny = Preset(ppo_timesteps=3072, ga_generations=1, episodes=2, process_episodes=1)
+    res = cmp.compare("leo", "quick", tmp_path, progress=False, preset_override=tiny, workers=2)
+    assert res["backends"] == ["surrogate", "basilisk"]
+    for name, row in res["agents"].items():
+        b = row["evaluations"]["basilisk-demo"]
+        assert b["episodes"] == 1 and b["backend"] == "basilisk"
+        if name != "random":  # deterministic agents: the surrogate's demo score, within the gap
+            assert b["mean"] == pytest.approx(
+                row["evaluations"]["surrogate-demo"]["mean"], abs=0.02
+            )

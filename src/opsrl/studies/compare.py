@@ -428,7 +428,24 @@ def compare(
     t = get_task(task)
     pr = preset_override or preset_for(t.name, preset)
     out = Path(out)
+    settings = {
+        "schema": SCHEMA,
+        "task": t.name,
+        "preset": preset,
+        "values": asdict(pr),
+        "seed": seed,
+    }
+    marker = out / "compare.json"
+    if marker.exists():
+        saved = json.loads(marker.read_text())
+        if saved != settings:
+            raise ConfigError(
+                "out", str(out), f"holds a compare with other settings ({saved}); use another --out"
+            )
+    elif out.exists() and any(out.iterdir()):
+        raise ConfigError("out", str(out), "exists and is not a compare directory")
     out.mkdir(parents=True, exist_ok=True)
+    _write_json(marker, settings)
     t_start = time.perf_counter()
     specs = agent_specs(out, t.name)
 
