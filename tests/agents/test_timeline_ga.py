@@ -200,7 +200,10 @@ def test_noisy_fitness_is_the_mean_over_fixed_noise_seeds() -> None:
 
 
 def test_timeline_policy_acts_and_round_trips(tmp_path: Path) -> None:
+    from opsrl.agents.policy import Policy
+
     pol = TimelinePolicy("toy_ga", [0, 1, 2], fitness=0.5, interactions=12)
+    assert isinstance(pol, Policy)
     obs = np.zeros((4, 1), dtype=np.float32)
     np.testing.assert_array_equal(pol.act(obs, np.array([0, 1, 2, 9])), [0, 1, 2, 2])
     pol.save(tmp_path / "t.json")
