@@ -80,11 +80,17 @@ class Preset:
     """Episodes per agent and IC set on the process backend (Basilisk)."""
 
 
-# quick: LEO PPO 300k decisions (~18 s each at 17k steps/s idle), GA 150 generations
-# (1.9M decisions, ~20 s), 2 Basilisk episodes per agent and IC set (~8 s each).
-# paper: 1M PPO decisions (Table 3 runs); the GA gets ~10x PPO's interactions (800
-# generations x 24 x 540 = 10.4M on LEO, 300 x 24 x 8 x 100 = 5.8M on stationkeeping),
-# since the paper's Fig. 9 shows the GA needing 10-100x more.
+# quick: PPO 300k decisions per run, GA 150 generations on LEO (24 x 540 x 151 = 1.96M
+# decisions) and 60 on stationkeeping (24 x 8 x 100 x 61 = 1.17M), 100 surrogate episodes per
+# agent and IC set, 2 Basilisk episodes per agent and IC set (24 in all, ~7 s each).
+# Measured on this 2-core machine at load average 6-8 (other jobs running): LEO 7.9 min
+# (PPO 42 s each, GA 17 s, surrogate evaluations 13 s, Basilisk 618 s of process time),
+# stationkeeping 3.3 min. Idle, from the component speeds (PPO 17k steps/s, Basilisk 7 s per
+# episode on 2 processes): LEO ~2.5 min. PPO still learns: 0.88 on random ICs (LEO).
+# paper: 1M PPO decisions (the paper's Table 3 runs); the GA gets ~10x PPO's interactions
+# (800 generations x 24 x 540 = 10.4M on LEO, 300 x 24 x 8 x 100 = 5.8M on stationkeeping),
+# since the paper's Fig. 9 has the GA needing 10-100x more; 10 Basilisk episodes per agent
+# and IC set (120 episodes, ~7 min on 2 processes).
 PRESETS: dict[str, dict[str, Preset]] = {
     "quick": {
         "leo": Preset(300_000, 150, process_episodes=2),
