@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 from opsrl.tasks.leo import surrogate as sur
+from opsrl.tasks.leo.ephemeris import julian_date, sun_position_m
 from opsrl.tasks.leo.params import LEOParams
+from tests.tasks.leo import oracles
 
 CONSTS = sur.SurrogateConstants.load()
 
@@ -116,12 +118,9 @@ def test_eclipse_fraction_matches_cylindrical_shadow() -> None:
     state = sur.initial_state([p.demonstration_ic()], p, CONSTS)
     steps = _run(p, [p.demonstration_ic()], [0] * 32)
     dark = 1.0 - np.mean([info["sunlit_fraction"][0] for *_, info in steps])
-    s_n = sur.sun_position_m(
-        np,
-        np.array(
-            sur.julian_date(__import__("datetime").datetime.fromisoformat(p.epoch_utc))
-            + period / 2 / 86400.0
-        ),
+    s_n = sun_position_m(
+        julian_date(__import__("datetime").datetime.fromisoformat(p.epoch_utc))
+        + period / 2 / 86400.0
     )
     s_n = s_n / np.linalg.norm(s_n)
     _, h_hat, _, _ = sur._orbit(np, state.elements, np.zeros((1, 1)), p)
@@ -227,14 +226,14 @@ def test_quaternion_helpers_match_dcm_forms() -> None:
     rng = np.random.default_rng(11)
     qa, qb = (rng.standard_normal((4, 50)) for _ in range(2))
     qa, qb = qa / np.linalg.norm(qa, axis=0), qb / np.linalg.norm(qb, axis=0)
-    a, b = sur.quat_to_dcm(np, qa.T), sur.quat_to_dcm(np, qb.T)
-    ab = sur.quat_to_dcm(np, np.stack(sur._qcompose(tuple(qa), tuple(qb)), axis=-1))
+    a, b = oracles.quat_to_dcm(np, qa.T), oracles.quat_to_dcm(np, qb.T)
+    ab = oracles.quat_to_dcm(np, np.stack(sur._qcompose(tuple(qa), tuple(qb)), axis=-1))
     np.testing.assert_allclose(ab, a @ b, atol=1e-14)
     np.testing.assert_allclose(np.stack(sur._q_to_mrp(np, tuple(qa)), -1), sur.dcm_to_mrp(np, a),
                                atol=1e-13)  # fmt: skip
     sig = rng.uniform(-0.6, 0.6, (50, 3))
     np.testing.assert_allclose(
-        sur.quat_to_dcm(np, np.stack(sur._mrp_to_q(tuple(sig.T)), -1)),
+        oracles.quat_to_dcm(np, np.stack(sur._mrp_to_q(tuple(sig.T)), -1)),
         sur.mrp_to_dcm(np, sig),
         atol=1e-14,
     )
@@ -246,7 +245,7 @@ def test_quaternion_helpers_match_dcm_forms() -> None:
     s_b[0], s_b[1] = p_b + 1e-9 * perp, -p_b + 1e-7 * perp
     s_b /= np.linalg.norm(s_b, axis=-1, keepdims=True)
     fast = np.stack(sur._sun_error_soa(np, tuple(p_b), tuple(perp), tuple(s_b.T)), -1)
-    np.testing.assert_allclose(fast, sur._sun_error(np, p_b, s_b), atol=1e-12)
+    np.testing.assert_allclose(fast, oracles.sun_error(np, p_b, s_b), atol=1e-12)
 
 
 def test_fast_orbit_matches_reference_orbit() -> None:
@@ -261,7 +260,7 @@ def test_fast_orbit_matches_reference_orbit() -> None:
     s_n /= np.linalg.norm(s_n, axis=-1, keepdims=True)
     b_hn, dist, omega_rn = sur._orbit_soa(np, el, t0, times, p, tuple(s_n.T))
     r_n, h_hat, hill, f_dot = sur._orbit(np, el, t0[:, None] + times[None, :], p)
-    hill_fast = sur.quat_to_dcm(np, np.stack(b_hn, axis=-1)).swapaxes(0, 1)
+    hill_fast = oracles.quat_to_dcm(np, np.stack(b_hn, axis=-1)).swapaxes(0, 1)
     # Kepler's equation is interpolated between knots (cubic Hermite): the error bound is
     # e n^4 h^4 / 384 to leading order in e; allow 5x for e = 0.2 (measured 4.1x).
     n = math.sqrt(p.mu_earth_m3_s2 / (p.sma_km * 1e3) ** 3)

@@ -53,7 +53,7 @@ next); failure (stored charge <= 0 at any sample of the interval, or any wheel f
 from __future__ import annotations
 
 import math
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 import numpy as np
@@ -89,6 +89,7 @@ from Basilisk.utilities import (
 )
 
 from opsrl.tasks.base import ConfigError
+from opsrl.tasks.leo.ephemeris import julian_date, sun_position_m
 from opsrl.tasks.leo.params import (
     THRUSTER_DIR_B,
     THRUSTER_POS_B,
@@ -96,7 +97,6 @@ from opsrl.tasks.leo.params import (
     LEOParams,
 )
 
-AU_M = 1.495978707e11
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 FAILURE_BATTERY = "battery_empty"
 FAILURE_WHEEL = "wheel_overspeed"
@@ -104,29 +104,6 @@ FAILURE_WHEEL = "wheel_overspeed"
 
 def _ns(t_s: float) -> int:
     return round(t_s * 1e9)
-
-
-def julian_date(utc: datetime) -> float:
-    """Julian date of a UTC instant (UTC used as TT: the 69 s difference is negligible here)."""
-    return 2440587.5 + utc.replace(tzinfo=UTC).timestamp() / 86400.0
-
-
-def sun_position_m(jd: float) -> np.ndarray:
-    """Geocentric Sun position (3,) [m], mean equator and equinox of date (~ J2000 frame).
-
-    Low-precision formula of the Astronomical Almanac (section C, ~0.01 deg until 2050).
-    """
-    n = jd - 2451545.0
-    mean_lon = math.radians((280.460 + 0.9856474 * n) % 360.0)
-    g = math.radians((357.528 + 0.9856003 * n) % 360.0)
-    lam = mean_lon + math.radians(1.915) * math.sin(g) + math.radians(0.020) * math.sin(2 * g)
-    eps = math.radians(23.439 - 4e-7 * n)
-    r_au = 1.00014 - 0.01671 * math.cos(g) - 0.00014 * math.cos(2 * g)
-    return (
-        r_au
-        * AU_M
-        * np.array([math.cos(lam), math.cos(eps) * math.sin(lam), math.sin(eps) * math.sin(lam)])
-    )
 
 
 class BasiliskLEOSim:

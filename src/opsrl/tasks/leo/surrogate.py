@@ -85,12 +85,13 @@ import os
 import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
+from opsrl.tasks.leo.ephemeris import AU_M, julian_date, sun_position_m
 from opsrl.tasks.leo.params import (
     THRUSTER_DIR_B,
     THRUSTER_MAX_N,
@@ -99,7 +100,6 @@ from opsrl.tasks.leo.params import (
     LEOParams,
 )
 
-AU_M = 1.495978707e11
 SOLAR_FLUX_1AU_W_M2 = 1361.0
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 WHEEL_OMEGA_MAX_RAD_S = 6000.0 * RPM_TO_RAD_S  # Honeywell HR16 hardware limit
@@ -184,14 +184,6 @@ def _cross(xp: Any, a: Any, b: Any) -> Any:
             a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
         ],
         axis=-1,
-    )
-
-
-def _mv(xp: Any, m: Any, v: Any) -> Any:
-    """m @ v for stacks of 3 x 3 matrices and 3-vectors (explicit: no size-3 reductions)."""
-    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
-    return xp.stack(
-        [m[..., i, 0] * v0 + m[..., i, 1] * v1 + m[..., i, 2] * v2 for i in range(3)], axis=-1
     )
 
 
@@ -295,25 +287,7 @@ def dcm_to_mrp(xp: Any, c: Any) -> Any:
     return q[..., 1:] / (1.0 + q[..., :1])
 
 
-# -- ephemeris and orbit -----------------------------------------------------------------------
-def julian_date(utc: datetime) -> float:
-    """Julian date of a UTC instant (UTC used as TT, as the Basilisk backend does)."""
-    return 2440587.5 + utc.replace(tzinfo=UTC).timestamp() / 86400.0
-
-
-def sun_position_m(xp: Any, jd: Any) -> Any:
-    """Geocentric Sun position (..., 3) [m]; Astronomical Almanac low-precision formula."""
-    n = jd - 2451545.0
-    mean_lon = xp.deg2rad(xp.remainder(280.460 + 0.9856474 * n, 360.0))
-    g = xp.deg2rad(xp.remainder(357.528 + 0.9856003 * n, 360.0))
-    lam = mean_lon + math.radians(1.915) * xp.sin(g) + math.radians(0.020) * xp.sin(2 * g)
-    eps = xp.deg2rad(23.439 - 4e-7 * n)
-    r_au = 1.00014 - 0.01671 * xp.cos(g) - 0.00014 * xp.cos(2 * g)
-    return (r_au * AU_M)[..., None] * xp.stack(
-        [xp.cos(lam), xp.cos(eps) * xp.sin(lam), xp.sin(eps) * xp.sin(lam)], axis=-1
-    )
-
-
+# -- orbit -------------------------------------------------------------------------------------
 def _orbit(xp: Any, elements: Any, t: Any, params: LEOParams) -> tuple[Any, Any, Any, Any]:
     """Position r_N (.., 3) [m], orbit normal (.., 3), Hill DCM [HN] (.., 3, 3), f' [rad/s].
 
@@ -388,7 +362,7 @@ def initial_state(
     h_b = omega @ params.inertia_kg_m2.T + wheel_inertia_kg_m2(params) * (wheels + omega)
     r_n, _, hill, _ = _orbit(np, el, np.zeros((n, 1)), params)
     jd = julian_date(datetime.fromisoformat(params.epoch_utc))
-    s_n = _unit(np, sun_position_m(np, np.full(n, jd)))
+    s_n = _unit(np, sun_position_m(np.full(n, jd), np))
     dist = _shadow_distance_m(np, r_n[:, 0], s_n, params.earth_radius_km * 1e3)
     return SurrogateState(
         time_s=np.zeros(n),
@@ -403,60 +377,7 @@ def initial_state(
     )
 
 
-# -- one decision ------------------------------------------------------------------------------
-def quat_to_dcm(xp: Any, b: Any) -> Any:
-    """DCM [BN] (..., 3, 3) of Euler parameters b = (b0, b1, b2, b3) (..., 4), scalar first."""
-    b0, b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return xp.stack(
-        [
-            xp.stack(
-                [
-                    b0 * b0 + b1 * b1 - b2 * b2 - b3 * b3,
-                    2 * (b1 * b2 + b0 * b3),
-                    2 * (b1 * b3 - b0 * b2),
-                ],
-                axis=-1,
-            ),
-            xp.stack(
-                [
-                    2 * (b1 * b2 - b0 * b3),
-                    b0 * b0 - b1 * b1 + b2 * b2 - b3 * b3,
-                    2 * (b2 * b3 + b0 * b1),
-                ],
-                axis=-1,
-            ),
-            xp.stack(
-                [
-                    2 * (b1 * b3 + b0 * b2),
-                    2 * (b2 * b3 - b0 * b1),
-                    b0 * b0 - b1 * b1 - b2 * b2 + b3 * b3,
-                ],
-                axis=-1,
-            ),
-        ],
-        axis=-2,
-    )
-
-
-def dcm_to_quat(xp: Any, c: Any) -> Any:
-    """Euler parameters (..., 4) with b0 >= 0 of DCMs (..., 3, 3) (Shepperd, ``where``)."""
-    s = dcm_to_mrp(xp, c)
-    s2 = xp.sum(s * s, axis=-1, keepdims=True)
-    return xp.concatenate([(1 - s2) / (1 + s2), 2 * s / (1 + s2)], axis=-1)
-
-
-def _sun_error(xp: Any, p_b: Any, s_b: Any) -> Any:
-    """``locationPointing`` error MRP (N, 3): minimal rotation turning p_b onto s_b."""
-    k_ax = _cross(xp, xp.broadcast_to(p_b, s_b.shape), s_b)
-    k_norm = xp.sqrt(xp.sum(k_ax * k_ax, axis=-1))
-    ang = xp.arctan2(k_norm, xp.sum(p_b * s_b, axis=-1))
-    perp = _unit(xp, _cross(xp, xp.broadcast_to(p_b, s_b.shape), xp.asarray([0.3, 0.5, 0.81])))
-    k_hat = xp.where(
-        (k_norm > 1e-12)[:, None], k_ax / xp.where(k_norm > 0, k_norm, 1.0)[:, None], perp
-    )
-    return -xp.tan(ang / 4.0)[:, None] * k_hat
-
-
+# -- thruster dumping and sample times ---------------------------------------------------------
 @functools.cache
 def dump_couples() -> tuple[np.ndarray, np.ndarray]:
     """The thruster octet as four couples: (torque of a pair per newton of each of its two
@@ -845,6 +766,447 @@ def _orbit_soa(
     return out[0:4], out[4], out[5:8]
 
 
+# -- one decision, in stages ------------------------------------------------------------------
+class StepContext(NamedTuple):
+    """Constants of one decision step, from LEOParams and SurrogateConstants (plain floats and
+    numpy arrays: static under JAX).
+
+    Attributes:
+        inertia: hub inertia [kg m^2], row-major 9-tuple.
+        js: wheel spin inertia J_s [kg m^2]; inv_js its inverse.
+        p_b: unit panel normal, body frame; perp: a unit vector normal to it (the sun error's
+            axis at 180 deg).
+        torque_b: disturbance torque, body frame [N m].
+        times: sample times within the decision (K + 1,) [s]; dts their intervals (K,) [s].
+        n_ode: attitude steps in the slew window; dt: their length ODE_DT_S [s].
+        epoch_jd: Julian date of t = 0.
+        cap: battery capacity [W h]; load: power load [W].
+        u_max: wheel torque limit torque_scale * 0.2 N m [N m].
+        k_gain, p_gain: mrpFeedback's K [N m] and P [N m s].
+    """
+
+    inertia: tuple[float, ...]
+    js: float
+    inv_js: float
+    p_b: tuple[float, float, float]
+    perp: tuple[float, float, float]
+    torque_b: tuple[float, float, float]
+    times: np.ndarray
+    dts: np.ndarray
+    n_ode: int
+    dt: float
+    epoch_jd: float
+    cap: float
+    load: float
+    u_max: float
+    k_gain: float
+    p_gain: float
+
+
+def step_context(params: LEOParams, consts: SurrogateConstants) -> StepContext:
+    """The :class:`StepContext` of ``params`` and ``consts``."""
+    js = wheel_inertia_kg_m2(params)
+    p_raw = np.array(params.panel_normal_b, dtype=float)
+    perp_np = np.cross(p_raw, [0.3, 0.5, 0.81])
+    times = sample_times_s(params)
+    return StepContext(
+        inertia=tuple(float(x) for x in np.asarray(params.inertia_kg_m2, dtype=float).ravel()),
+        js=js,
+        inv_js=1.0 / js,
+        p_b=cast(Any, tuple(float(x) for x in p_raw / np.linalg.norm(p_raw))),
+        perp=cast(Any, tuple(float(x) for x in perp_np / np.linalg.norm(perp_np))),
+        torque_b=cast(Any, tuple(float(x) for x in params.disturbance_torque_nm)),
+        times=times,
+        dts=times[1:] - times[:-1],
+        n_ode=round(SLEW_WINDOW_S / ODE_DT_S),
+        dt=float(ODE_DT_S),
+        epoch_jd=julian_date(datetime.fromisoformat(params.epoch_utc)),
+        cap=params.battery_capacity_wh,
+        load=params.load_w,
+        u_max=consts.torque_scale * WHEEL_TORQUE_MAX_NM,
+        k_gain=params.mrp_k_nm,
+        p_gain=params.mrp_p_nms,
+    )
+
+
+class SunOrbit(NamedTuple):
+    """Output of :func:`sun_orbit`: the Sun at the decision start, the orbit at every sample.
+
+    Attributes:
+        s_n: unit vector to the Sun, inertial, 3-tuple of (N,).
+        p_max: panel power at normal incidence, eta A S (1 AU / r_sun)^2, (N,) [W].
+        b_hn: Euler parameters of the Hill frame [HN], 4-tuple of (K + 1, N).
+        dist: signed distance to the shadow cylinder, < 0 inside, (K + 1, N) [m].
+        omega_rn_n: the Hill frame's rate f' h_hat, inertial, 3-tuple of (K + 1, N) [rad/s].
+        lit: sunlit fraction of each sample interval, (K, N).
+    """
+
+    s_n: tuple[Any, Any, Any]
+    p_max: Any
+    b_hn: tuple[Any, ...]
+    dist: Any
+    omega_rn_n: tuple[Any, ...]
+    lit: Any
+
+
+class DumpRequest(NamedTuple):
+    """Output of :func:`dump_request`.
+
+    Attributes:
+        total_nms: delivered |Delta H|, dump_efficiency (|h_s| - hs_min), (N,) [N m s].
+        on_times_s: thruster on-time per couple, 4-tuple of (N,) [s].
+        impulse_b: body-frame dump impulse of each sample interval, 3-tuple of (K, N) [N m s].
+    """
+
+    total_nms: Any
+    on_times_s: tuple[Any, ...]
+    impulse_b: tuple[Any, Any, Any]
+
+
+class Carry(NamedTuple):
+    """What the attitude and power samples of a decision carry from one to the next.
+
+    Attributes:
+        quat_bn: Euler parameters of [BN], 4-tuple of (N,).
+        omega_bn: body rate, body frame, 3-tuple [rad/s].
+        h_total_n: hub + wheel momentum, inertial, 3-tuple [N m s].
+        charge_wh: battery charge [W h]; min_charge_wh: its minimum over the samples so far.
+        max_wheel: max |wheel speed| so far: [rad/s] in the slew window, [rpm] in the tail.
+        peak_rate2: max |omega|^2 over the slew window [rad^2/s^2].
+        energy_j: generated panel energy so far [J].
+        cos_prev: panel-Sun cosine (clipped at 0) at the previous sample.
+        dcm_prev: [BN] at the previous sample, row-major 9-tuple (the tail's trapezoid).
+        wheel_rpm: wheel speeds at the last tail sample, 3-tuple [rpm].
+    """
+
+    quat_bn: tuple[Any, Any, Any, Any]
+    omega_bn: tuple[Any, Any, Any]
+    h_total_n: tuple[Any, Any, Any]
+    charge_wh: Any
+    min_charge_wh: Any
+    max_wheel: Any
+    peak_rate2: Any
+    energy_j: Any
+    cos_prev: Any
+    dcm_prev: tuple[Any, ...]
+    wheel_rpm: tuple[Any, Any, Any]
+
+
+def sun_orbit(state: SurrogateState, ctx: StepContext, params: LEOParams, xp: Any) -> SunOrbit:
+    """Stage 1 (prologue): the Sun at the decision start (as the Basilisk backend writes it),
+    the orbit and the cylindrical shadow at every sample, each interval's sunlit fraction."""
+    r_sun = sun_position_m(ctx.epoch_jd + state.time_s / 86400.0, xp)
+    sun_dist = xp.sqrt(xp.sum(r_sun * r_sun, axis=-1))
+    s_n = (r_sun[:, 0] / sun_dist, r_sun[:, 1] / sun_dist, r_sun[:, 2] / sun_dist)
+    p_max = (
+        params.panel_efficiency
+        * params.panel_area_m2
+        * SOLAR_FLUX_1AU_W_M2
+        * (AU_M / sun_dist) ** 2
+    )
+    b_hn, dist, omega_rn_n = _orbit_soa(xp, state.elements, state.time_s, ctx.times, params, s_n)
+    d0, d1 = dist[:-1], dist[1:]
+    cross = xp.abs(d0) / xp.maximum(xp.abs(d0 - d1), 1e-9)
+    lit = xp.where(
+        (d0 > 0) & (d1 > 0),
+        1.0,
+        xp.where((d0 <= 0) & (d1 <= 0), 0.0, xp.where(d0 > 0, cross, 1.0 - cross)),
+    )
+    lit = xp.clip(lit, 0.0, 1.0)
+    return SunOrbit(s_n, p_max, b_hn, dist, omega_rn_n, lit)
+
+
+def dump_request(
+    state: SurrogateState,
+    desat: Any,
+    ctx: StepContext,
+    params: LEOParams,
+    consts: SurrogateConstants,
+    xp: Any,
+) -> DumpRequest:
+    """Stage 2: ``thrMomentumManagement``'s request at the decision start (wheel momentum
+    only), ``thrForceMapping``'s on-times and ``thrMomentumDumping``'s pulses: at most one FSW
+    period each, every (desat_wait_periods + 1) periods. Zero where ``desat`` is False."""
+    wheel0 = state.wheel_speed_rpm * (ctx.js * RPM_TO_RAD_S)
+    h_s = (wheel0[:, 0], wheel0[:, 1], wheel0[:, 2])
+    h_s_mag = xp.sqrt(_dot3(h_s, h_s))
+    excess = xp.where(desat & (h_s_mag > params.hs_min_nms), h_s_mag - params.hs_min_nms, 0.0)
+    total = consts.dump_efficiency * excess
+    inv_hs = -1.0 / xp.where(h_s_mag > 0, h_s_mag, 1.0)
+    on_t = dump_on_times_s(xp, tuple(total * (h * inv_hs) for h in h_s), params)
+    return DumpRequest(total, on_t, dump_impulses(xp, on_t, ctx.times, params))
+
+
+def _power_battery(
+    xp: Any, carry: Carry, c_bn: Sequence[Any], so: SunOrbit, lit_k: Any, dt_k: Any,
+    ctx: StepContext,
+) -> tuple[Any, Any, Any, Any]:  # fmt: skip
+    """Panel power over one sample interval (trapezoid of the panel-Sun cosine, times the
+    sunlit fraction) into the battery, clipped to [0, capacity] as ``simpleBattery`` does.
+
+    Returns (cos_now, charge_wh, min_charge_wh, energy_j) after the interval."""
+    cos_now = xp.maximum(_dot3(ctx.p_b, _cv(c_bn, so.s_n)), 0.0)
+    power = so.p_max * 0.5 * (carry.cos_prev + cos_now) * lit_k
+    energy = carry.energy_j + power * dt_k
+    q = xp.clip(carry.charge_wh + (power - ctx.load) * (dt_k / 3600.0), 0.0, ctx.cap)
+    return cos_now, q, xp.minimum(carry.min_charge_wh, q), energy
+
+
+def _slew_substep(
+    xp: Any, ctx: StepContext, sci: Any, so: SunOrbit, carry: Carry, x: tuple[Any, ...]
+) -> Carry:
+    """One ODE_DT_S attitude step of the slew window (see :func:`slew`)."""
+    ii, p_b, dt, p_gain, u_max = ctx.inertia, ctx.p_b, ctx.dt, ctx.p_gain, ctx.u_max
+    quat, w, h_n = carry.quat_bn, carry.omega_bn, carry.h_total_n
+    c_bn = _qdcm(quat)
+    hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
+    # Errors: nadir (Hill frame) and locationPointing's sun error, selected per mode.
+    err = _qcompose(quat, _qconj((hq0, hq1, hq2, hq3)))
+    sig_nadir = _q_to_mrp(xp, err)
+    s_b = _cv(c_bn, so.s_n)
+    sig_sun = _sun_error_soa(xp, p_b, ctx.perp, s_b)
+    # Guidance rates (omega_BR, omega_RN in body). hillPoint + attTrackingError: omega_RN is
+    # the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 dsigma/dt (it
+    # differences its error over the FSW period; here the derivative itself, the Sun direction
+    # moving as s_b' = s_b x w), plus the rate about the Sun line (boresight rate damping);
+    # omega_RN = omega_BN - omega_BR.
+    w_rn_hill = _cv(c_bn, (om0, om1, om2))
+    sig_dot = _sun_error_rate_soa(xp, p_b, s_b, _cross3(s_b, w))
+    w_br_sun = _binv_mrp(sig_sun, tuple(4.0 * v for v in sig_dot))
+    w_bore = _dot3(w, s_b)
+    w_br = tuple(xp.where(sci, w[i] - w_rn_hill[i], w_br_sun[i] + w_bore * s_b[i])
+                 for i in range(3))  # fmt: skip
+    w_rn = tuple(w[i] - w_br[i] for i in range(3))
+    h_b = _cv(c_bn, h_n)  # total momentum in body: I w + h_w
+    wxh = _cross3(w, h_b)
+    # mrpFeedback (control law 0, integral off, domega_RN = 0):
+    # u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN).
+    rnxh = _cross3(w_rn, h_b)
+    i_wxrn = _cv(ii, _cross3(w, w_rn))
+    u_exp = tuple(
+        -ctx.k_gain * xp.where(sci, sig_nadir[i], sig_sun[i])
+        - p_gain * w_br[i]
+        + rnxh[i]
+        - i_wxrn[i]
+        for i in range(3)
+    )  # torque on the hub, taken from the wheels
+    # Rate damping by the trapezoidal rule on the unsaturated axes, u = u_exp - P (w+ - w) / 2
+    # (for the Hill frame exactly the linear term; d omega_BR / d omega ~ 1 for sun pointing),
+    # the wheel torque limit elsewhere. Explicit damping diverges for P dt / I > 2 (200 kg box:
+    # 2.8 at dt = 4 s): it chatters against the torque limit and amplifies rounding chaotically
+    # (1e-12 rad/s -> 60 rpm in 30 decisions); backward Euler is stable but over-damps (gap:
+    # 11.6 % vs 6.6 % per-axis wheel error).
+    free = tuple(xp.abs(u_exp[i]) < u_max for i in range(3))
+    u = tuple(
+        xp.where(free[i], u_exp[i] + 0.5 * p_gain * w[i], xp.clip(u_exp[i], -u_max, u_max))
+        for i in range(3)
+    )
+    dpd = tuple(xp.where(free[i], 0.5 * dt * p_gain, 0.0) for i in range(3))
+    # External momentum: disturbance and thruster dump (body-fixed impulses).
+    tq = ctx.torque_b
+    dh_b = (tq[0] * dt + ip0, tq[1] * dt + ip1, tq[2] * dt + ip2)
+    # Euler's equation I w' = H x w + u + L with the gyroscopic term at the midpoint:
+    # (I - dt/2 [h_b x] + dt P D / 2) w+ = I w + dt/2 h_b x w + u dt + dh_b (D: free axes),
+    # solved by the adjugate.
+    iw = _cv(ii, w)
+    rhs = tuple(iw[i] - 0.5 * dt * wxh[i] + u[i] * dt + dh_b[i] for i in range(3))
+    g = 0.5 * dt
+    m = (
+        ii[0] + dpd[0], ii[1] + g * h_b[2], ii[2] - g * h_b[1],
+        ii[3] - g * h_b[2], ii[4] + dpd[1], ii[5] + g * h_b[0],
+        ii[6] + g * h_b[1], ii[7] - g * h_b[0], ii[8] + dpd[2],
+    )  # fmt: skip
+    r0, r1, r2 = m[0:3], m[3:6], m[6:9]
+    a0, a1, a2 = _cross3(r1, r2), _cross3(r2, r0), _cross3(r0, r1)
+    inv_det = 1.0 / _dot3(r0, a0)
+    w_new = tuple((a0[i] * rhs[0] + a1[i] * rhs[1] + a2[i] * rhs[2]) * inv_det
+                  for i in range(3))  # fmt: skip
+    dh_n = _ctv(c_bn, dh_b)
+    h_n = (h_n[0] + dh_n[0], h_n[1] + dh_n[1], h_n[2] + dh_n[2])
+    # Exact Euler-parameter update for the rate held over dt (polynomial cos / sinc).
+    wn2 = _dot3(w_new, w_new)
+    ch, sc = _cos_sinc(wn2 * (0.25 * dt * dt), 2)  # exact for |omega| dt / 2 <= 2 rad
+    sc = sc * (0.5 * dt)
+    b0, b1, b2, b3 = quat
+    v0, v1, v2 = w_new
+    nq = (
+        ch * b0 + sc * (-b1 * v0 - b2 * v1 - b3 * v2),
+        ch * b1 + sc * (b0 * v0 - b3 * v1 + b2 * v2),
+        ch * b2 + sc * (b3 * v0 + b0 * v1 - b1 * v2),
+        ch * b3 + sc * (-b2 * v0 + b1 * v1 + b0 * v2),
+    )
+    inv_n = 1.0 / xp.sqrt(nq[0] * nq[0] + nq[1] * nq[1] + nq[2] * nq[2] + nq[3] * nq[3])
+    quat = (nq[0] * inv_n, nq[1] * inv_n, nq[2] * inv_n, nq[3] * inv_n)
+    c_bn = _qdcm(quat)
+    h_bn = _cv(c_bn, h_n)
+    iw = _cv(ii, w_new)
+    spd = tuple(xp.abs((h_bn[i] - iw[i]) * ctx.inv_js - w_new[i]) for i in range(3))
+    cos_now, q, q_min, energy = _power_battery(xp, carry, c_bn, so, lit_k, dt, ctx)
+    return carry._replace(
+        quat_bn=quat,
+        omega_bn=w_new,
+        h_total_n=h_n,
+        charge_wh=q,
+        min_charge_wh=q_min,
+        max_wheel=xp.maximum(carry.max_wheel, xp.maximum(spd[0], xp.maximum(spd[1], spd[2]))),
+        peak_rate2=xp.maximum(carry.peak_rate2, wn2),
+        energy_j=energy,
+        cos_prev=cos_now,
+    )
+
+
+def slew(
+    state: SurrogateState,
+    sci: Any,
+    so: SunOrbit,
+    dump: DumpRequest,
+    ctx: StepContext,
+    xp: Any,
+) -> Carry:
+    """Stage 3: the slew window, ``n_ode`` explicit steps of ODE_DT_S (one traced body).
+
+    The rigid hub under ``mrpFeedback`` (K, P, gyroscopic feed-forward) with the guidance
+    rates of ``hillPoint`` (``sci``) or ``locationPointing``, the wheel torque limit, the
+    disturbance and the dump impulses; wheel speeds from momentum conservation and the battery
+    at every step. Returns the carry at the end of the window (``max_wheel`` in rad/s)."""
+    quat0 = tuple(state.quat_bn[:, i] for i in range(4))
+    c0 = _qdcm(quat0)
+    zero = xp.zeros_like(state.time_s)
+    carry0 = Carry(
+        quat_bn=cast(Any, quat0),
+        omega_bn=cast(Any, tuple(state.omega_bn_rad_s[:, i] for i in range(3))),
+        h_total_n=cast(Any, tuple(state.h_total_n_nms[:, i] for i in range(3))),
+        charge_wh=state.stored_charge_wh,
+        min_charge_wh=state.stored_charge_wh,
+        max_wheel=zero,
+        peak_rate2=zero,
+        energy_j=zero,
+        cos_prev=xp.maximum(_dot3(ctx.p_b, _cv(c0, so.s_n)), 0.0),
+        dcm_prev=c0,
+        wheel_rpm=(zero, zero, zero),
+    )
+    n = ctx.n_ode
+    xs = (*(a[:n] for a in so.b_hn), *(a[:n] for a in so.omega_rn_n), so.lit[:n],
+          *(a[:n] for a in dump.impulse_b))  # fmt: skip
+    return _scan(xp, lambda c, x: _slew_substep(xp, ctx, sci, so, c, x), carry0, xs)
+
+
+class _Settling(NamedTuple):
+    """The error left at the end of the slew window and how the tail removes it."""
+
+    axis: tuple[Any, Any, Any]  # eigen-axis of the error (body)
+    theta_w: Any  # its angle at the end of the window [rad]
+    decay: Any  # closed-loop decay rate [1/s]
+    b_rn_sun: tuple[Any, Any, Any, Any]  # [RN] of the sun-pointing attitude reached
+
+
+def _tail_sample(
+    xp: Any, ctx: StepContext, sci: Any, so: SunOrbit, st: _Settling, carry: Carry,
+    x: tuple[Any, ...],
+) -> Carry:  # fmt: skip
+    """One sample of the settled tail (see :func:`settled_tail`)."""
+    ii, axis = ctx.inertia, st.axis
+    t_k, dt_k, hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
+    theta = st.theta_w * xp.exp(-st.decay * t_k)
+    cth, sth = _cos_sin(0.5 * theta, 2)  # theta / 2 <= pi / 2
+    e_t = (cth, sth * axis[0], sth * axis[1], sth * axis[2])
+    b_rn = tuple(xp.where(sci, h_, s_) for h_, s_ in zip((hq0, hq1, hq2, hq3), st.b_rn_sun,
+                                                         strict=True))  # fmt: skip
+    quat_t = _qcompose(e_t, b_rn)  # [BN] = [BR] [RN]
+    c_t = _qdcm(quat_t)
+    w_rn = _cv(c_t, (om0, om1, om2))
+    w_t = tuple(-(st.decay * theta) * axis[i] + xp.where(sci, w_rn[i], 0.0) for i in range(3))
+    # H_N: trapezoidal disturbance impulse, dump impulse at the mid attitude.
+    c_prev, h_cur = carry.dcm_prev, carry.h_total_n
+    tq_prev, tq_now = _ctv(c_prev, ctx.torque_b), _ctv(c_t, ctx.torque_b)
+    c_mid = tuple(0.5 * (u_ + v_) for u_, v_ in zip(c_t, c_prev, strict=True))
+    dump_n = _ctv(c_mid, (ip0, ip1, ip2))
+    h_cur = tuple(h_cur[i] + 0.5 * (tq_now[i] + tq_prev[i]) * dt_k + dump_n[i]
+                  for i in range(3))  # fmt: skip
+    hb = _cv(c_t, h_cur)
+    iw = _cv(ii, w_t)
+    wt = tuple(((hb[i] - iw[i]) * ctx.inv_js - w_t[i]) * (1.0 / RPM_TO_RAD_S) for i in range(3))
+    wheel_max = xp.maximum(
+        carry.max_wheel, xp.maximum(xp.abs(wt[0]), xp.maximum(xp.abs(wt[1]), xp.abs(wt[2])))
+    )
+    cos_now, q, q_min, energy = _power_battery(xp, carry, c_t, so, lit_k, dt_k, ctx)
+    return carry._replace(
+        quat_bn=quat_t,
+        omega_bn=w_t,
+        h_total_n=h_cur,
+        charge_wh=q,
+        min_charge_wh=q_min,
+        max_wheel=wheel_max,
+        energy_j=energy,
+        cos_prev=cos_now,
+        dcm_prev=c_t,
+        wheel_rpm=wt,
+    )
+
+
+def settled_tail(
+    carry: Carry,
+    sci: Any,
+    so: SunOrbit,
+    dump: DumpRequest,
+    ctx: StepContext,
+    consts: SurrogateConstants,
+    xp: Any,
+) -> Carry:
+    """Stage 4: the settled tail in closed form, TAIL_SAMPLES samples.
+
+    The error left at the end of the window decays about its eigen-axis at decay_scale times
+    the slow root of s^2 + (P/I_e) s + K/(4 I_e); the reference is the Hill frame (``sci``) or
+    the sun-pointing attitude reached. Returns the carry at the decision end (``max_wheel``
+    in rpm, ``wheel_rpm`` set)."""
+    ii, p_b, quat = ctx.inertia, ctx.p_b, carry.quat_bn
+    c_bn = _qdcm(quat)
+    k0 = ctx.n_ode
+    hill_k0 = tuple(a[k0] for a in so.b_hn)
+    sig_nadir = _q_to_mrp(xp, _qcompose(quat, _qconj(hill_k0)))
+    sig_sun = _sun_error_soa(xp, p_b, ctx.perp, _cv(c_bn, so.s_n))
+    sig_w = tuple(xp.where(sci, sig_nadir[i], sig_sun[i]) for i in range(3))
+    axis_norm = xp.sqrt(_dot3(sig_w, sig_w))
+    ok = axis_norm > 1e-15
+    inv_ax = 1.0 / xp.where(ok, axis_norm, 1.0)
+    axis = tuple(xp.where(ok, sig_w[i] * inv_ax, p_b[i]) for i in range(3))
+    i_e = _dot3(axis, _cv(ii, axis))
+    b_, k_ = ctx.p_gain / i_e, ctx.k_gain / (4.0 * i_e)
+    settling = _Settling(
+        axis=cast(Any, axis),
+        theta_w=4.0 * xp.arctan(axis_norm),
+        decay=consts.decay_scale * 0.5 * (b_ - xp.sqrt(xp.maximum(b_ * b_ - 4 * k_, 0.0))),
+        b_rn_sun=_qcompose(_qconj(_mrp_to_q(sig_sun)), quat),  # [RN] = [BR]^T [BN]
+    )
+    kt = slice(k0 + 1, k0 + 1 + TAIL_SAMPLES)  # tail samples
+    ki = slice(k0, k0 + TAIL_SAMPLES)  # the intervals ending at them
+    xs = (
+        xp.asarray(ctx.times[kt] - ctx.times[k0]),
+        xp.asarray(ctx.dts[ki]),
+        *(a[kt] for a in so.b_hn),
+        *(a[kt] for a in so.omega_rn_n),
+        so.lit[ki],
+        *(a[ki] for a in dump.impulse_b),
+    )
+    carry = carry._replace(max_wheel=carry.max_wheel / RPM_TO_RAD_S, dcm_prev=c_bn)
+    return _scan(xp, lambda c, x: _tail_sample(xp, ctx, sci, so, settling, c, x), carry, xs)
+
+
+def outcome(
+    carry: Carry, sci: Any, so: SunOrbit, params: LEOParams, xp: Any
+) -> tuple[tuple[Any, Any, Any], Any, Any]:
+    """Stage 5: nadir error at the decision end, reward (Eq. 18) and failure code (battery
+    first, as in Basilisk; codes index :data:`FAILURE_REASONS`): (sigma_end, reward, failure).
+    """
+    overspeed = carry.max_wheel > params.wheel_speed_limit_rpm
+    failure = xp.where(carry.min_charge_wh <= 0.0, 1, xp.where(overspeed, 2, 0)).astype(xp.int64)
+    hill_end = tuple(a[-1] for a in so.b_hn)
+    sigma_end = _q_to_mrp(xp, _qcompose(carry.quat_bn, _qconj(hill_end)))
+    r_sci = 1.0 / (1.0 + _dot3(sigma_end, sigma_end)) / params.n_decisions
+    reward = xp.where(failure > 0, -1.0, xp.where(sci, r_sci, 0.0))
+    return sigma_end, reward, failure
+
+
 def step(
     state: SurrogateState,
     modes: Any,
@@ -854,275 +1216,39 @@ def step(
 ) -> tuple[SurrogateState, Any, Any, dict[str, Any]]:
     """Advance every spacecraft one decision under its mode (0 science, 1 charge, 2 desat).
 
-    Returns ``(new_state, reward (N,), failure (N,) int64, info)``; failure codes index
-    :data:`FAILURE_REASONS`. ``info`` holds per-spacecraft ``power_generated_w`` (mean over the
-    decision), ``sunlit_fraction``, ``max_wheel_speed_rpm``, ``min_stored_charge_wh``,
-    ``dumped_nms`` and ``peak_rate_rad_s``.
+    The stages :func:`sun_orbit`, :func:`dump_request`, :func:`slew`, :func:`settled_tail`
+    and :func:`outcome`, in that order. Returns ``(new_state, reward (N,), failure (N,) int64,
+    info)``; failure codes index :data:`FAILURE_REASONS`. ``info`` holds per-spacecraft
+    ``power_generated_w`` (mean over the decision) [W], ``sunlit_fraction``,
+    ``max_wheel_speed_rpm``, ``min_stored_charge_wh``, ``dumped_nms`` and ``peak_rate_rad_s``.
     """
-    inertia = np.asarray(params.inertia_kg_m2, dtype=float)
-    ii = tuple(float(x) for x in inertia.ravel())
-    js = wheel_inertia_kg_m2(params)
-    inv_js = 1.0 / js
-    p_raw = np.array(params.panel_normal_b, dtype=float)
-    p_b = tuple(float(x) for x in p_raw / np.linalg.norm(p_raw))
-    perp_np = np.cross(p_raw, [0.3, 0.5, 0.81])
-    perp = tuple(float(x) for x in perp_np / np.linalg.norm(perp_np))
-    torque_b = tuple(float(x) for x in params.disturbance_torque_nm)
-    times = sample_times_s(params)
-    dts = times[1:] - times[:-1]
-    n_ode = round(SLEW_WINDOW_S / ODE_DT_S)
-    dt = float(ODE_DT_S)
-    epoch_jd = julian_date(datetime.fromisoformat(params.epoch_utc))
-    cap = params.battery_capacity_wh
-    u_max = consts.torque_scale * WHEEL_TORQUE_MAX_NM
-    k_gain, p_gain = params.mrp_k_nm, params.mrp_p_nms
-    load = params.load_w
-
+    ctx = step_context(params, consts)
     modes = xp.asarray(modes)
     sci = modes == SCIENCE
-    desat = modes == DESATURATION
-    t0 = state.time_s
-
-    # Sun at the decision start (as the Basilisk backend writes it); orbit at every sample.
-    r_sun = sun_position_m(xp, epoch_jd + t0 / 86400.0)
-    sun_dist = xp.sqrt(xp.sum(r_sun * r_sun, axis=-1))
-    s_n = tuple(r_sun[:, i] / sun_dist for i in range(3))
-    p_max = (
-        params.panel_efficiency
-        * params.panel_area_m2
-        * SOLAR_FLUX_1AU_W_M2
-        * (AU_M / sun_dist) ** 2
-    )
-    b_hn, dist, omega_rn_n = _orbit_soa(xp, state.elements, t0, times, params, s_n)  # (K+1, N)
-    d0, d1 = dist[:-1], dist[1:]
-    cross = xp.abs(d0) / xp.maximum(xp.abs(d0 - d1), 1e-9)
-    lit = xp.where(
-        (d0 > 0) & (d1 > 0),
-        1.0,
-        xp.where((d0 <= 0) & (d1 <= 0), 0.0, xp.where(d0 > 0, cross, 1.0 - cross)),
-    )
-    lit = xp.clip(lit, 0.0, 1.0)  # sunlit fraction of each sample interval (K, N)
-
-    # Desaturation request (thrMomentumManagement at the decision start, wheel momentum only).
-    wheel0 = state.wheel_speed_rpm * (js * RPM_TO_RAD_S)
-    h_s = tuple(wheel0[:, i] for i in range(3))
-    h_s_mag = xp.sqrt(_dot3(h_s, h_s))
-    excess = xp.where(desat & (h_s_mag > params.hs_min_nms), h_s_mag - params.hs_min_nms, 0.0)
-    dump_total = consts.dump_efficiency * excess
-    inv_hs = -1.0 / xp.where(h_s_mag > 0, h_s_mag, 1.0)
-    dump_dir_b = tuple(h * inv_hs for h in h_s)
-    # thrForceMapping + thrMomentumDumping: the request's thruster on-times, fired in pulses of
-    # at most one FSW period every (desat_wait_periods + 1) periods; impulse per interval (K, N).
-    on_t = dump_on_times_s(xp, tuple(dump_total * d for d in dump_dir_b), params)
-    imp = dump_impulses(xp, on_t, times, params)
-
-    # Slew window: rigid body + mrpFeedback (K, P, gyroscopic feed-forward) with the wheel
-    # torque limit, explicit steps of ODE_DT_S; records the samples. One traced body.
-    quat0 = tuple(state.quat_bn[:, i] for i in range(4))
-    c0 = _qdcm(quat0)
-    s_b0 = _cv(c0, s_n)
-    cos0 = xp.maximum(_dot3(p_b, s_b0), 0.0)
-    zero = xp.zeros_like(t0)
-    carry0 = (
-        quat0,
-        tuple(state.omega_bn_rad_s[:, i] for i in range(3)),
-        tuple(state.h_total_n_nms[:, i] for i in range(3)),
-        state.stored_charge_wh,
-        state.stored_charge_wh,
-        zero,  # max |wheel speed| [rad/s]
-        zero,  # max |omega|^2
-        zero,  # integral of power [J]
-        cos0,
-    )
-
-    def body(carry: Any, x: Any) -> Any:
-        quat, w, h_n, q, q_min, wheel_max, peak2, power_sum, cos_prev = carry
-        c_bn = _qdcm(quat)
-        hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
-        # Errors: nadir (Hill frame) and locationPointing's sun error, selected per mode.
-        err = _qcompose(quat, _qconj((hq0, hq1, hq2, hq3)))
-        sig_nadir = _q_to_mrp(xp, err)
-        s_b = _cv(c_bn, s_n)
-        sig_sun = _sun_error_soa(xp, p_b, perp, s_b)
-        # Guidance rates (omega_BR, omega_RN in body). hillPoint + attTrackingError: omega_RN
-        # is the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 dsigma/dt (it
-        # differences its error over the FSW period; here the derivative itself, the Sun
-        # direction moving as s_b' = s_b x w), plus the rate about the Sun line (boresight
-        # rate damping); omega_RN = omega_BN - omega_BR.
-        w_rn_hill = _cv(c_bn, (om0, om1, om2))
-        sig_dot = _sun_error_rate_soa(xp, p_b, s_b, _cross3(s_b, w))
-        w_br_sun = _binv_mrp(sig_sun, tuple(4.0 * v for v in sig_dot))
-        w_bore = _dot3(w, s_b)
-        w_br = tuple(xp.where(sci, w[i] - w_rn_hill[i], w_br_sun[i] + w_bore * s_b[i])
-                     for i in range(3))  # fmt: skip
-        w_rn = tuple(w[i] - w_br[i] for i in range(3))
-        h_b = _cv(c_bn, h_n)  # total momentum in body: I w + h_w
-        wxh = _cross3(w, h_b)
-        # mrpFeedback (control law 0, integral off, domega_RN = 0):
-        # u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN).
-        rnxh = _cross3(w_rn, h_b)
-        i_wxrn = _cv(ii, _cross3(w, w_rn))
-        u_exp = tuple(
-            -k_gain * xp.where(sci, sig_nadir[i], sig_sun[i])
-            - p_gain * w_br[i]
-            + rnxh[i]
-            - i_wxrn[i]
-            for i in range(3)
-        )  # torque on the hub, taken from the wheels
-        # Rate damping by the trapezoidal rule on the unsaturated axes, u = u_exp - P (w+ - w) / 2
-        # (for the Hill frame exactly the linear term; d omega_BR / d omega ~ 1 for sun
-        # pointing), the wheel torque limit elsewhere. Explicit damping diverges for
-        # P dt / I > 2 (200 kg box: 2.8 at dt = 4 s): it chatters against the torque limit and
-        # amplifies rounding chaotically (1e-12 rad/s -> 60 rpm in 30 decisions); backward Euler
-        # is stable but over-damps (gap: 11.6 % vs 6.6 % per-axis wheel error).
-        free = tuple(xp.abs(u_exp[i]) < u_max for i in range(3))
-        u = tuple(
-            xp.where(free[i], u_exp[i] + 0.5 * p_gain * w[i], xp.clip(u_exp[i], -u_max, u_max))
-            for i in range(3)
-        )
-        dpd = tuple(xp.where(free[i], 0.5 * dt * p_gain, 0.0) for i in range(3))
-        # External momentum: disturbance and thruster dump (body-fixed impulses).
-        dh_b = (torque_b[0] * dt + ip0, torque_b[1] * dt + ip1, torque_b[2] * dt + ip2)
-        # Euler's equation I w' = H x w + u + L with the gyroscopic term at the midpoint:
-        # (I - dt/2 [h_b x] + dt P D / 2) w+ = I w + dt/2 h_b x w + u dt + dh_b (D: free axes),
-        # solved by the adjugate.
-        iw = _cv(ii, w)
-        rhs = tuple(iw[i] - 0.5 * dt * wxh[i] + u[i] * dt + dh_b[i] for i in range(3))
-        g = 0.5 * dt
-        m = (
-            ii[0] + dpd[0], ii[1] + g * h_b[2], ii[2] - g * h_b[1],
-            ii[3] - g * h_b[2], ii[4] + dpd[1], ii[5] + g * h_b[0],
-            ii[6] + g * h_b[1], ii[7] - g * h_b[0], ii[8] + dpd[2],
-        )  # fmt: skip
-        r0, r1, r2 = m[0:3], m[3:6], m[6:9]
-        a0, a1, a2 = _cross3(r1, r2), _cross3(r2, r0), _cross3(r0, r1)
-        inv_det = 1.0 / _dot3(r0, a0)
-        w_new = tuple((a0[i] * rhs[0] + a1[i] * rhs[1] + a2[i] * rhs[2]) * inv_det
-                      for i in range(3))  # fmt: skip
-        dh_n = _ctv(c_bn, dh_b)
-        h_n = tuple(h_n[i] + dh_n[i] for i in range(3))
-        # Exact Euler-parameter update for the rate held over dt (polynomial cos / sinc).
-        wn2 = _dot3(w_new, w_new)
-        ch, sc = _cos_sinc(wn2 * (0.25 * dt * dt), 2)  # exact for |omega| dt / 2 <= 2 rad
-        sc = sc * (0.5 * dt)
-        b0, b1, b2, b3 = quat
-        v0, v1, v2 = w_new
-        nq = (
-            ch * b0 + sc * (-b1 * v0 - b2 * v1 - b3 * v2),
-            ch * b1 + sc * (b0 * v0 - b3 * v1 + b2 * v2),
-            ch * b2 + sc * (b3 * v0 + b0 * v1 - b1 * v2),
-            ch * b3 + sc * (-b2 * v0 + b1 * v1 + b0 * v2),
-        )
-        inv_n = 1.0 / xp.sqrt(nq[0] * nq[0] + nq[1] * nq[1] + nq[2] * nq[2] + nq[3] * nq[3])
-        quat = tuple(x_ * inv_n for x_ in nq)
-        c_bn = _qdcm(quat)
-        h_bn = _cv(c_bn, h_n)
-        iw = _cv(ii, w_new)
-        spd = tuple(xp.abs((h_bn[i] - iw[i]) * inv_js - w_new[i]) for i in range(3))
-        wheel_max = xp.maximum(wheel_max, xp.maximum(spd[0], xp.maximum(spd[1], spd[2])))
-        peak2 = xp.maximum(peak2, wn2)
-        cos_now = xp.maximum(_dot3(p_b, _cv(c_bn, s_n)), 0.0)
-        power = p_max * 0.5 * (cos_prev + cos_now) * lit_k
-        power_sum = power_sum + power * dt
-        q = xp.clip(q + (power - load) * (dt / 3600.0), 0.0, cap)
-        q_min = xp.minimum(q_min, q)
-        return (quat, w_new, h_n, q, q_min, wheel_max, peak2, power_sum, cos_now)
-
-    xs = (*(a[:n_ode] for a in b_hn), *(a[:n_ode] for a in omega_rn_n), lit[:n_ode],
-          *(a[:n_ode] for a in imp))  # fmt: skip
-    carry = _scan(xp, body, carry0, xs)
-    quat, w, h_n, q, q_min, wheel_max, peak2, power_sum, _ = carry
-    c_bn = _qdcm(quat)
-    peak_rate = xp.sqrt(peak2)
-
-    # Tail: the error left at the end of the window decays at the closed-loop rate about its
-    # eigen-axis; the reference is the Hill frame or the sun-pointing attitude reached.
-    k0 = n_ode
-    hill_k0 = tuple(a[k0] for a in b_hn)
-    sig_nadir = _q_to_mrp(xp, _qcompose(quat, _qconj(hill_k0)))
-    sig_sun = _sun_error_soa(xp, p_b, perp, _cv(c_bn, s_n))
-    sig_w = tuple(xp.where(sci, sig_nadir[i], sig_sun[i]) for i in range(3))
-    b_rn_sun = _qcompose(_qconj(_mrp_to_q(sig_sun)), quat)  # [RN] = [BR]^T [BN]
-    axis_norm = xp.sqrt(_dot3(sig_w, sig_w))
-    ok = axis_norm > 1e-15
-    inv_ax = 1.0 / xp.where(ok, axis_norm, 1.0)
-    axis = tuple(xp.where(ok, sig_w[i] * inv_ax, p_b[i]) for i in range(3))
-    i_e = _dot3(axis, _cv(ii, axis))
-    b_, k_ = p_gain / i_e, k_gain / (4.0 * i_e)
-    decay = consts.decay_scale * 0.5 * (b_ - xp.sqrt(xp.maximum(b_ * b_ - 4 * k_, 0.0)))
-    theta_w = 4.0 * xp.arctan(axis_norm)
-    wheel_max = wheel_max / RPM_TO_RAD_S
-
-    def tail_body(carry: Any, x: Any) -> Any:
-        c_prev, cos_prev, h_cur, q, q_min, wheel_max, power_sum, _, _, _ = carry
-        t_k, dt_k, hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
-        theta = theta_w * xp.exp(-decay * t_k)
-        cth, sth = _cos_sin(0.5 * theta, 2)  # theta / 2 <= pi / 2
-        e_t = (cth, sth * axis[0], sth * axis[1], sth * axis[2])
-        b_rn = tuple(xp.where(sci, h_, s_) for h_, s_ in zip((hq0, hq1, hq2, hq3), b_rn_sun,
-                                                             strict=True))  # fmt: skip
-        quat_t = _qcompose(e_t, b_rn)  # [BN] = [BR] [RN]
-        c_t = _qdcm(quat_t)
-        w_rn = _cv(c_t, (om0, om1, om2))
-        w_t = tuple(-(decay * theta) * axis[i] + xp.where(sci, w_rn[i], 0.0) for i in range(3))
-        # H_N: trapezoidal disturbance impulse, dump impulse at the mid attitude.
-        tq_prev, tq_now = _ctv(c_prev, torque_b), _ctv(c_t, torque_b)
-        c_mid = tuple(0.5 * (u_ + v_) for u_, v_ in zip(c_t, c_prev, strict=True))
-        dump_n = _ctv(c_mid, (ip0, ip1, ip2))
-        h_cur = tuple(h_cur[i] + 0.5 * (tq_now[i] + tq_prev[i]) * dt_k + dump_n[i]
-                      for i in range(3))  # fmt: skip
-        hb = _cv(c_t, h_cur)
-        iw = _cv(ii, w_t)
-        wt = tuple(((hb[i] - iw[i]) * inv_js - w_t[i]) * (1.0 / RPM_TO_RAD_S) for i in range(3))
-        wheel_max = xp.maximum(
-            wheel_max, xp.maximum(xp.abs(wt[0]), xp.maximum(xp.abs(wt[1]), xp.abs(wt[2])))
-        )
-        cos_now = xp.maximum(_dot3(p_b, _cv(c_t, s_n)), 0.0)
-        power = p_max * 0.5 * (cos_prev + cos_now) * lit_k
-        power_sum = power_sum + power * dt_k
-        q = xp.clip(q + (power - load) * (dt_k / 3600.0), 0.0, cap)
-        q_min = xp.minimum(q_min, q)
-        return (c_t, cos_now, h_cur, q, q_min, wheel_max, power_sum, quat_t, w_t, wt)
-
-    kt = slice(k0 + 1, k0 + 1 + TAIL_SAMPLES)  # tail samples
-    ki = slice(k0, k0 + TAIL_SAMPLES)  # the intervals ending at them
-    xs_tail = (
-        xp.asarray(times[kt] - times[k0]),
-        xp.asarray(dts[ki]),
-        *(a[kt] for a in b_hn),
-        *(a[kt] for a in omega_rn_n),
-        lit[ki],
-        *(a[ki] for a in imp),
-    )
-    cos_w = xp.maximum(_dot3(p_b, _cv(c_bn, s_n)), 0.0)
-    carry = (c_bn, cos_w, h_n, q, q_min, wheel_max, power_sum, quat, w, (zero, zero, zero))
-    carry = _scan(xp, tail_body, carry, xs_tail)
-    _, _, h_end, q, q_min, wheel_max, power_sum, quat_end, w_end, wheel_end = carry
-
-    # Failure (battery first, as in Basilisk) and reward (Eq. 18 at the end of the decision).
-    overspeed = wheel_max > params.wheel_speed_limit_rpm
-    failure = xp.where(q_min <= 0.0, 1, xp.where(overspeed, 2, 0)).astype(xp.int64)
-    sigma_end = _q_to_mrp(xp, _qcompose(quat_end, _qconj(tuple(a[-1] for a in b_hn))))
-    r_sci = 1.0 / (1.0 + _dot3(sigma_end, sigma_end)) / params.n_decisions
-    reward = xp.where(failure > 0, -1.0, xp.where(sci, r_sci, 0.0))
+    so = sun_orbit(state, ctx, params, xp)
+    dump = dump_request(state, modes == DESATURATION, ctx, params, consts, xp)
+    carry = slew(state, sci, so, dump, ctx, xp)
+    peak_rate = xp.sqrt(carry.peak_rate2)
+    carry = settled_tail(carry, sci, so, dump, ctx, consts, xp)
+    sigma_end, reward, failure = outcome(carry, sci, so, params, xp)
     new_state = SurrogateState(
-        time_s=t0 + float(times[-1]),
+        time_s=state.time_s + float(ctx.times[-1]),
         elements=state.elements,
-        quat_bn=xp.stack(quat_end, axis=-1),
-        omega_bn_rad_s=xp.stack(w_end, axis=-1),
-        h_total_n_nms=xp.stack(h_end, axis=-1),
-        stored_charge_wh=q,
-        wheel_speed_rpm=xp.stack(wheel_end, axis=-1),
+        quat_bn=xp.stack(carry.quat_bn, axis=-1),
+        omega_bn_rad_s=xp.stack(carry.omega_bn, axis=-1),
+        h_total_n_nms=xp.stack(carry.h_total_n, axis=-1),
+        stored_charge_wh=carry.charge_wh,
+        wheel_speed_rpm=xp.stack(carry.wheel_rpm, axis=-1),
         sigma_br_nadir=xp.stack(sigma_end, axis=-1),
-        eclipse=xp.where(dist[-1] < 0, 1.0, 0.0),
+        eclipse=xp.where(so.dist[-1] < 0, 1.0, 0.0),
     )
     total = float(params.decision_dt_s)
     info = {
-        "power_generated_w": power_sum / total,
-        "sunlit_fraction": xp.sum(lit * xp.asarray(dts)[:, None], axis=0) / total,
-        "max_wheel_speed_rpm": wheel_max,
-        "min_stored_charge_wh": q_min,
-        "dumped_nms": dump_total,
+        "power_generated_w": carry.energy_j / total,
+        "sunlit_fraction": xp.sum(so.lit * xp.asarray(ctx.dts)[:, None], axis=0) / total,
+        "max_wheel_speed_rpm": carry.max_wheel,
+        "min_stored_charge_wh": carry.min_charge_wh,
+        "dumped_nms": dump.total_nms,
         "peak_rate_rad_s": peak_rate,
     }
     return new_state, reward, failure, info
