@@ -31,11 +31,12 @@ import functools
 import math
 from collections.abc import Callable
 from datetime import datetime
-from typing import Any, TypeVar, cast
+from typing import Any, NamedTuple, TypeVar, cast
 
 import numba
 import numpy as np
 
+from opsrl.tasks.leo import ephemeris as eph
 from opsrl.tasks.leo import surrogate as ref
 from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
@@ -47,7 +48,7 @@ C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
 (
     R_A, R_E, R_RAANR, R_ARGPR, R_MR, R_OMC, R_OMS, R_WC, R_WS, R_MC, R_MS,
     R_SQ1ME, R_SQ1PE, R_CI2, R_SI2, R_SQMUP, R_SX, R_SY, R_SZ, R_PMAX,
-    R_DTOT, R_DDX, R_DDY, R_DDZ,
+    R_DTOT,
     R_H0, R_H1, R_H2, R_H3, R_ORX, R_ORY, R_ORZ, R_DIST,
     R_Q0, R_Q1, R_Q2, R_Q3, R_WX, R_WY, R_WZ, R_HX, R_HY, R_HZ,
     R_CHG, R_CHGMIN, R_WMAX, R_PEAK2, R_PSUM, R_COSP, R_LIT,
@@ -59,7 +60,9 @@ C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
     R_OMK0, R_OMK1, R_WK0, R_WK1, R_MK0, R_MK1, R_OMD0, R_OMD1, R_WD0, R_WD1, R_MD0, R_MD1,
     R_ON0, R_ON1, R_ON2, R_ON3,
     N_ROWS,
-) = range(115)  # fmt: skip
+) = range(112)  # fmt: skip
+# Results of :func:`outcome` (scratch rows of the tail before it).
+R_SIG_END0, R_SIG_END1, R_SIG_END2, R_REWARD, R_FAILURE = R_X0, R_X1, R_X2, R_X3, R_X4
 MAX_KNOTS = 8
 NK_D = MAX_KNOTS // 2  # row offset of the knots' d' after their d
 # Compile-time constants of the inner loops (constant trip counts let LLVM unroll them and
@@ -76,6 +79,48 @@ MAX_DECISION_S = 6000.0
     P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DEFF, P_DECAYS,
     P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, N_P,
 ) = range(18)  # fmt: skip
+
+
+# Named output slots: :func:`kernel` writes the new state, reward and failure into the tuple
+# ``out`` and the info entries into ``info`` at these positions (see :func:`step`).
+OUT_FIELDS = ("time_s", "quat_bn", "omega_bn_rad_s", "h_total_n_nms", "stored_charge_wh",
+              "sigma_br_nadir", "wheel_speed_rpm", "eclipse", "reward", "failure")  # fmt: skip
+(
+    O_TIME, O_QUAT, O_OMEGA, O_H, O_CHARGE, O_SIGMA, O_WHEEL, O_ECLIPSE, O_REWARD, O_FAILURE,
+    N_OUT,
+) = range(11)  # fmt: skip
+INFO_KEYS = ("power_generated_w", "sunlit_fraction", "max_wheel_speed_rpm",
+             "min_stored_charge_wh", "dumped_nms", "peak_rate_rad_s")  # fmt: skip
+(I_POWER, I_SUNLIT, I_WHEEL_MAX, I_CHARGE_MIN, I_DUMPED, I_PEAK_RATE, N_INFO) = range(7)
+
+
+class KernelInputs(NamedTuple):
+    """The kernel's constants for one (params, constants) pair (see :func:`_constants`).
+
+    Attributes:
+        pr: scalar parameters, indexed by the P_* names.
+        ii: hub inertia, row-major (9,) [kg m^2].
+        p_b: unit panel normal (body); perp: the sun error's axis at 180 deg.
+        tq: disturbance torque (body) [N m].
+        times: sample times (K + 1,) [s]; alpha, beta: their Hermite weights (K + 1, NK).
+        knots: Kepler knots (NK,) [s].
+        cpl: thruster couples: torques per newton (4 x 3) then min-norm forces (4 x 3).
+        fired: seconds each couple has fired by each sample (K + 1,) [s].
+        n_ode: attitude steps in the slew window.
+    """
+
+    pr: np.ndarray
+    ii: np.ndarray
+    p_b: np.ndarray
+    perp: np.ndarray
+    tq: np.ndarray
+    times: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    knots: np.ndarray
+    cpl: np.ndarray
+    fired: np.ndarray
+    n_ode: int
 
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -348,54 +393,52 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
     """Write the chunk's results (new state, reward, failure, info) from the work rows."""
     for i in range(m):
         g = lo + i
-        out[0][g] = w[R_T0 * C + i] + t_end
-        out[1][g, 0], out[1][g, 1] = w[R_Q0 * C + i], w[R_Q1 * C + i]
-        out[1][g, 2], out[1][g, 3] = w[R_Q2 * C + i], w[R_Q3 * C + i]
-        out[2][g, 0], out[2][g, 1], out[2][g, 2] = w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i]
-        out[3][g, 0], out[3][g, 1], out[3][g, 2] = w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i]
-        out[4][g] = w[R_CHG * C + i]
-        out[5][g, 0], out[5][g, 1], out[5][g, 2] = w[R_X0 * C + i], w[R_X1 * C + i], w[R_X2 * C + i]
-        out[6][g, 0], out[6][g, 1], out[6][g, 2] = (
-            w[R_WT0 * C + i],
-            w[R_WT1 * C + i],
-            w[R_WT2 * C + i],
-        )
-        out[7][g] = 1.0 if w[R_DIST * C + i] < 0 else 0.0
-        out[8][g] = w[R_X3 * C + i]
-        out[9][g] = int(w[R_X4 * C + i])
-        info[0][g] = w[R_PSUM * C + i] / t_end
-        info[1][g] = w[R_LIT * C + i] / t_end
-        info[2][g] = w[R_WMAX * C + i]
-        info[3][g] = w[R_CHGMIN * C + i]
-        info[4][g] = w[R_DTOT * C + i]
-        info[5][g] = math.sqrt(w[R_PEAK2 * C + i])
+        out[O_TIME][g] = w[R_T0 * C + i] + t_end
+        q, om, h = out[O_QUAT], out[O_OMEGA], out[O_H]
+        q[g, 0], q[g, 1], q[g, 2], q[g, 3] = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i],
+                                              w[R_Q3 * C + i])  # fmt: skip
+        om[g, 0], om[g, 1], om[g, 2] = w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i]
+        h[g, 0], h[g, 1], h[g, 2] = w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i]
+        out[O_CHARGE][g] = w[R_CHG * C + i]
+        sg, wh = out[O_SIGMA], out[O_WHEEL]
+        sg[g, 0], sg[g, 1], sg[g, 2] = (w[R_SIG_END0 * C + i], w[R_SIG_END1 * C + i],
+                                        w[R_SIG_END2 * C + i])  # fmt: skip
+        wh[g, 0], wh[g, 1], wh[g, 2] = w[R_WT0 * C + i], w[R_WT1 * C + i], w[R_WT2 * C + i]
+        out[O_ECLIPSE][g] = 1.0 if w[R_DIST * C + i] < 0 else 0.0
+        out[O_REWARD][g] = w[R_REWARD * C + i]
+        out[O_FAILURE][g] = int(w[R_FAILURE * C + i])
+        info[I_POWER][g] = w[R_PSUM * C + i] / t_end
+        info[I_SUNLIT][g] = w[R_LIT * C + i] / t_end
+        info[I_WHEEL_MAX][g] = w[R_WMAX * C + i]
+        info[I_CHARGE_MIN][g] = w[R_CHGMIN * C + i]
+        info[I_DUMPED][g] = w[R_DTOT * C + i]
+        info[I_PEAK_RATE][g] = math.sqrt(w[R_PEAK2 * C + i])
 
 
 @_compiled
-def _setup(w: Any, m: int, pr: Any, knots: Any, cpl: Any) -> None:
-    """Per-spacecraft constants of the decision (the reference's prologue): Sun, orbit, Kepler
-    at the knots, dump request."""
-    mu, js, rad, j2c, dt = pr[P_MU], pr[P_JS], pr[P_RAD], pr[P_J2], pr[P_DT]
-    epoch, panel, hs_min, d_eff = pr[P_EPOCH], pr[P_PANEL], pr[P_HSMIN], pr[P_DEFF]
+def sun_orbit(w: Any, m: int, k: KernelInputs) -> None:
+    """Stage 1 (ref.sun_orbit): the Sun at the decision start (:mod:`ephemeris`'s formula and
+    coefficients), the orbit's per-spacecraft constants, Kepler's equation at the knots, and
+    the orbit at sample 0 (Hill quaternion, shadow distance, Hill-frame rate)."""
+    pr, times, alpha, beta, knots = k.pr, k.times, k.alpha, k.beta, k.knots
+    mu, rad, j2c, dt = pr[P_MU], pr[P_RAD], pr[P_J2], pr[P_DT]
+    epoch, panel = pr[P_EPOCH], pr[P_PANEL]
     k0, k1, k2 = knots[0], knots[1], knots[2]
-    cp = (cpl[0], cpl[1], cpl[2], cpl[3], cpl[4], cpl[5], cpl[6], cpl[7], cpl[8], cpl[9],
-          cpl[10], cpl[11], cpl[12], cpl[13], cpl[14], cpl[15], cpl[16], cpl[17], cpl[18],
-          cpl[19], cpl[20], cpl[21], cpl[22], cpl[23])  # fmt: skip
-    inv_thr = 1.0 / THRUSTER_MAX_N
     for i in range(m):
         t0 = w[R_T0 * C + i]
-        # Sun at the decision start (Astronomical Almanac, as ref.sun_position_m).
-        nd = epoch + t0 / 86400.0 - 2451545.0
-        x_l = 280.460 + 0.9856474 * nd
-        x_g = 357.528 + 0.9856003 * nd
+        # Sun at the decision start: ephemeris.sun_position_m's formula and coefficients, with
+        # the polynomial trigonometry (sin 2g, cos 2g by doubling), as a unit vector and r_au.
+        nd = epoch + t0 / 86400.0 - eph.J2000_JD
+        x_l = eph.L0_DEG + eph.L1_DEG * nd
+        x_g = eph.G0_DEG + eph.G1_DEG * nd
         mean_lon = math.radians(x_l - 360.0 * math.floor(x_l / 360.0))
         gg = math.radians(x_g - 360.0 * math.floor(x_g / 360.0))
         cg, sg = cos_sin_any(gg)
         s2g, c2g = 2.0 * sg * cg, 2.0 * cg * cg - 1.0
-        lam = mean_lon + math.radians(1.915) * sg + math.radians(0.020) * s2g
+        lam = mean_lon + math.radians(eph.LAM1_DEG) * sg + math.radians(eph.LAM2_DEG) * s2g
         cl, sl = cos_sin_any(lam)
-        ce, se = cos_sin_any(math.radians(23.439 - 4e-7 * nd))
-        r_au = 1.00014 - 0.01671 * cg - 0.00014 * c2g
+        ce, se = cos_sin_any(math.radians(eph.EPS0_DEG + eph.EPS1_DEG * nd))
+        r_au = eph.R0_AU + eph.R1_AU * cg + eph.R2_AU * c2g
         w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i] = cl, ce * sl, se * sl  # unit
         w[R_PMAX * C + i] = panel / (r_au * r_au)
         # Orbit constants (ref._orbit_soa).
@@ -430,14 +473,36 @@ def _setup(w: Any, m: int, pr: Any, knots: Any, cpl: Any) -> None:
         w[(R_K0 + 1) * C + i], w[(R_K0 + NK_D + 1) * C + i] = kepler_d(e, m_rate, mm)
         mm = rotate((mc, ms), cos_sin(0.5 * m_rate * k2, MDBL))
         w[(R_K0 + 2) * C + i], w[(R_K0 + NK_D + 2) * C + i] = kepler_d(e, m_rate, mm)
-        # Desaturation request (thrMomentumManagement at the decision start).
+    wa = (alpha[0, 0], alpha[0, 1], alpha[0, 2])
+    wb = (beta[0, 0], beta[0, 1], beta[0, 2])
+    t_s = times[0]
+    for i in range(m):
+        w[R_OMK0 * C + i], w[R_OMK1 * C + i] = w[R_OMC * C + i], w[R_OMS * C + i]
+        w[R_WK0 * C + i], w[R_WK1 * C + i] = w[R_WC * C + i], w[R_WS * C + i]
+        w[R_MK0 * C + i], w[R_MK1 * C + i] = w[R_MC * C + i], w[R_MS * C + i]
+        b, dist, om = orbit_sample(w, i, t_s, wa, wb, rad)
+        w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b
+        w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i] = om
+        w[R_DIST * C + i] = dist
+
+
+@_compiled
+def dump_request(w: Any, m: int, k: KernelInputs) -> None:
+    """Stage 2 (ref.dump_request): thrMomentumManagement's request at the decision start and
+    thrForceMapping's on-time per thruster couple."""
+    pr, cpl = k.pr, k.cpl
+    js, hs_min, d_eff = pr[P_JS], pr[P_HSMIN], pr[P_DEFF]
+    cp = (cpl[0], cpl[1], cpl[2], cpl[3], cpl[4], cpl[5], cpl[6], cpl[7], cpl[8], cpl[9],
+          cpl[10], cpl[11], cpl[12], cpl[13], cpl[14], cpl[15], cpl[16], cpl[17], cpl[18],
+          cpl[19], cpl[20], cpl[21], cpl[22], cpl[23])  # fmt: skip
+    inv_thr = 1.0 / THRUSTER_MAX_N
+    for i in range(m):
         f = js * ref.RPM_TO_RAD_S
         h0, h1, h2 = w[R_WH0 * C + i] * f, w[R_WH1 * C + i] * f, w[R_WH2 * C + i] * f
         hm = math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
         ex = hm - hs_min if (w[R_DES * C + i] > 0.5 and hm > hs_min) else 0.0
         w[R_DTOT * C + i] = d_eff * ex
         inv_hs = -1.0 / (hm if hm > 0 else 1.0)
-        w[R_DDX * C + i], w[R_DDY * C + i], w[R_DDZ * C + i] = h0 * inv_hs, h1 * inv_hs, h2 * inv_hs
         # On-time per thruster couple (ref.dump_on_times_s).
         s_r = d_eff * ex * inv_hs
         r0, r1, r2 = h0 * s_r, h1 * s_r, h2 * s_r
@@ -451,9 +516,11 @@ def _setup(w: Any, m: int, pr: Any, knots: Any, cpl: Any) -> None:
 
 
 @_compiled
-def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: Any, fired: Any,
-          times: Any, alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
-    """Sample 0, then the slew window: explicit attitude steps (ref.step's ``body``)."""
+def slew(w: Any, m: int, k: KernelInputs) -> None:
+    """Stage 3 (ref.slew): the carry's accumulators reset, then the slew window's explicit
+    attitude steps (ref._slew_substep)."""
+    pr, ii, p_b, perp, tq, cpl, fired = k.pr, k.ii, k.p_b, k.perp, k.tq, k.cpl, k.fired
+    times, alpha, beta, n_ode = k.times, k.alpha, k.beta, k.n_ode
     rad, dt, load, cap = pr[P_RAD], pr[P_DT], pr[P_LOAD], pr[P_CAP]
     ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
@@ -462,17 +529,7 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: A
     pb = (p_b[0], p_b[1], p_b[2])
     pp = (perp[0], perp[1], perp[2])
     tb = (tq[0], tq[1], tq[2])
-    wa = (alpha[0, 0], alpha[0, 1], alpha[0, 2])
-    wb = (beta[0, 0], beta[0, 1], beta[0, 2])
-    t_s = times[0]
     for i in range(m):
-        w[R_OMK0 * C + i], w[R_OMK1 * C + i] = w[R_OMC * C + i], w[R_OMS * C + i]
-        w[R_WK0 * C + i], w[R_WK1 * C + i] = w[R_WC * C + i], w[R_WS * C + i]
-        w[R_MK0 * C + i], w[R_MK1 * C + i] = w[R_MC * C + i], w[R_MS * C + i]
-        b, dist, om = orbit_sample(w, i, t_s, wa, wb, rad)
-        w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b
-        w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i] = om
-        w[R_DIST * C + i] = dist
         w[R_CHGMIN * C + i] = w[R_CHG * C + i]
         w[R_WMAX * C + i] = 0.0
         w[R_PEAK2 * C + i] = 0.0
@@ -608,13 +665,15 @@ def _head(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: A
 
 
 @_compiled
-def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: Any, fired: Any,
-          times: Any, alpha: Any, beta: Any, n_ode: int) -> None:  # fmt: skip
-    """The settled tail (ref.step's ``tail_body``), then failure and reward."""
+def settled_tail(w: Any, m: int, k: KernelInputs) -> None:
+    """Stage 4 (ref.settled_tail): the error left at the end of the window, its axis and decay
+    rate, then the tail samples (ref._tail_sample)."""
+    pr, ii, p_b, perp, tq, cpl, fired = k.pr, k.ii, k.p_b, k.perp, k.tq, k.cpl, k.fired
+    times, alpha, beta, n_ode = k.times, k.alpha, k.beta, k.n_ode
     rad, load, cap = pr[P_RAD], pr[P_LOAD], pr[P_CAP]
     ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
-    kg, pg, decay_s, w_lim, n_dec = pr[P_K], pr[P_P], pr[P_DECAYS], pr[P_WLIM], pr[P_NDEC]
+    kg, pg, decay_s = pr[P_K], pr[P_P], pr[P_DECAYS]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
     pb = (p_b[0], p_b[1], p_b[2])
     pp = (perp[0], perp[1], perp[2])
@@ -746,8 +805,14 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: A
             w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b1
             w[R_DIST * C + i] = dist1
             w[R_WT0 * C + i], w[R_WT1 * C + i], w[R_WT2 * C + i] = wt0, wt1, wt2
-    # Failure (battery first, as in Basilisk) and reward (Eq. 18 at the end of the decision);
-    # sigma_end -> R_X0..2, reward -> R_X3, failure code -> R_X4.
+
+
+@_compiled
+def outcome(w: Any, m: int, k: KernelInputs) -> None:
+    """Stage 5 (ref.outcome): nadir error at the decision end, reward (Eq. 18) and failure
+    code (battery first, as in Basilisk), into rows R_SIG_END0..2, R_REWARD, R_FAILURE."""
+    pr = k.pr
+    w_lim, n_dec = pr[P_WLIM], pr[P_NDEC]
     for i in range(m):
         sci = w[R_SCI * C + i] > 0.5
         qe = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
@@ -756,26 +821,26 @@ def _tail(w: Any, m: int, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any, cpl: A
         over = w[R_WMAX * C + i] > w_lim
         fail = 1.0 if w[R_CHGMIN * C + i] <= 0.0 else (2.0 if over else 0.0)
         r_sci = 1.0 / (1.0 + se[0] * se[0] + se[1] * se[1] + se[2] * se[2]) / n_dec
-        w[R_X0 * C + i], w[R_X1 * C + i], w[R_X2 * C + i] = se
-        w[R_X3 * C + i] = -1.0 if fail > 0 else (r_sci if sci else 0.0)
-        w[R_X4 * C + i] = fail
+        w[R_SIG_END0 * C + i], w[R_SIG_END1 * C + i], w[R_SIG_END2 * C + i] = se
+        w[R_REWARD * C + i] = -1.0 if fail > 0 else (r_sci if sci else 0.0)
+        w[R_FAILURE * C + i] = fail
 
 
 @_compiled
-def kernel(
-    st: Any, out: Any, info: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
-    times: Any, alpha: Any, beta: Any, knots: Any, n_ode: int, cpl: Any, fired: Any,
-) -> None:  # fmt: skip
-    """One decision for every spacecraft, chunk by chunk (arguments: see :func:`step`)."""
+def kernel(st: Any, out: Any, info: Any, k: KernelInputs) -> None:
+    """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order."""
     n_all = st[0].shape[0]
     w = np.zeros(N_ROWS * C)
+    t_end = k.times[k.times.shape[0] - 1]
     for lo in range(0, n_all, C):
         m = min(C, n_all - lo)
         _load(st, w, lo, m)
-        _setup(w, m, pr, knots, cpl)
-        _head(w, m, pr, ii, p_b, perp, tq, cpl, fired, times, alpha, beta, n_ode)
-        _tail(w, m, pr, ii, p_b, perp, tq, cpl, fired, times, alpha, beta, n_ode)
-        _store(out, info, w, lo, m, times[times.shape[0] - 1])
+        sun_orbit(w, m, k)
+        dump_request(w, m, k)
+        slew(w, m, k)
+        settled_tail(w, m, k)
+        outcome(w, m, k)
+        _store(out, info, w, lo, m, t_end)
 
 
 def check_supported(params: LEOParams) -> None:
@@ -792,7 +857,7 @@ def check_supported(params: LEOParams) -> None:
 
 
 @functools.lru_cache(maxsize=32)
-def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.ndarray, ...]:
+def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> KernelInputs:
     """The kernel's parameter vector and small arrays for one (params, constants) pair."""
     times = ref.sample_times_s(params)
     n_ode = round(ref.SLEW_WINDOW_S / ref.ODE_DT_S)
@@ -819,19 +884,34 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> tuple[np.nd
     p_raw = np.array(params.panel_normal_b, dtype=float)
     perp = np.cross(p_raw, [0.3, 0.5, 0.81])
     a_cpl, g_cpl = ref.dump_couples()
+    return KernelInputs(
+        pr=pr,
+        ii=np.ascontiguousarray(np.asarray(params.inertia_kg_m2, dtype=float).ravel()),
+        p_b=p_raw / np.linalg.norm(p_raw),
+        perp=perp / np.linalg.norm(perp),
+        tq=np.array(params.disturbance_torque_nm, dtype=float),
+        times=times,
+        alpha=np.ascontiguousarray(alpha),
+        beta=np.ascontiguousarray(beta),
+        knots=knots,
+        cpl=np.concatenate([a_cpl.ravel(), g_cpl.ravel()]),
+        fired=ref.dump_pulse_counts(times, params) * params.fsw_dt_s,
+        n_ode=int(n_ode),
+    )
+
+
+def state_arrays(state: ref.SurrogateState, modes: Any) -> tuple[np.ndarray, ...]:
+    """The state and modes as the contiguous float64 / int64 arrays :func:`_load` reads."""
+    f8 = functools.partial(np.ascontiguousarray, dtype=np.float64)
     return (
-        pr,
-        np.ascontiguousarray(np.asarray(params.inertia_kg_m2, dtype=float).ravel()),
-        p_raw / np.linalg.norm(p_raw),
-        perp / np.linalg.norm(perp),
-        np.array(params.disturbance_torque_nm, dtype=float),
-        times,
-        np.ascontiguousarray(alpha),
-        np.ascontiguousarray(beta),
-        knots,
-        np.array([n_ode]),
-        np.concatenate([a_cpl.ravel(), g_cpl.ravel()]),
-        ref.dump_pulse_counts(times, params) * params.fsw_dt_s,
+        f8(state.time_s),
+        f8(state.elements),
+        f8(state.quat_bn),
+        f8(state.omega_bn_rad_s),
+        f8(state.h_total_n_nms),
+        f8(state.stored_charge_wh),
+        f8(state.wheel_speed_rpm),
+        np.ascontiguousarray(modes, dtype=np.int64).reshape(len(state.time_s)),
     )
 
 
@@ -843,44 +923,23 @@ def step(
 ) -> tuple[ref.SurrogateState, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """:func:`opsrl.tasks.leo.surrogate.step` (same arguments less ``xp``, same results),
     computed by the compiled kernel."""
-    pr, ii, p_b, perp, tq, times, alpha, beta, knots, n_ode, cpl, fired = _constants(params, consts)
-    n = len(state.time_s)
-    f8 = functools.partial(np.ascontiguousarray, dtype=np.float64)
-    st = (
-        f8(state.time_s),
-        f8(state.elements),
-        f8(state.quat_bn),
-        f8(state.omega_bn_rad_s),
-        f8(state.h_total_n_nms),
-        f8(state.stored_charge_wh),
-        f8(state.wheel_speed_rpm),
-        np.ascontiguousarray(modes, dtype=np.int64).reshape(n),
+    k = _constants(params, consts)
+    st = state_arrays(state, modes)
+    n = len(st[0])
+    shapes = {O_QUAT: (n, 4), O_OMEGA: (n, 3), O_H: (n, 3), O_SIGMA: (n, 3), O_WHEEL: (n, 3)}
+    out = tuple(
+        np.empty(shapes.get(j, n), dtype=np.int64 if j == O_FAILURE else np.float64)
+        for j in range(N_OUT)
     )
-    out = (
-        np.empty(n), np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
-        np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n),
-        np.empty(n, dtype=np.int64),
-    )  # fmt: skip
-    info = tuple(np.empty(n) for _ in range(6))
-    kernel(st, out, info, pr, ii, p_b, perp, tq, times, alpha, beta, knots, int(n_ode[0]), cpl,
-           fired)  # fmt: skip
+    info = tuple(np.empty(n) for _ in range(N_INFO))
+    kernel(st, out, info, k)
+    fields = dict(zip(OUT_FIELDS, out, strict=True))
     new_state = ref.SurrogateState(
-        time_s=out[0],
-        elements=st[1],
-        quat_bn=out[1],
-        omega_bn_rad_s=out[2],
-        h_total_n_nms=out[3],
-        stored_charge_wh=out[4],
-        wheel_speed_rpm=out[6],
-        sigma_br_nadir=out[5],
-        eclipse=out[7],
+        elements=st[1], **{f: fields[f] for f in ref.SurrogateState._fields if f != "elements"}
     )
-    keys = (
-        "power_generated_w",
-        "sunlit_fraction",
-        "max_wheel_speed_rpm",
-        "min_stored_charge_wh",
-        "dumped_nms",
-        "peak_rate_rad_s",
+    return (
+        new_state,
+        out[O_REWARD],
+        out[O_FAILURE],
+        dict(zip(INFO_KEYS, info, strict=True)),
     )
-    return new_state, out[8], out[9], dict(zip(keys, info, strict=True))
