@@ -78,7 +78,7 @@ def _kernel_until(stage: str, p, state, modes, ref: _Ref) -> np.ndarray:
     """Work rows (N_ROWS, n) after ``stage``, the rows it reads taken from ``ref``."""
     n = len(state.time_s)
     assert n <= sk.CHUNK
-    k = sk._constants(p, CONSTS)
+    kin = sk._constants(p, CONSTS)
     w = np.zeros(sk.N_ROWS * sk.C)
     sk._load(sk.state_arrays(state, modes), w, 0, n)
     rows = w.reshape(sk.N_ROWS, sk.C)  # a view: writes reach the kernel's array
@@ -94,7 +94,7 @@ def _kernel_until(stage: str, p, state, modes, ref: _Ref) -> np.ndarray:
         if name == stage == "outcome":
             _put_carry(rows, ref.tail)
             _put_hill(rows, ref, -1)
-        getattr(sk, name)(w, n, k)
+        getattr(sk, name)(w, n, kin)
     return rows[:, :n]
 
 

@@ -13,9 +13,9 @@ and failure checks use every sample.
 * **Orbit.** Kepler propagation of the elements, with the secular J2 drift of RAAN, argument
   of perigee and mean anomaly when ``earth_j2 > 0``; Kepler's equation is solved by Newton at
   ``KEPLER_KNOTS`` = 3 times per decision and interpolated between them (cubic Hermite).
-* **Sun.** The same low-precision Astronomical Almanac ephemeris as the Basilisk backend
-  (:func:`sun_position_m`, re-implemented against ``xp``), evaluated, as there, once at the
-  start of each decision. Flux 1361 W/m^2 scaled by (1 AU / r_sun)^2.
+* **Sun.** The Basilisk backend's low-precision Astronomical Almanac ephemeris (the one
+  :func:`opsrl.tasks.leo.ephemeris.sun_position_m`, over ``xp``), evaluated, as there, once at
+  the start of each decision. Flux 1361 W/m^2 scaled by (1 AU / r_sun)^2.
 * **Eclipse.** Cylindrical shadow of radius ``earth_radius_km`` (Basilisk's ``eclipse`` is
   conical; the penumbra lasts ~8 s at 500 km). The sunlit fraction of each sample interval is
   found by linear interpolation of the signed distance to the shadow cylinder.
@@ -64,6 +64,12 @@ and failure checks use every sample.
   n_decisions with sigma the nadir error at the end of the decision; failure when the charge
   reaches 0 at any sample (code 1) or any wheel exceeds ``wheel_speed_limit_rpm`` at any sample
   (code 2, battery first as in Basilisk); reward -1 on failure.
+
+**Stages.** :func:`step` runs five named stages over one :class:`Carry` (a NamedTuple of
+the per-sample state): :func:`sun_orbit` (prologue: Sun, orbit, shadow), :func:`dump_request`,
+:func:`slew` (the window, :func:`_slew_substep` per step), :func:`settled_tail`
+(:func:`_tail_sample` per sample) and :func:`outcome`; both loops share one power/battery step
+(:func:`_power_battery`). The numba kernel has one compiled function per stage, same names.
 
 **Implementation (speed).** Vectors are tuples of (N,) arrays (no size-3 axes, no stacking),
 the attitude is carried as Euler parameters (errors are quaternion products, not DCM

@@ -6,8 +6,18 @@ pass their intermediates through memory. This module computes the same numbers, 
 sample, as loops over the spacecraft whose bodies are straight-line float64 code (selects
 instead of branches, polynomial trigonometry, no calls, one flat work array at constant row
 offsets), so LLVM keeps every intermediate in registers and vectorises across spacecraft
-(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. On one core of
-this project's machine: ~3x the jitted reference at N = 4096 (bench/surrogate_speed.py).
+(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. On one core:
+about 1.05M decisions/s at N = 4096, ~8x the jitted reference (README's benchmark table,
+bench/surrogate_speed.py).
+
+Stages. :func:`kernel`'s chunk loop calls :func:`_load`, then one compiled function per stage
+of the reference, with the same names and in the same order (:func:`sun_orbit`,
+:func:`dump_request`, :func:`slew`, :func:`settled_tail`, :func:`outcome`), then
+:func:`_store`. Each stage reads and writes named rows of the work array (``R_*``: the
+reference's :class:`~opsrl.tasks.leo.surrogate.Carry` and stage outputs, plus the orbit's
+per-spacecraft constants); results leave through the named output slots ``O_*`` and
+``I_*`` (:data:`OUT_FIELDS`, :data:`INFO_KEYS`). tests/tasks/leo/test_surrogate_stages.py
+checks each stage against the reference's on the same inputs.
 
 What blocks LLVM's vectoriser here (each measured): a runtime index into a tuple (compiles to
 a switch), an inner loop that is not fully unrolled, a row offset unknown at compile time,
@@ -16,9 +26,10 @@ that are themselves inlined functions calling inline helpers (so the loop bodies
 out in full below).
 
 Same equations, same sample times, same Taylor polynomials and the same Hermite interpolation of
-Kepler's equation as the reference; the results agree to rounding (tests: 1e-10 over a full
-episode). The only differences are in how the initial angles' cos/sin are computed (here a
-Cody-Waite range reduction and the polynomial, there libm), at the 1e-16 level.
+Kepler's equation as the reference; the results agree to rounding (tests: per stage 1e-13 to
+1e-15, over a full episode 1e-7 of the fastest-growing quantities). The differences are in
+how the initial angles' cos/sin are computed (here a Cody-Waite range reduction and the
+polynomial, there libm), at the 1e-16 level, and in fused multiply-adds.
 
 Import this module only where the kernel is used (``SurrogateBackend(array="numba")``): it
 imports numba. The compiled machine code is cached on disk (numba's ``cache=True``, in
@@ -43,7 +54,7 @@ from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
 CHUNK = 128  # spacecraft per chunk: ~100 work rows x 1 KiB stay in L1/L2 (fastest of 64-1024)
 C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
-# Per-spacecraft work rows (see _setup): orbit constants, Sun, dump, carried sample, carried
+# Per-spacecraft work rows (see the stages): orbit constants, Sun, dump, carried sample, carried
 # attitude and accumulators. Indices into the (N_ROWS, chunk) work array.
 (
     R_A, R_E, R_RAANR, R_ARGPR, R_MR, R_OMC, R_OMS, R_WC, R_WS, R_MC, R_MS,
@@ -107,19 +118,21 @@ class KernelInputs(NamedTuple):
         cpl: thruster couples: torques per newton (4 x 3) then min-norm forces (4 x 3).
         fired: seconds each couple has fired by each sample (K + 1,) [s].
         n_ode: attitude steps in the slew window.
+
+    The arrays are typed ``Any``: the compiled stages index them as scalars.
     """
 
-    pr: np.ndarray
-    ii: np.ndarray
-    p_b: np.ndarray
-    perp: np.ndarray
-    tq: np.ndarray
-    times: np.ndarray
-    alpha: np.ndarray
-    beta: np.ndarray
-    knots: np.ndarray
-    cpl: np.ndarray
-    fired: np.ndarray
+    pr: Any
+    ii: Any
+    p_b: Any
+    perp: Any
+    tq: Any
+    times: Any
+    alpha: Any
+    beta: Any
+    knots: Any
+    cpl: Any
+    fired: Any
     n_ode: int
 
 
@@ -416,11 +429,11 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
 
 
 @_compiled
-def sun_orbit(w: Any, m: int, k: KernelInputs) -> None:
+def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 1 (ref.sun_orbit): the Sun at the decision start (:mod:`ephemeris`'s formula and
     coefficients), the orbit's per-spacecraft constants, Kepler's equation at the knots, and
     the orbit at sample 0 (Hill quaternion, shadow distance, Hill-frame rate)."""
-    pr, times, alpha, beta, knots = k.pr, k.times, k.alpha, k.beta, k.knots
+    pr, times, alpha, beta, knots = kin.pr, kin.times, kin.alpha, kin.beta, kin.knots
     mu, rad, j2c, dt = pr[P_MU], pr[P_RAD], pr[P_J2], pr[P_DT]
     epoch, panel = pr[P_EPOCH], pr[P_PANEL]
     k0, k1, k2 = knots[0], knots[1], knots[2]
@@ -487,10 +500,10 @@ def sun_orbit(w: Any, m: int, k: KernelInputs) -> None:
 
 
 @_compiled
-def dump_request(w: Any, m: int, k: KernelInputs) -> None:
+def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 2 (ref.dump_request): thrMomentumManagement's request at the decision start and
     thrForceMapping's on-time per thruster couple."""
-    pr, cpl = k.pr, k.cpl
+    pr, cpl = kin.pr, kin.cpl
     js, hs_min, d_eff = pr[P_JS], pr[P_HSMIN], pr[P_DEFF]
     cp = (cpl[0], cpl[1], cpl[2], cpl[3], cpl[4], cpl[5], cpl[6], cpl[7], cpl[8], cpl[9],
           cpl[10], cpl[11], cpl[12], cpl[13], cpl[14], cpl[15], cpl[16], cpl[17], cpl[18],
@@ -516,11 +529,12 @@ def dump_request(w: Any, m: int, k: KernelInputs) -> None:
 
 
 @_compiled
-def slew(w: Any, m: int, k: KernelInputs) -> None:
+def slew(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 3 (ref.slew): the carry's accumulators reset, then the slew window's explicit
     attitude steps (ref._slew_substep)."""
-    pr, ii, p_b, perp, tq, cpl, fired = k.pr, k.ii, k.p_b, k.perp, k.tq, k.cpl, k.fired
-    times, alpha, beta, n_ode = k.times, k.alpha, k.beta, k.n_ode
+    pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
+    cpl, fired = kin.cpl, kin.fired
+    times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
     rad, dt, load, cap = pr[P_RAD], pr[P_DT], pr[P_LOAD], pr[P_CAP]
     ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
@@ -665,11 +679,12 @@ def slew(w: Any, m: int, k: KernelInputs) -> None:
 
 
 @_compiled
-def settled_tail(w: Any, m: int, k: KernelInputs) -> None:
+def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 4 (ref.settled_tail): the error left at the end of the window, its axis and decay
     rate, then the tail samples (ref._tail_sample)."""
-    pr, ii, p_b, perp, tq, cpl, fired = k.pr, k.ii, k.p_b, k.perp, k.tq, k.cpl, k.fired
-    times, alpha, beta, n_ode = k.times, k.alpha, k.beta, k.n_ode
+    pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
+    cpl, fired = kin.cpl, kin.fired
+    times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
     rad, load, cap = pr[P_RAD], pr[P_LOAD], pr[P_CAP]
     ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
@@ -808,10 +823,10 @@ def settled_tail(w: Any, m: int, k: KernelInputs) -> None:
 
 
 @_compiled
-def outcome(w: Any, m: int, k: KernelInputs) -> None:
+def outcome(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 5 (ref.outcome): nadir error at the decision end, reward (Eq. 18) and failure
     code (battery first, as in Basilisk), into rows R_SIG_END0..2, R_REWARD, R_FAILURE."""
-    pr = k.pr
+    pr = kin.pr
     w_lim, n_dec = pr[P_WLIM], pr[P_NDEC]
     for i in range(m):
         sci = w[R_SCI * C + i] > 0.5
@@ -827,19 +842,19 @@ def outcome(w: Any, m: int, k: KernelInputs) -> None:
 
 
 @_compiled
-def kernel(st: Any, out: Any, info: Any, k: KernelInputs) -> None:
+def kernel(st: Any, out: Any, info: Any, kin: KernelInputs) -> None:
     """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order."""
     n_all = st[0].shape[0]
     w = np.zeros(N_ROWS * C)
-    t_end = k.times[k.times.shape[0] - 1]
+    t_end = kin.times[kin.times.shape[0] - 1]
     for lo in range(0, n_all, C):
         m = min(C, n_all - lo)
         _load(st, w, lo, m)
-        sun_orbit(w, m, k)
-        dump_request(w, m, k)
-        slew(w, m, k)
-        settled_tail(w, m, k)
-        outcome(w, m, k)
+        sun_orbit(w, m, kin)
+        dump_request(w, m, kin)
+        slew(w, m, kin)
+        settled_tail(w, m, kin)
+        outcome(w, m, kin)
         _store(out, info, w, lo, m, t_end)
 
 
@@ -923,7 +938,7 @@ def step(
 ) -> tuple[ref.SurrogateState, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """:func:`opsrl.tasks.leo.surrogate.step` (same arguments less ``xp``, same results),
     computed by the compiled kernel."""
-    k = _constants(params, consts)
+    kin = _constants(params, consts)
     st = state_arrays(state, modes)
     n = len(st[0])
     shapes = {O_QUAT: (n, 4), O_OMEGA: (n, 3), O_H: (n, 3), O_SIGMA: (n, 3), O_WHEEL: (n, 3)}
@@ -932,7 +947,7 @@ def step(
         for j in range(N_OUT)
     )
     info = tuple(np.empty(n) for _ in range(N_INFO))
-    kernel(st, out, info, k)
+    kernel(st, out, info, kin)
     fields = dict(zip(OUT_FIELDS, out, strict=True))
     new_state = ref.SurrogateState(
         elements=st[1], **{f: fields[f] for f in ref.SurrogateState._fields if f != "elements"}
