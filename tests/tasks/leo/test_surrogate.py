@@ -307,6 +307,28 @@ def test_jax_step_traces_each_loop_once() -> None:
     assert len(jaxpr.eqns) < 2000  # unrolled: ~19,000
 
 
+def test_jax_step_returns_the_state_types_it_takes() -> None:
+    # Same shapes, dtypes and weak types in and out: a jitted step fed its own output is not
+    # traced again (a weak-typed eclipse flag made every caller compile the step twice).
+    from opsrl.xp import jax_numpy
+
+    jnp = jax_numpy()
+    if jnp is None:
+        pytest.skip("jax not installed")
+    import functools
+
+    import jax
+
+    p = LEOParams()
+    state = jax.tree_util.tree_map(
+        jnp.asarray, sur.initial_state([p.demonstration_ic()] * 3, p, CONSTS)
+    )
+    f = functools.partial(sur.step, params=p, consts=CONSTS, xp=jnp)
+    out = jax.eval_shape(f, state, jnp.zeros(3, dtype=jnp.int64))[0]
+    for name, a, b in zip(state._fields, state, out, strict=True):
+        assert (b.shape, b.dtype, b.weak_type) == (a.shape, a.dtype, a.weak_type), name
+
+
 @pytest.mark.parametrize("mass_kg", [200.0, 330.0, 400.0])
 def test_attitude_integration_is_stable_over_the_mass_range(mass_kg) -> None:
     # Table 5's 200-400 kg. With explicit rate damping, P dt / I = 2.8 for the 200 kg box at

@@ -1246,7 +1246,8 @@ def step(
         stored_charge_wh=carry.charge_wh,
         wheel_speed_rpm=xp.stack(carry.wheel_rpm, axis=-1),
         sigma_br_nadir=xp.stack(sigma_end, axis=-1),
-        eclipse=xp.where(so.dist[-1] < 0, 1.0, 0.0),
+        # strongly typed, as the input state: a weak-typed output made jit trace step twice
+        eclipse=xp.where(so.dist[-1] < 0, 1.0, 0.0).astype(xp.float64),
     )
     total = float(params.decision_dt_s)
     info = {
