@@ -881,7 +881,7 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> KernelInput
     alpha, beta = ref._hermite_weights(times, knots)
     pr = np.zeros(N_P)
     pr[P_DT] = ref.ODE_DT_S
-    pr[P_EPOCH] = ref.julian_date(datetime.fromisoformat(params.epoch_utc))
+    pr[P_EPOCH] = eph.julian_date(datetime.fromisoformat(params.epoch_utc))
     pr[P_CAP] = params.battery_capacity_wh
     pr[P_UMAX] = consts.torque_scale * ref.WHEEL_TORQUE_MAX_NM
     pr[P_K], pr[P_P] = params.mrp_k_nm, params.mrp_p_nms
