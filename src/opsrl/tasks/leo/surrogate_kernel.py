@@ -842,11 +842,19 @@ def outcome(w: Any, m: int, kin: KernelInputs) -> None:
 
 
 @_compiled
-def kernel(st: Any, out: Any, info: Any, kin: KernelInputs) -> None:
-    """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order."""
+def kernel(
+    st: Any, out: Any, info: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+    times: Any, alpha: Any, beta: Any, knots: Any, cpl: Any, fired: Any, n_ode: int,
+) -> None:  # fmt: skip
+    """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order.
+
+    The arguments after ``info`` are :class:`KernelInputs`' fields, passed flat: numba types a
+    flat array argument in its C fast path, a named tuple in Python (~10 us a call, a fifth of
+    a decision at N = 1); the tuple is built here, once per call."""
+    kin = KernelInputs(pr, ii, p_b, perp, tq, times, alpha, beta, knots, cpl, fired, n_ode)
     n_all = st[0].shape[0]
     w = np.zeros(N_ROWS * C)
-    t_end = kin.times[kin.times.shape[0] - 1]
+    t_end = times[times.shape[0] - 1]
     for lo in range(0, n_all, C):
         m = min(C, n_all - lo)
         _load(st, w, lo, m)
@@ -915,19 +923,28 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> KernelInput
     )
 
 
+_f8 = functools.partial(np.ascontiguousarray, dtype=np.float64)
+
+
 def state_arrays(state: ref.SurrogateState, modes: Any) -> tuple[np.ndarray, ...]:
     """The state and modes as the contiguous float64 / int64 arrays :func:`_load` reads."""
-    f8 = functools.partial(np.ascontiguousarray, dtype=np.float64)
     return (
-        f8(state.time_s),
-        f8(state.elements),
-        f8(state.quat_bn),
-        f8(state.omega_bn_rad_s),
-        f8(state.h_total_n_nms),
-        f8(state.stored_charge_wh),
-        f8(state.wheel_speed_rpm),
+        _f8(state.time_s),
+        _f8(state.elements),
+        _f8(state.quat_bn),
+        _f8(state.omega_bn_rad_s),
+        _f8(state.h_total_n_nms),
+        _f8(state.stored_charge_wh),
+        _f8(state.wheel_speed_rpm),
         np.ascontiguousarray(modes, dtype=np.int64).reshape(len(state.time_s)),
     )
+
+
+def _outputs(n: int) -> tuple[np.ndarray, ...]:
+    """Empty output arrays, in the order of the O_* slots (:data:`OUT_FIELDS`)."""
+    e = np.empty
+    return (e(n), e((n, 4)), e((n, 3)), e((n, 3)), e(n), e((n, 3)), e((n, 3)), e(n), e(n),
+            e(n, dtype=np.int64))  # fmt: skip
 
 
 def step(
@@ -941,16 +958,19 @@ def step(
     kin = _constants(params, consts)
     st = state_arrays(state, modes)
     n = len(st[0])
-    shapes = {O_QUAT: (n, 4), O_OMEGA: (n, 3), O_H: (n, 3), O_SIGMA: (n, 3), O_WHEEL: (n, 3)}
-    out = tuple(
-        np.empty(shapes.get(j, n), dtype=np.int64 if j == O_FAILURE else np.float64)
-        for j in range(N_OUT)
-    )
-    info = tuple(np.empty(n) for _ in range(N_INFO))
-    kernel(st, out, info, kin)
-    fields = dict(zip(OUT_FIELDS, out, strict=True))
+    out = _outputs(n)
+    info = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n))
+    kernel(st, out, info, *kin)
     new_state = ref.SurrogateState(
-        elements=st[1], **{f: fields[f] for f in ref.SurrogateState._fields if f != "elements"}
+        time_s=out[O_TIME],
+        elements=st[1],
+        quat_bn=out[O_QUAT],
+        omega_bn_rad_s=out[O_OMEGA],
+        h_total_n_nms=out[O_H],
+        stored_charge_wh=out[O_CHARGE],
+        wheel_speed_rpm=out[O_WHEEL],
+        sigma_br_nadir=out[O_SIGMA],
+        eclipse=out[O_ECLIPSE],
     )
     return (
         new_state,
