@@ -23,7 +23,9 @@ What blocks LLVM's vectoriser here (each measured): a runtime index into a tuple
 a switch), an inner loop that is not fully unrolled, a row offset unknown at compile time,
 library calls (math.exp, math.atan: kept in scalar loops), and calls into numba functions
 that are themselves inlined functions calling inline helpers (so the loop bodies are written
-out in full below).
+out in full below). The stages are plain compiled functions called from the chunk loop:
+compiled with ``inline="always"`` instead, the kernel ran 3.5x slower at N = 4096 (measured
+on one core, CPU time: 0.23-0.31M against 1.07M decisions/s).
 
 Same equations, same sample times, same Taylor polynomials and the same Hermite interpolation of
 Kepler's equation as the reference; the results agree to rounding (tests: per stage 1e-13 to
