@@ -10,6 +10,12 @@ and jitted by JAX, and the compiled numba kernel (``surrogate_kernel``; its load
 time is printed, compiled once then cached on disk). The Basilisk backend's decisions/s is
 measured in the same process for the ratio. Targets (issue): >= 1,000,000 decisions/s at
 N = 4096 and >= 1,000x Basilisk per decision.
+
+``--clock cpu`` times the decisions by the process's CPU time instead of the wall clock: on a
+machine shared with other jobs, the wall clock counts the time the pinned core ran someone
+else, so two implementations compared there differ by the load as much as by their speed.
+The process pins itself to one core either way, so CPU time is the single-core time. Compile
+and load times are wall-clock times.
 """
 
 from __future__ import annotations
@@ -43,17 +49,20 @@ def _ics(params: LEOParams, n: int) -> list:
     return [params.sample(rng) for _ in range(n)]
 
 
+CLOCK = time.perf_counter  # the timed loops' clock (main: --clock)
+
+
 def _per_second(step, state, modes, repeats: int, wait=lambda s: None) -> float:
     """Decisions per second of ``step(state, modes) -> (state, ...)``: median of ``repeats``
     timings of one pass over ``modes`` (``wait`` blocks until the result exists)."""
     times = []
     for _ in range(repeats):
         s = state
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for m in modes:
             s, *_ = step(s, m)
         wait(s)
-        times.append((time.perf_counter() - t0) / len(modes))
+        times.append((CLOCK() - t0) / len(modes))
     return len(modes[0]) / statistics.median(times)
 
 
@@ -107,10 +116,10 @@ def bench_basilisk(params, repeats: int, steps: int) -> float | None:
     for _ in range(repeats):
         sim.reset(params.sample(rng))
         modes = rng.integers(0, 3, steps)
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for m in modes:
             sim.step(int(m))
-        times.append((time.perf_counter() - t0) / steps)
+        times.append((CLOCK() - t0) / steps)
     return 1.0 / statistics.median(times)
 
 
@@ -120,7 +129,11 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="+", default=[1, 4096])
     ap.add_argument("--steps", type=int, default=10, help="decisions per timing")
     ap.add_argument("--basilisk-steps", type=int, default=60)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="time decisions by wall clock or by process CPU time")  # fmt: skip
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     params, consts = LEOParams.nominal(), sur.SurrogateConstants.load()
     print(f"cores: {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}")
     bsk = bench_basilisk(params, args.repeats, args.basilisk_steps)
