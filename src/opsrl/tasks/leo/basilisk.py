@@ -8,7 +8,8 @@ Simulation (Fig. 8), all Basilisk modules:
 
 * **Dynamics task** (``dynamics_dt_s``, RK4): ``spacecraft`` hub (330 kg box), Earth
   point-mass gravity, optionally with J2 (``simIncludeGravBody.createEarth``, explicit
-  coefficients: no data file), three Honeywell HR16
+  coefficients: no data file), optionally the Earth's gravity-gradient torque
+  (``GravityGradientEffector``, ``gravity_gradient``), three Honeywell HR16
   wheels on the body axes (``simIncludeRW``, 50 N m s, 0.2 N m, 6000 rpm hardware limit) in a
   ``reactionWheelStateEffector``, eight MOOG Monarc-1 thrusters (``simIncludeThruster``) in a
   ``thrusterDynamicEffector``, a constant body-frame disturbance torque (``extForceTorque``).
@@ -69,6 +70,7 @@ from Basilisk.fswAlgorithms import (
     thrMomentumManagement,
 )
 from Basilisk.simulation import (
+    GravityGradientEffector,
     eclipse,
     extForceTorque,
     gravityEffector,
@@ -88,7 +90,6 @@ from Basilisk.utilities import (
     simIncludeThruster,
 )
 
-from opsrl.tasks.base import ConfigError
 from opsrl.tasks.leo.params import (
     THRUSTER_DIR_B,
     THRUSTER_POS_B,
@@ -271,6 +272,17 @@ class BasiliskLEOSim:
         self._add_dynamics(thr, 299)
         self.thr = thr
         self.thr_config_msg = self.thr_factory.getConfigMessage()
+
+        # Gravity-gradient torque (optional, params.py): first-order, Earth only. The effector
+        # reads the Earth's position and mu from the gravity body's state-engine properties.
+        self.gravity_gradient = None
+        if p.gravity_gradient:
+            gg = GravityGradientEffector.GravityGradientEffector()
+            gg.ModelTag = "gravityGradient"
+            gg.addPlanetName(earth.planetName)
+            sc.addDynamicEffector(gg)
+            self._add_dynamics(gg, 297)
+            self.gravity_gradient = gg
 
         # Disturbance torque
         ext = extForceTorque.ExtForceTorque()
@@ -468,6 +480,7 @@ class BasiliskLEOSim:
     def reset(self, ic: LEOInitialCondition) -> dict[str, Any]:
         """Re-initialise the simulation at t = 0 from ``ic``; returns the state summary."""
         p = self.params
+        p.check_initial_condition(ic)  # beyond a failure limit: refused, not failed at t = 1 s
         oe = orbitalMotion.ClassicElements()
         oe.a = ic.sma_km * 1e3
         oe.e = ic.ecc
@@ -482,12 +495,6 @@ class BasiliskLEOSim:
         self.sc.hub.omega_BN_BInit = [[float(x)] for x in ic.omega_bn_rad_s]
         for i in range(3):
             self.rw.ReactionWheelData[i].Omega = ic.wheel_speed_rpm[i] * RPM_TO_RAD_S
-        if ic.stored_charge_wh > p.battery_capacity_wh:
-            raise ConfigError(
-                "stored_charge_wh",
-                ic.stored_charge_wh,
-                f"exceeds battery_capacity_wh={p.battery_capacity_wh}",
-            )
         self.battery.storedCharge_Init = ic.stored_charge_wh * 3600.0
         self._write_sun(0.0)
         self.sim.disableTask("desatTask")

@@ -39,6 +39,18 @@ Choices of ours (not published):
   about 6 deg over an episode at i = 45 deg, which shifts the eclipse pattern slowly but not
   the task. Drag is left out: at 500 km the published exponential atmosphere (1.22 kg/m^3,
   8 km scale height) gives a density of ~1e-27 kg/m^3, so its force and torque are nil.
+* **Gravity-gradient torque** (``gravity_gradient``, off by default). L_gg = 3 mu / |r|^5
+  r_B x (I r_B) (r_B the position in body axes; Basilisk's ``GravityGradientEffector``).
+  For this box at 500 km it reaches ~1e-4 N m in sun-pointing attitudes (3 n^2 (I_z - I_x)
+  = 3.5e-4 N m at the worst 45 deg tilt), comparable to the disturbance torque. The paper's
+  setup does not list it: Fig. 8's block diagram and the published parameters name gravity,
+  eclipse, the solar panel, the battery, drag and a disturbance torque of ~2e-4 N m, but no
+  gravity-gradient effector, so it stays off by default to reproduce that setup; turn it on
+  to study the systemic error it adds (paper Sec. V.C).
+* **Initial conditions beyond a failure limit** (a wheel above ``wheel_speed_limit_rpm``, an
+  empty battery, or more charge than the capacity) are refused by both backends
+  (:meth:`LEOParams.check_initial_condition`): such an episode would fail before the agent
+  acts.
 """
 
 from __future__ import annotations
@@ -140,6 +152,7 @@ class LEOParams(Params):
     mu_earth_m3_s2: float = 3.98600436e14
     earth_radius_km: float = 6378.1366
     earth_j2: float = 0.0  # 0: point mass; EARTH_J2: with the J2 zonal term
+    gravity_gradient: bool = False  # Earth's gravity-gradient torque (module docstring)
     # Orbit (random ICs draw e, i, RAAN, argp, f; sma is fixed)
     sma_km: float = 6371.0 + 500.0
     ecc_max: float = 0.05
@@ -237,6 +250,8 @@ class LEOParams(Params):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ConfigError(name, v, "must be an integer")
+        if not isinstance(self.gravity_gradient, bool):
+            raise ConfigError("gravity_gradient", self.gravity_gradient, "must be true or false")
         for name in ("panel_normal_b", "disturbance_torque_nm"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(x) for x in v):
@@ -261,6 +276,9 @@ class LEOParams(Params):
             raise ConfigError(
                 "demo_charge_wh", self.demo_charge_wh, "must be <= battery_capacity_wh"
             )
+        for name in ("wheel_init_speed_max_rpm", "demo_wheel_speed_rpm"):
+            if getattr(self, name) > self.wheel_speed_limit_rpm:  # ICs beyond the failure limit
+                raise ConfigError(name, getattr(self, name), "must be <= wheel_speed_limit_rpm")
         self.check_divides("dynamics_dt_s", "decision_dt_s")
         self.check_divides("dynamics_dt_s", "fsw_dt_s")
         self.check_divides("fsw_dt_s", "decision_dt_s")
@@ -290,6 +308,33 @@ class LEOParams(Params):
         return self.decision_dt_s * self.n_decisions
 
     # -- initial conditions --------------------------------------------------------------
+    def check_initial_condition(self, ic: LEOInitialCondition) -> None:
+        """ConfigError if ``ic`` starts beyond a failure limit (paper Eq. 17's R) or overfull.
+
+        Refused: any wheel faster than ``wheel_speed_limit_rpm``, a stored charge <= 0 W h
+        (an empty battery) or above ``battery_capacity_wh``.
+        """
+        w = max(abs(x) for x in ic.wheel_speed_rpm)
+        if w > self.wheel_speed_limit_rpm:
+            raise ConfigError(
+                "wheel_speed_rpm",
+                ic.wheel_speed_rpm,
+                f"starts beyond the failure limit wheel_speed_limit_rpm="
+                f"{self.wheel_speed_limit_rpm:g} (the episode would fail at once)",
+            )
+        if ic.stored_charge_wh <= 0.0:
+            raise ConfigError(
+                "stored_charge_wh",
+                ic.stored_charge_wh,
+                "starts with an empty battery (the episode would fail at once)",
+            )
+        if ic.stored_charge_wh > self.battery_capacity_wh:
+            raise ConfigError(
+                "stored_charge_wh",
+                ic.stored_charge_wh,
+                f"exceeds battery_capacity_wh={self.battery_capacity_wh}",
+            )
+
     def demonstration_ic(self) -> LEOInitialCondition:
         """The fixed IC of Table 4 'Demonstration' (parameters.md)."""
         w = self.demo_wheel_speed_rpm

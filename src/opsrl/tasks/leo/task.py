@@ -156,6 +156,10 @@ class SurrogateBackend:
     def __init__(self, params: LEOParams, n_envs: int, array: str = "auto") -> None:
         from opsrl.tasks.leo import surrogate
 
+        if params.gravity_gradient:
+            raise ConfigError(
+                "gravity_gradient", True, "not modelled by the surrogate yet (basilisk only)"
+            )
         self.params = params
         self.n_envs = n_envs
         self.consts = surrogate.SurrogateConstants.load()
@@ -181,6 +185,8 @@ class SurrogateBackend:
     def initial_state(self, ics: Sequence[LEOInitialCondition]) -> Any:
         from opsrl.tasks.leo import surrogate
 
+        for ic in ics:  # beyond a failure limit: refused, as on Basilisk
+            self.params.check_initial_condition(ic)
         return surrogate.initial_state(ics, self.params, self.consts)
 
     def step(
