@@ -103,3 +103,10 @@ def test_held_out_ics_differ_from_the_calibration_draws() -> None:
     held = gap.held_out_ics(p, 20, gap.HELD_OUT_SEED)
     assert gap.HELD_OUT_SEED != 0 and len(held) == 20
     assert all(ic != cal[0] for ic in held)
+
+
+def test_calibrate_refuses_a_bad_out_path(tmp_path, capsys) -> None:
+    rc = cli.main(["calibrate", "leo", "--out", str(tmp_path / "no" / "cal.json")])
+    assert rc == 2 and "its folder does not exist" in capsys.readouterr().err
+    rc = cli.main(["calibrate", "leo", "--out", str(tmp_path)])
+    assert rc == 2 and "is a folder" in capsys.readouterr().err

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from opsrl.tasks.base import ConfigError
 from opsrl.tasks.leo import surrogate as sur
 from opsrl.tasks.leo.params import LEOInitialCondition, LEOParams
 
@@ -200,6 +201,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="nominal mass only, fewer rollouts")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    if not args.out.parent.is_dir():  # refuse before minutes of rollouts, not after
+        raise ConfigError("out", str(args.out), "its folder does not exist")
+    if args.out.is_dir():
+        raise ConfigError("out", str(args.out), "is a folder; name the JSON file to write")
     consts, report = calibrate(quick=args.quick, seed=args.seed)
     consts.save(args.out, report)
     print(f"wrote {args.out}")
