@@ -63,7 +63,7 @@ def test_missing_calibration_file(tmp_path, capsys) -> None:
         (["--param", "mass_kg=-200"], "mass_kg=-200.0: must be > 0"),
         (["--param", "n_decisions=1.5"], "n_decisions='1.5': not a valid int"),
         (["--param", "gravity_gradient=maybe"], "gravity_gradient='maybe'"),
-        (["--param", "wheel_init_speed_max_rpm=3500"], "must be <= wheel_speed_limit_rpm"),
+        (["--param", "wheel_init_speed_max_rpm=3500"], "starts beyond the failure limit"),
         (["--param", "demo=1"], "demo='1': unknown parameter"),
     ],
 )

@@ -276,9 +276,6 @@ class LEOParams(Params):
             raise ConfigError(
                 "demo_charge_wh", self.demo_charge_wh, "must be <= battery_capacity_wh"
             )
-        for name in ("wheel_init_speed_max_rpm", "demo_wheel_speed_rpm"):
-            if getattr(self, name) > self.wheel_speed_limit_rpm:  # ICs beyond the failure limit
-                raise ConfigError(name, getattr(self, name), "must be <= wheel_speed_limit_rpm")
         self.check_divides("dynamics_dt_s", "decision_dt_s")
         self.check_divides("dynamics_dt_s", "fsw_dt_s")
         self.check_divides("fsw_dt_s", "decision_dt_s")
