@@ -90,7 +90,10 @@ def test_gravity_gradient_torque_matches_analytic() -> None:
         if k >= 2:  # settled
             w_p = float(np.asarray(out["omega_BN_rad_s"]) @ p_b)
             assert w_p == pytest.approx(float(expect @ p_b) / p.mrp_p_nms, rel=0.05)
-    assert 1e-6 < max(seen) < 3.5e-4  # bounded by 3 n^2 (I_z - I_x) / 2 at 45 deg
+    n2 = p.mu_earth_m3_s2 / (p.sma_km * 1e3 * (1 - p.demo_ecc)) ** 3
+    inertia = np.diag(p.inertia_kg_m2)
+    bound = 1.5 * n2 * (inertia.max() - inertia.min())  # 7.2e-5 N m, at a 45 deg tilt
+    assert 1e-6 < max(seen) <= bound
     # Off by default (params.py argues why): no effector is built.
     assert BasiliskLEOSim(LEOParams(), record_trace=False).gravity_gradient is None
 

@@ -41,8 +41,10 @@ Choices of ours (not published):
   8 km scale height) gives a density of ~1e-27 kg/m^3, so its force and torque are nil.
 * **Gravity-gradient torque** (``gravity_gradient``, off by default). L_gg = 3 mu / |r|^5
   r_B x (I r_B) (r_B the position in body axes; Basilisk's ``GravityGradientEffector``).
-  For this box at 500 km it reaches ~1e-4 N m in sun-pointing attitudes (3 n^2 (I_z - I_x)
-  = 3.5e-4 N m at the worst 45 deg tilt), comparable to the disturbance torque. The paper's
+  For this box at 500 km it is at most 3/2 n^2 (I_z - I_x) = 7.2e-5 N m (n^2 = mu / r^3,
+  at a 45 deg tilt of the radial direction between the extreme axes), about a third of the
+  disturbance torque, and zero in exact nadir pointing (the radial direction is a principal
+  axis), so it acts in sun pointing and during slews. The paper's
   setup does not list it: Fig. 8's block diagram and the published parameters name gravity,
   eclipse, the solar panel, the battery, drag and a disturbance torque of ~2e-4 N m, but no
   gravity-gradient effector, so it stays off by default to reproduce that setup; turn it on
