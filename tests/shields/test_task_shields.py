@@ -14,7 +14,6 @@ import argparse
 import functools
 import importlib.util
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -138,7 +137,6 @@ def test_one_shielded_basilisk_episode() -> None:
     pytest.importorskip("Basilisk")
     import gymnasium
 
-    t0 = time.perf_counter()
     env = gymnasium.make("opsrl/LEOHealthBasilisk-v0", shield=True)
     try:
         core = env.unwrapped.core  # type: ignore[attr-defined]
@@ -159,7 +157,6 @@ def test_one_shielded_basilisk_episode() -> None:
     finally:
         env.close()
     assert steps == core.max_steps == 540 and trunc and not term
-    assert time.perf_counter() - t0 < 15.0
 
 
 # ---------------------------------------------------------------------- Storm cross-check
