@@ -89,7 +89,8 @@ class Params:
     @property
     def n_decisions(self) -> int:
         """Decisions per episode: episodes are truncated after this many (a dataclass field
-        of every task's Params)."""
+        of every task's Params).
+        """
         raise NotImplementedError(
             f"{type(self).__name__} must declare n_decisions (decisions per episode)"
         )
@@ -102,7 +103,8 @@ class Params:
 
     def sample(self, rng: np.random.Generator) -> Any:
         """One spacecraft's initial condition: :meth:`demonstration_ic` when ``ic='demo'``,
-        else drawn with ``rng`` (the only source of randomness). Backends stack them."""
+        else drawn with ``rng`` (the only source of randomness). Backends stack them.
+        """
         raise NotImplementedError(
             f"{type(self).__name__} must define sample(rng) (one initial condition)"
         )
@@ -142,7 +144,8 @@ class Backend(Protocol):
     ) -> tuple[State, StepOut]:
         """Advance every spacecraft one decision under its mode; noise is (N, task.noise_dim).
 
-        The returned StepOut carries the observation of the new state under ``obs_model``."""
+        The returned StepOut carries the observation of the new state under ``obs_model``.
+        """
         ...
 
     def observe(self, state: State, obs_model: str) -> NDArray[np.float32]:
@@ -169,7 +172,8 @@ class EnvId(NamedTuple):
     """A Gymnasium id of a task (registered by :mod:`opsrl.envs.registration`).
 
     ``backend`` None is the task's default; ``vector`` adds a ``vector_entry_point`` (the
-    batched backend steps all environments in one call)."""
+    batched backend steps all environments in one call).
+    """
 
     id: str
     backend: str | None = None
@@ -180,7 +184,8 @@ class Tool(NamedTuple):
     """A task's command-line tool, run as ``opsrl <name> <task> [options]``.
 
     ``target`` is ``"package.module:function"``, a ``function(argv: list[str]) -> int``
-    imported only when the tool runs; ``help`` is its one-line description."""
+    imported only when the tool runs; ``help`` is its one-line description.
+    """
 
     target: str
     help: str = ""
@@ -250,7 +255,8 @@ class Task:
 
     def obs_summary(self, obs: Any, obs_model: str, params: Params) -> dict[str, Any]:
         """The summary keys the shield's abstraction reads, recovered from an observation
-        batch (the inverse of the observation model; numpy float64 arrays (N,))."""
+        batch (the inverse of the observation model; numpy float64 arrays (N,)).
+        """
         self.check_obs_model(obs_model)
         return self.observations.invert(obs, obs_model, params)
 
@@ -277,7 +283,8 @@ _LOADED: dict[str, Task] = {}
 
 def register_task(name: str, factory: str | Callable[[], Task]) -> None:
     """Register (or replace) a task: ``factory`` is a no-argument callable returning the
-    :class:`Task`, or its ``"package.module:function"`` (imported on first use)."""
+    :class:`Task`, or its ``"package.module:function"`` (imported on first use).
+    """
     _REGISTERED[name] = factory
     _LOADED.pop(name, None)
 
@@ -319,7 +326,8 @@ def get_task(name: str) -> Task:
 
 def loaded_tasks(names: Sequence[str] | None = None) -> list[Task]:
     """The tasks named (default: all of :func:`task_names`), skipping with a warning any
-    plugin that fails to load, so one broken package cannot break every command."""
+    plugin that fails to load, so one broken package cannot break every command.
+    """
     out = []
     for name in task_names() if names is None else names:
         try:

@@ -224,7 +224,8 @@ class ObservationModels:
         self, model: str, r: Readout
     ) -> tuple[Literal["direct", "block"], Any, Scale]:
         """How ``model`` gives back ``r``: one column times its scale (``direct``), or the
-        reduction of scaled components (``block``: a list of (coef, columns))."""
+        reduction of scaled components (``block``: a list of (coef, columns)).
+        """
         where = f"readout {r.key!r} of observation model {model!r}"
         lo, hi = self._span(r.quantity, r.components, where)
         blocks = self._layout[model]
@@ -273,7 +274,8 @@ class ObservationModels:
 
     def invert(self, obs: Any, model: str, params: Any) -> dict[str, NDArray[np.float64]]:
         """The readouts' summary keys recovered from an observation batch (N, dim), in the
-        quantities' units (numpy, float64)."""
+        quantities' units (numpy, float64).
+        """
         o = np.asarray(obs, dtype=float)
         out: dict[str, NDArray[np.float64]] = {}
         for r in self.readouts:

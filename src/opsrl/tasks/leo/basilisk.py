@@ -181,6 +181,7 @@ class BasiliskLEOSim:
             self.sim.disableTask("dynTask" if fine else "dynTaskFine")
 
     def _build(self) -> None:
+        """Create every Basilisk task and module once (Fig. 8); :meth:`reset` re-uses them."""
         p = self.params
         sim = SimulationBaseClass.SimBaseClass()
         sim.SetProgressBar(False)
@@ -201,8 +202,25 @@ class BasiliskLEOSim:
         fsw_proc.addTask(sim.CreateNewTask("desatTask", fsw_ns), 80)
         fsw_proc.addTask(sim.CreateNewTask("ctrlTask", fsw_ns), 70)
         fsw_proc.addTask(sim.CreateNewTask("recTask", fsw_ns), 10)
+        earth = self._build_hub_and_gravity()
+        self._build_wheels()
+        self._build_thrusters()
+        self._build_gravity_gradient(earth)
+        self._build_disturbance()
+        self._build_ephemerides()
+        self._build_sensing_and_power()
+        self._build_guidance()
+        self._build_desaturation()
+        self._build_control()
+        self._build_recorders()
 
-        # Spacecraft hub and gravity
+    def _build_hub_and_gravity(self) -> Any:
+        """Spacecraft hub (mass, inertia) and Earth gravity (point mass, + J2 if set).
+
+        Returns:
+            The Earth gravity body (the gravity-gradient effector reads its name).
+        """
+        p = self.params
         sc = spacecraft.Spacecraft()
         sc.ModelTag = "opsrlLEO"
         sc.hub.mHub = p.mass_kg
@@ -225,8 +243,11 @@ class BasiliskLEOSim:
         self.grav_factory.addBodiesTo(sc)
         self._add_dynamics(sc, 100)
         self.sc = sc
+        return earth
 
-        # Reaction wheels
+    def _build_wheels(self) -> None:
+        """Three HR16 reaction wheels on the body axes in one state effector."""
+        p, sc = self.params, self.sc
         self.rw_factory = simIncludeRW.rwFactory()
         for axis in np.eye(3):
             self.rw_factory.create(
@@ -239,7 +260,9 @@ class BasiliskLEOSim:
         self.rw = rw
         self.rw_config_msg = self.rw_factory.getConfigMessage()
 
-        # Thrusters
+    def _build_thrusters(self) -> None:
+        """Eight MOOG Monarc-1 desaturation thrusters (``THRUSTER_POS_B`` / ``_DIR_B``)."""
+        sc = self.sc
         thr = thrusterDynamicEffector.ThrusterDynamicEffector()
         thr.ModelTag = "desatThrusters"
         self.thr_factory = simIncludeThruster.thrusterFactory()
@@ -250,6 +273,9 @@ class BasiliskLEOSim:
         self.thr = thr
         self.thr_config_msg = self.thr_factory.getConfigMessage()
 
+    def _build_gravity_gradient(self, earth: Any) -> None:
+        """Earth gravity-gradient torque, only with ``params.gravity_gradient``."""
+        p, sc = self.params, self.sc
         # Gravity-gradient torque (optional, params.py): first-order, Earth only. The effector
         # reads the Earth's position and mu from the gravity body's state-engine properties.
         self.gravity_gradient = None
@@ -261,7 +287,9 @@ class BasiliskLEOSim:
             self._add_dynamics(gg, 297)
             self.gravity_gradient = gg
 
-        # Disturbance torque
+    def _build_disturbance(self) -> None:
+        """Constant body-frame disturbance torque (``disturbance_torque_nm``) [N m]."""
+        p, sc = self.params, self.sc
         ext = extForceTorque.ExtForceTorque()
         ext.ModelTag = "disturbance"
         ext.extTorquePntB_B = [[v] for v in p.disturbance_torque_nm]
@@ -269,7 +297,8 @@ class BasiliskLEOSim:
         self._add_dynamics(ext, 298)
         self.ext = ext
 
-        # Standalone Sun and Earth ephemerides (no SPICE)
+    def _build_ephemerides(self) -> None:
+        """Standalone Sun and Earth ephemeris messages (no SPICE)."""
         self.sun_spice_msg = messaging.SpicePlanetStateMsg()
         self.sun_ephem_msg = messaging.EphemerisMsg()
         earth_state = messaging.SpicePlanetStateMsgPayload()
@@ -278,7 +307,9 @@ class BasiliskLEOSim:
         self.earth_spice_msg = messaging.SpicePlanetStateMsg().write(earth_state)
         self._write_sun(0.0)
 
-        # Sensing and power
+    def _build_sensing_and_power(self) -> None:
+        """Navigation, eclipse, solar panel, bus load and battery (sensing task)."""
+        p, sim, sc = self.params, self.sim, self.sc
         nav = simpleNav.SimpleNav()
         nav.ModelTag = "simpleNav"
         nav.scStateInMsg.subscribeTo(sc.scStateOutMsg)
@@ -318,7 +349,9 @@ class BasiliskLEOSim:
         sim.AddModelToTask("sensTask", bat, 96)
         self.battery = bat
 
-        # Guidance: nadir (Hill frame) and sun pointing
+    def _build_guidance(self) -> None:
+        """Nadir (Hill-frame) tracking error and sun pointing (guidance task)."""
+        p, sim, nav = self.params, self.sim, self.nav
         hill = hillPoint.hillPoint()
         hill.ModelTag = "hillPoint"
         hill.transNavInMsg.subscribeTo(nav.transOutMsg)
@@ -338,6 +371,9 @@ class BasiliskLEOSim:
         sim.AddModelToTask("guidTask", sun_point, 98)
         self.hill, self.nadir_error, self.sun_point = hill, att_err, sun_point
 
+    def _build_desaturation(self) -> None:
+        """Vehicle configuration message and the thruster momentum-dumping chain."""
+        p, sim, rw, thr = self.params, self.sim, self.rw, self.thr
         # Vehicle configuration for the flight software
         veh = messaging.VehicleConfigMsgPayload()
         veh.ISCPntB_B = p.inertia_kg_m2.flatten().tolist()
@@ -371,7 +407,9 @@ class BasiliskLEOSim:
         thr.cmdsInMsg.subscribeTo(dump.thrusterOnTimeOutMsg)
         self.momentum_mgmt, self.force_mapping, self.dumping = mom, fmap, dump
 
-        # Attitude control
+    def _build_control(self) -> None:
+        """``mrpFeedback`` attitude control and the wheel motor-torque mapping."""
+        p, sim, rw, att_err = self.params, self.sim, self.rw, self.nadir_error
         ctrl = mrpFeedback.mrpFeedback()
         ctrl.ModelTag = "mrpFeedback"
         ctrl.K = p.mrp_k_nm
@@ -392,7 +430,11 @@ class BasiliskLEOSim:
         rw.rwMotorCmdInMsg.subscribeTo(motor.rwMotorTorqueOutMsg)
         self.control, self.motor = ctrl, motor
 
-        # Recorders (one sample per fsw_dt_s): failure checks and the optional trace
+    def _build_recorders(self) -> None:
+        """One recorder per ``fsw_dt_s`` sample: failure checks and the optional trace."""
+        sim, bat, rw, nav = self.sim, self.battery, self.rw, self.nav
+        att_err, sun_point = self.nadir_error, self.sun_point
+        ecl, panel = self.eclipse, self.panel
         self._rec_bat = bat.batPowerOutMsg.recorder()
         self._rec_rw = rw.rwSpeedOutMsg.recorder()
         self._rec_nav = nav.attOutMsg.recorder()

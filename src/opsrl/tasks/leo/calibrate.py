@@ -42,7 +42,8 @@ TORQUE_SCALE_MARGIN_PCT = 0.5  # improvement [% points] needed to move off torqu
 
 def _fresh_sim(params: LEOParams) -> Any:
     """A new BasiliskLEOSim per rollout (~10 ms): a re-used one skips a dump that starts at the
-    same simulated time as the last request before its reset (lastDeltaHInMsgTime survives)."""
+    same simulated time as the last request before its reset (lastDeltaHInMsgTime survives).
+    """
     from opsrl.tasks.leo.basilisk import BasiliskLEOSim
 
     return BasiliskLEOSim(params, record_trace=True)

@@ -266,6 +266,14 @@ class LEOParams(Params):
             raise ConfigError("sma_km", self.sma_km, "perigee would be inside the Earth")
         if self.panel_efficiency > 1:
             raise ConfigError("panel_efficiency", self.panel_efficiency, "must be <= 1")
+        self._check_charges()
+        self.check_divides("dynamics_dt_s", "decision_dt_s")
+        self.check_divides("dynamics_dt_s", "fsw_dt_s")
+        self.check_divides("fsw_dt_s", "decision_dt_s")
+        self.check_divides("desat_dynamics_dt_s", "fsw_dt_s")
+
+    def _check_charges(self) -> None:
+        """Initial-charge ranges within the battery: min <= max <= capacity, demo <= capacity."""
         if self.charge_init_min_wh > self.charge_init_max_wh:
             raise ConfigError(
                 "charge_init_min_wh", self.charge_init_min_wh, "must be <= charge_init_max_wh"
@@ -278,10 +286,6 @@ class LEOParams(Params):
             raise ConfigError(
                 "demo_charge_wh", self.demo_charge_wh, "must be <= battery_capacity_wh"
             )
-        self.check_divides("dynamics_dt_s", "decision_dt_s")
-        self.check_divides("dynamics_dt_s", "fsw_dt_s")
-        self.check_divides("fsw_dt_s", "decision_dt_s")
-        self.check_divides("desat_dynamics_dt_s", "fsw_dt_s")
 
     # -- derived values ------------------------------------------------------------------
     @property

@@ -243,7 +243,8 @@ def _surrogate_step(
     state: Any, modes: Any, params: LEOParams, consts: Any, xp: Any
 ) -> tuple[Any, ...]:
     """One surrogate decision plus the summary of the new state (jitted as one function;
-    observations are taken outside so a new observation model does not recompile)."""
+    observations are taken outside so a new observation model does not recompile).
+    """
     from opsrl.tasks.leo import surrogate
 
     return _with_summary(*surrogate.step(state, modes, params, consts, xp), xp=xp)

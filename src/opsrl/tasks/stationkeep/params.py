@@ -168,7 +168,8 @@ class StationkeepParams(Params):
     # -- initial conditions --------------------------------------------------------------
     def demonstration_ic(self) -> StationkeepIC:
         """Table 4's demonstration IC: truth a = 7100 km, reference 7105 km 0.01 rad ahead,
-        estimate at 7110 km (equatorial, same eccentricity; parameters.md)."""
+        estimate at 7110 km (equatorial, same eccentricity; parameters.md).
+        """
         mu = self.mu_km3_s2
         x = elements_to_rv(mu, self.truth_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, 0.0)
         xr = elements_to_rv(
