@@ -98,17 +98,7 @@ class SafetyGame:
         prob = np.asarray(self.prob, dtype=np.float64)
         if any(c.ndim != 1 or len(c) != len(prob) for c in cols) or prob.ndim != 1:
             raise ValueError("src, act, choice, dst and prob must be 1-d arrays of equal length")
-        for c, name, hi in zip(
-            cols, ("src", "act", "choice", "dst"), (n_s, n_a, None, n_s), strict=True
-        ):
-            if len(c) and not np.issubdtype(c.dtype, np.integer):
-                raise ValueError(f"{name} must hold integers, got dtype {c.dtype}")
-            bad = np.flatnonzero((c < 0) | (c >= hi)) if hi is not None else np.flatnonzero(c < 0)
-            if len(bad):
-                i = bad[0]
-                raise ValueError(
-                    f"{name} index {c[i]} out of range in row {i} {self._where(cols, i)}"
-                )
+        self._check_indices(cols, n_s, n_a)
         src, act, choice, dst = (c.astype(np.int64) for c in cols)
         bad = np.flatnonzero(~np.isfinite(prob) | (prob < 0))
         if len(bad):
@@ -160,6 +150,20 @@ class SafetyGame:
         object.__setattr__(self, "state_names", tuple(self.state_names))
         object.__setattr__(self, "action_names", tuple(self.action_names))
         object.__setattr__(self, "labels", tuple(frozenset(x) for x in self.labels))
+
+    def _check_indices(self, cols: Sequence[np.ndarray], n_s: int, n_a: int) -> None:
+        """ValueError unless src, act, choice, dst are integer indices within range."""
+        for c, name, hi in zip(
+            cols, ("src", "act", "choice", "dst"), (n_s, n_a, None, n_s), strict=True
+        ):
+            if len(c) and not np.issubdtype(c.dtype, np.integer):
+                raise ValueError(f"{name} must hold integers, got dtype {c.dtype}")
+            bad = np.flatnonzero((c < 0) | (c >= hi)) if hi is not None else np.flatnonzero(c < 0)
+            if len(bad):
+                i = bad[0]
+                raise ValueError(
+                    f"{name} index {c[i]} out of range in row {i} {self._where(cols, i)}"
+                )
 
     def _where(self, cols: Sequence[np.ndarray], i: int) -> str:
         s, a = int(cols[0][i]), int(cols[1][i])
@@ -713,13 +717,8 @@ class SafetySpec:
 _TOKEN = re.compile(r"\s*(->|[()!&]|[A-Za-z_][A-Za-z0-9_]*)")
 
 
-def parse_safety_spec(text: str) -> SafetySpec:
-    """Parse ``G !fail``, ``G (low -> X !science)`` and ``&``-conjunctions of such formulas.
-
-    Grammar: ``spec := term ('&' term)*``; ``term := 'G' body | '(' spec ')'``;
-    ``body := lit | '(' lit ['->' 'X' lit] ')'``; ``lit := '!'* label | '(' lit ')'``.
-    Raises ``ValueError`` naming the offending token and its character position.
-    """
+def _spec_tokens(text: str) -> list[tuple[str, int]]:
+    """``(token, character position)`` pairs of a spec, ending with ``("<end>", len(text))``."""
     toks: list[tuple[str, int]] = []
     pos = 0
     while pos < len(text):
@@ -734,67 +733,87 @@ def parse_safety_spec(text: str) -> SafetySpec:
         toks.append((m.group(1), m.start(1)))
         pos = m.end()
     toks.append(("<end>", len(text)))
-    i = 0
+    return toks
 
-    def peek() -> str:
-        return toks[i][0]
 
-    def expect(what: str, ok: bool) -> str:
-        nonlocal i
-        tok, at = toks[i]
+def parse_safety_spec(text: str) -> SafetySpec:
+    """Parse ``G !fail``, ``G (low -> X !science)`` and ``&``-conjunctions of such formulas.
+
+    Grammar: ``spec := term ('&' term)*``; ``term := 'G' body | '(' spec ')'``;
+    ``body := lit | '(' lit ['->' 'X' lit] ')'``; ``lit := '!'* label | '(' lit ')'``.
+    Raises ``ValueError`` naming the offending token and its character position.
+    """
+    return _SpecParser(text).parse()
+
+
+class _SpecParser:
+    """Recursive-descent parser of :func:`parse_safety_spec`'s grammar over one spec text."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self.toks = _spec_tokens(text)
+        self.i = 0
+        self.invariants: list[tuple[str, bool]] = []
+        self.implications: list[tuple[tuple[str, bool], tuple[str, bool]]] = []
+
+    def parse(self) -> SafetySpec:
+        self.spec()
+        self.expect("end of spec or '&'", self.peek() == "<end>")
+        return SafetySpec(tuple(self.invariants), tuple(self.implications))
+
+    def peek(self) -> str:
+        return self.toks[self.i][0]
+
+    def expect(self, what: str, ok: bool) -> str:
+        tok, at = self.toks[self.i]
         if not ok:
             raise ValueError(
-                f"unexpected token {tok!r} at position {at} in spec {text!r}; expected {what}"
+                f"unexpected token {tok!r} at position {at} in spec {self.text!r}; expected {what}"
             )
-        i += 1
+        self.i += 1
         return tok
 
-    def lit() -> tuple[str, bool]:
+    def lit(self) -> tuple[str, bool]:
         positive = True
-        while peek() == "!":
-            expect("'!'", True)
+        while self.peek() == "!":
+            self.expect("'!'", True)
             positive = not positive
-        if peek() == "(":
-            expect("'('", True)
-            name, p = lit()
-            expect("')'", peek() == ")")
+        if self.peek() == "(":
+            self.expect("'('", True)
+            name, p = self.lit()
+            self.expect("')'", self.peek() == ")")
             return name, p == positive
-        tok = peek()
-        expect("a label", re.fullmatch(r"[A-Za-z_]\w*", tok) is not None and tok not in ("G", "X"))
+        tok = self.peek()
+        self.expect(
+            "a label", re.fullmatch(r"[A-Za-z_]\w*", tok) is not None and tok not in ("G", "X")
+        )
         return tok, positive
 
-    invariants: list[tuple[str, bool]] = []
-    implications: list[tuple[tuple[str, bool], tuple[str, bool]]] = []
-
-    def term() -> None:
-        if peek() == "(":
-            expect("'('", True)
-            spec()
-            expect("')'", peek() == ")")
+    def term(self) -> None:
+        if self.peek() == "(":
+            self.expect("'('", True)
+            self.spec()
+            self.expect("')'", self.peek() == ")")
             return
-        expect("'G'", peek() == "G")
-        if peek() == "(":
-            expect("'('", True)
-            first = lit()
-            if peek() == "->":
-                expect("'->'", True)
-                expect("'X'", peek() == "X")
-                implications.append((first, lit()))
+        self.expect("'G'", self.peek() == "G")
+        if self.peek() == "(":
+            self.expect("'('", True)
+            first = self.lit()
+            if self.peek() == "->":
+                self.expect("'->'", True)
+                self.expect("'X'", self.peek() == "X")
+                self.implications.append((first, self.lit()))
             else:
-                invariants.append(first)
-            expect("')' or '->'", peek() == ")")
+                self.invariants.append(first)
+            self.expect("')' or '->'", self.peek() == ")")
         else:
-            invariants.append(lit())
+            self.invariants.append(self.lit())
 
-    def spec() -> None:
-        term()
-        while peek() == "&":
-            expect("'&'", True)
-            term()
-
-    spec()
-    expect("end of spec or '&'", peek() == "<end>")
-    return SafetySpec(tuple(invariants), tuple(implications))
+    def spec(self) -> None:
+        self.term()
+        while self.peek() == "&":
+            self.expect("'&'", True)
+            self.term()
 
 
 def _holds(game: SafetyGame, lit: tuple[str, bool]) -> BoolArray:

@@ -220,7 +220,8 @@ _ARROW = re.compile(r"->")
 
 def _scan(text: str, path: str, hints: _Hints) -> Iterator[tuple[str, str, int]]:
     """Tokens ``(kind, text, line)`` of PRISM text, one line at a time; ``// @actions`` and
-    ``// @state`` comments go to ``hints``. Ends with one ``eof`` token."""
+    ``// @state`` comments go to ``hints``. Ends with one ``eof`` token.
+    """
     lineno, start = 0, 0
     while start <= len(text):
         end = text.find("\n", start)
@@ -334,6 +335,7 @@ class _Parser:
 
     # -- grammar
     def parse(self) -> SafetyGame:
+        """The whole file: ``mdp``, one module, labels; ``init``/``rewards`` blocks skipped."""
         model = self.take(kind="id")
         if model != "mdp":
             raise self.error(f"model type {model!r} not supported (only 'mdp')", 1)
@@ -346,39 +348,11 @@ class _Parser:
                 if seen_module:
                     raise self.error("only one module is supported")
                 seen_module = True
-                self.take("module")
-                self.take(kind="id")
-                self.variables()
-                while self.peek() != "endmodule":
-                    if self.peek() != "[":
-                        raise self.error(
-                            f"expected a command or 'endmodule', found {self.peek()!r}"
-                        )
-                    if len(commands) >= MAX_PRISM_COMMANDS:
-                        raise self.error(
-                            f"more than {MAX_PRISM_COMMANDS} commands (the limit, "
-                            "opsrl.shields.prism.MAX_PRISM_COMMANDS)"
-                        )
-                    if (len(commands) + 1) * self.n_states > MAX_PRISM_EVALUATIONS:
-                        raise self.error(
-                            f"{len(commands) + 1} commands x {self.n_states} states exceed "
-                            f"{MAX_PRISM_EVALUATIONS} guard evaluations (the limit, "
-                            "opsrl.shields.prism.MAX_PRISM_EVALUATIONS)"
-                        )
-                    commands.append(self.command())
-                self.take("endmodule")
+                self.module(commands)
             elif kw == "label":
                 if not seen_module:
                     raise self.error("label before the module")
-                line = self.line()
-                self.take("label")
-                name = self.take(kind="str").strip('"')
-                if name in ("init", "deadlock"):
-                    raise self.error(f"label name {name!r} is reserved", line)
-                self.take("=")
-                labels[name] = np.flatnonzero(self.guard())
-                self.declared.add(name)
-                self.take(";")
+                self.label(labels)
             elif kw in ("init", "rewards"):
                 end = "end" + kw
                 while self.peek() not in (end, "<end of file>"):
@@ -391,6 +365,40 @@ class _Parser:
         if not seen_module:
             raise self.error("no module found")
         return self.build(commands, labels)
+
+    def module(self, commands: list[_Command]) -> None:
+        """``module name`` variables commands ``endmodule``, appending to ``commands``."""
+        self.take("module")
+        self.take(kind="id")
+        self.variables()
+        while self.peek() != "endmodule":
+            if self.peek() != "[":
+                raise self.error(f"expected a command or 'endmodule', found {self.peek()!r}")
+            if len(commands) >= MAX_PRISM_COMMANDS:
+                raise self.error(
+                    f"more than {MAX_PRISM_COMMANDS} commands (the limit, "
+                    "opsrl.shields.prism.MAX_PRISM_COMMANDS)"
+                )
+            if (len(commands) + 1) * self.n_states > MAX_PRISM_EVALUATIONS:
+                raise self.error(
+                    f"{len(commands) + 1} commands x {self.n_states} states exceed "
+                    f"{MAX_PRISM_EVALUATIONS} guard evaluations (the limit, "
+                    "opsrl.shields.prism.MAX_PRISM_EVALUATIONS)"
+                )
+            commands.append(self.command())
+        self.take("endmodule")
+
+    def label(self, labels: dict[str, NDArray[np.int64]]) -> None:
+        """``label "name" = guard ;``: the states satisfying the guard, into ``labels``."""
+        line = self.line()
+        self.take("label")
+        name = self.take(kind="str").strip('"')
+        if name in ("init", "deadlock"):
+            raise self.error(f"label name {name!r} is reserved", line)
+        self.take("=")
+        labels[name] = np.flatnonzero(self.guard())
+        self.declared.add(name)
+        self.take(";")
 
     def variables(self) -> None:
         """``name : [lo..hi] (init k)? ;`` declarations; then every state's valuation."""

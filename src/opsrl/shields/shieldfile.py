@@ -492,7 +492,8 @@ _MAX_PROB = 1.0 + 1e-9  # the schema's rows[i][4] maximum
 
 def _plain_row(row: Any) -> bool:
     """True for a row ``[int >= 0] * 4 + [0 < float <= 1 + 1e-9]`` (what the writer writes);
-    False: let the schema decide."""
+    False: let the schema decide.
+    """
     if type(row) is not list or len(row) != 5:
         return False
     a, b, c, d, p = row
@@ -507,10 +508,44 @@ def _check(doc: _Doc, root: dict[str, Any]) -> ShieldFile:
     """The checks the schema cannot express; builds the file's objects."""
     game = _game(doc, root["game"])
     names, actions = list(game.state_names), list(game.action_names)
-    n_s, n_a = game.n_states, game.n_actions
     if root["modes"] != actions:
         doc.error(("modes",), f"must equal game.actions {actions}")
-    states = root["states"]
+    allowed, strategy, value, q_value = _state_table(doc, root["states"], game)
+    index = {a: i for i, a in enumerate(actions)}
+    abstraction = _abstraction(doc, root.get("variables"))
+    projection = root.get("projection")
+    base_names = _base_names(doc, projection, names)
+    if abstraction is not None and abstraction.state_names != base_names:
+        where = "the projection's states" if projection is not None else "game.states"
+        doc.error(("variables",), f"abstraction states differ from {where}")
+    nominal = root.get("nominal_states", [])
+    for i, x in enumerate(nominal):
+        if x not in base_names:
+            doc.error(("nominal_states", i), "must be a state name")
+    rm = root.get("reward_mode")
+    if rm is not None and rm not in index:
+        doc.error(("reward_mode",), f"must be a mode of {actions} or null")
+    shield = Shield(
+        abstraction,  # type: ignore[arg-type]  # None for an imported PRISM model
+        tuple(actions),
+        allowed,
+        strategy,
+        float(root["lambda"]),
+        value,
+        q_value,
+        frozenset(base_names.index(x) for x in nominal),
+        index[rm] if rm is not None else 0,
+    )
+    source = dict(root.get("source") or {})
+    return ShieldFile(doc.path, shield, game, projection, source, root["spec"])
+
+
+def _state_table(
+    doc: _Doc, states: list[dict[str, Any]], game: SafetyGame
+) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """``states[]`` as arrays: allowed (S, A), strategy (S,), value (S,), q_value (S, A)."""
+    names, actions = list(game.state_names), list(game.action_names)
+    n_s, n_a = game.n_states, game.n_actions
     if len(states) != n_s:
         doc.error(("states",), f"must list {n_s} states (one per game state)", len(states))
     allowed = np.zeros((n_s, n_a), dtype=bool)
@@ -535,36 +570,16 @@ def _check(doc: _Doc, root: dict[str, Any]) -> ShieldFile:
         if len(st["q_value"]) != n_a:
             doc.error(("states", s, "q_value"), f"must list {n_a} numbers or nulls")
         q_value[s] = [np.nan if x is None else x for x in st["q_value"]]
-    abstraction = _abstraction(doc, root.get("variables"))
-    projection = root.get("projection")
+    return allowed, strategy, value, q_value
+
+
+def _base_names(doc: _Doc, projection: dict[str, int] | None, names: list[str]) -> tuple[str, ...]:
+    """The shield's states: the projection's names if the game is a product, else the game's."""
     if projection is not None:
         for name, k in projection.items():
-            if k >= n_s:
-                doc.error(("projection", name), f"must be a game state index in [0, {n_s})")
-    base_names = tuple(projection) if projection is not None else tuple(names)
-    if abstraction is not None and abstraction.state_names != base_names:
-        where = "the projection's states" if projection is not None else "game.states"
-        doc.error(("variables",), f"abstraction states differ from {where}")
-    nominal = root.get("nominal_states", [])
-    for i, x in enumerate(nominal):
-        if x not in base_names:
-            doc.error(("nominal_states", i), "must be a state name")
-    rm = root.get("reward_mode")
-    if rm is not None and rm not in index:
-        doc.error(("reward_mode",), f"must be a mode of {actions} or null")
-    shield = Shield(
-        abstraction,  # type: ignore[arg-type]  # None for an imported PRISM model
-        tuple(actions),
-        allowed,
-        strategy,
-        float(root["lambda"]),
-        value,
-        q_value,
-        frozenset(base_names.index(x) for x in nominal),
-        index[rm] if rm is not None else 0,
-    )
-    source = dict(root.get("source") or {})
-    return ShieldFile(doc.path, shield, game, projection, source, root["spec"])
+            if k >= len(names):
+                doc.error(("projection", name), f"must be a game state index in [0, {len(names)})")
+    return tuple(projection) if projection is not None else tuple(names)
 
 
 def _game(doc: _Doc, g: dict[str, Any]) -> SafetyGame:

@@ -149,7 +149,8 @@ def storm_prism_file(
     """Per-state ``P{optimum}=? [F fail]`` of a one-variable PRISM ``mdp`` file whose
     states are all initial (:func:`opsrl.shields.prism.to_prism_mdp` with
     ``all_initial=True``), indexed by the variable's value; None if Storm builds another
-    number of states than ``n_states``."""
+    number of states than ``n_states``.
+    """
     import stormpy  # lazy: optional heavy dependency
 
     program = stormpy.parse_prism_program(str(path))
@@ -232,7 +233,8 @@ def worst_case_fail(
 class VerifyResult:
     """A shield file checked: Storm against ours per state, and the stored values and table
     against a re-solve of the game (``file_problem``: a ``--prism-mdp`` file that is not the
-    shield-restricted MDP of the shield file)."""
+    shield-restricted MDP of the shield file).
+    """
 
     game: SafetyGame
     shield: Shield
