@@ -15,7 +15,8 @@ from opsrl.tasks.base import Params, Task
 def resolve_shield(task: str | Task, shield: Any) -> Any:
     """The shield an environment runs behind: ``True`` is the task's default lambda = 1
     shield (:func:`opsrl.envs.shielding.default_shield`), a shield object is used as is,
-    ``None`` / ``False`` is none. What ``gymnasium.make(id, shield=...)`` resolves."""
+    ``None`` / ``False`` is none. What ``gymnasium.make(id, shield=...)`` resolves.
+    """
     if shield is True:
         from opsrl.envs.shielding import default_shield
 

@@ -17,6 +17,7 @@ from typing import Any
 
 from opsrl.envs.shield_estimate import estimate_counts
 from opsrl.envs.shielding import safety_model
+from opsrl.shields.game import SafetySpec
 from opsrl.shields.prism import PrismParseError, read_prism_file
 from opsrl.shields.shieldfile import SynthResult, read_shield_file, synthesize_document
 from opsrl.shields.synthesis import Shield, build_game, checked_spec, spec_labels, with_labels
@@ -50,30 +51,51 @@ def synthesize_file(
     if (task is None) == (from_prism is None):
         raise ConfigError("task", task, "give exactly one of --task or --from-prism")
     if from_prism is not None:
-        if kind is not None:
-            raise ConfigError(
-                "kind",
-                kind,
-                "does not apply to --from-prism (the file's commands decide: "
-                "several with the same action in a state are environment choices)",
-            )
-        if estimate:
-            raise ConfigError("estimate", True, "needs --task (simulated transitions)")
-        path = Path(from_prism)
-        try:
-            game, declared = read_prism_file(path)
-        except OSError as e:
-            raise ConfigError("from_prism", str(path), f"cannot read: {e.strerror}") from e
-        except PrismParseError as e:
-            raise ConfigError("from_prism", str(path), str(e)) from e
-        for lab in spec_labels(parsed):
-            if lab not in declared:
-                why = f'declares no label "{lab}" (the spec {spec!r} needs it)'
-                raise ConfigError("from_prism", str(path), why)
-        source: dict[str, Any] = {
-            "task": None, "kind": None, "from_prism": str(path), "estimate": None,
-        }  # fmt: skip
-        return synthesize_document(game, lam, spec, source)
+        return _synthesize_prism(Path(from_prism), lam, spec, parsed, kind, estimate)
+    assert task is not None
+    return _synthesize_task(task, lam, spec, kind, estimate, episodes, steps, seed)
+
+
+def _synthesize_prism(
+    path: Path, lam: float, spec: str, parsed: SafetySpec, kind: str | None, estimate: bool
+) -> SynthResult:
+    """:func:`synthesize_file` from a PRISM file (its commands decide the game's players)."""
+    if kind is not None:
+        raise ConfigError(
+            "kind",
+            kind,
+            "does not apply to --from-prism (the file's commands decide: "
+            "several with the same action in a state are environment choices)",
+        )
+    if estimate:
+        raise ConfigError("estimate", True, "needs --task (simulated transitions)")
+    try:
+        game, declared = read_prism_file(path)
+    except OSError as e:
+        raise ConfigError("from_prism", str(path), f"cannot read: {e.strerror}") from e
+    except PrismParseError as e:
+        raise ConfigError("from_prism", str(path), str(e)) from e
+    for lab in spec_labels(parsed):
+        if lab not in declared:
+            why = f'declares no label "{lab}" (the spec {spec!r} needs it)'
+            raise ConfigError("from_prism", str(path), why)
+    source: dict[str, Any] = {
+        "task": None, "kind": None, "from_prism": str(path), "estimate": None,
+    }  # fmt: skip
+    return synthesize_document(game, lam, spec, source)
+
+
+def _synthesize_task(
+    task: str,
+    lam: float,
+    spec: str,
+    kind: str | None,
+    estimate: bool,
+    episodes: int,
+    steps: int,
+    seed: int,
+) -> SynthResult:
+    """:func:`synthesize_file` from a registered task's safety model (MDP or game)."""
     if task not in task_names():
         raise ConfigError("task", task, f"choose one of {task_names()}")
     kind = kind or "mdp"

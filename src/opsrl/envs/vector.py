@@ -37,7 +37,8 @@ class OpsVectorEnv(gymnasium.vector.VectorEnv):
     """N spacecraft of one task (``gymnasium.make_vec(..., vectorization_mode=
     "vector_entry_point")``). Same-step auto-reset: ``info["final_obs"]`` and
     ``info["_final_obs"]`` carry the last observation of episodes that ended.
-    ``reset(seed=s)`` seeds spacecraft i with s + i, like N ``OpsEnv`` seeded s + i."""
+    ``reset(seed=s)`` seeds spacecraft i with s + i, like N ``OpsEnv`` seeded s + i.
+    """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
