@@ -69,7 +69,8 @@ class Interrupted(KeyboardInterrupt):
 
 class _Signals:
     """SIGINT and SIGTERM raise :class:`Interrupted` once; later signals, and any arriving inside
-    :meth:`deferred` (while a checkpoint is written), are noted and do not interrupt."""
+    :meth:`deferred` (while a checkpoint is written), are noted and do not interrupt.
+    """
 
     def __init__(self, note: Callable[[str], None] | None = None) -> None:
         self.fired: int | None = None
@@ -144,7 +145,8 @@ def _monitored_env(cfg: TrainConfig) -> Any:
 
 def make_vec_env(cfg: TrainConfig) -> VecEnv:
     """The training VecEnv: one batched backend call per step, or (for backends holding one
-    simulation per process, such as Basilisk) ``n_envs`` subprocesses."""
+    simulation per process, such as Basilisk) ``n_envs`` subprocesses.
+    """
     task = get_task(cfg.task)
     if cfg.backend in task.process_backends:
         from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -216,7 +218,8 @@ def build_model(cfg: TrainConfig, env: VecEnv | None, seed: int | None) -> Any:
 
 def _tensors(model: BaseAlgorithm) -> dict[str, torch.Tensor]:
     """Copies of the policy's and the optimizer's tensors, named ``policy/...``,
-    ``optimizer/<param index>/<state>``."""
+    ``optimizer/<param index>/<state>``.
+    """
     out = {f"policy/{k}": v.detach().clone() for k, v in model.policy.state_dict().items()}
     for i, st in model.policy.optimizer.state_dict()["state"].items():
         for k, v in st.items():
@@ -270,7 +273,8 @@ def _load_tensors(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where:
 
 def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
     """ConfigError naming the fields (beyond :data:`RESUMABLE_CHANGES`) where ``cfg`` differs
-    from ``stored``, the config of the checkpoint (or of ``config.yaml``) called ``what``."""
+    from ``stored``, the config of the checkpoint (or of ``config.yaml``) called ``what``.
+    """
     now = cfg.to_dict()
     diff = [
         f"{k}={now.get(k)!r} ({what}: {v!r})"
@@ -349,7 +353,8 @@ class _AppendingCSV(CSVOutputFormat):
 
 class _Checkpoint(BaseCallback):
     """Snapshots the model at every rollout boundary (in memory), writes one every
-    ``cfg.checkpoint_every`` timesteps, and keeps the last training episodes' outcomes."""
+    ``cfg.checkpoint_every`` timesteps, and keeps the last training episodes' outcomes.
+    """
 
     def __init__(
         self,
@@ -413,7 +418,8 @@ class _Checkpoint(BaseCallback):
 
 def rollout_steps(cfg: TrainConfig, done: int = 0) -> int:
     """Timesteps a run trains to reach ``cfg.timesteps`` from ``done``: PPO collects whole
-    rollouts of ``n_envs * n_steps`` decisions, so the request is rounded up to them."""
+    rollouts of ``n_envs * n_steps`` decisions, so the request is rounded up to them.
+    """
     per = cfg.n_envs * cfg.n_steps
     return math.ceil(max(0, cfg.timesteps - done) / per) * per
 

@@ -153,7 +153,8 @@ def check_out(out: Path, *, force: bool) -> None:
 
 class RunLock:
     """Exclusive lock of a run directory (``filelock`` on ``.opsrl.lock``; the OS releases it
-    when the holder dies, so a killed run can be resumed at once)."""
+    when the holder dies, so a killed run can be resumed at once).
+    """
 
     def __init__(self, run_dir: Path) -> None:
         from filelock import FileLock
@@ -233,7 +234,8 @@ def open_for_resume(run_dir: Path) -> RunLock:
 
 def clear_progress(run_dir: Path) -> None:
     """Forget a run's training output (metrics, TensorBoard, results, exports), keeping
-    ``config.yaml`` and the marker: a resume without a checkpoint starts again from step 0."""
+    ``config.yaml`` and the marker: a resume without a checkpoint starts again from step 0.
+    """
     for name in (METRICS, RESULTS, SB3_EXPORT, CHECKPOINT):
         with contextlib.suppress(FileNotFoundError):
             (run_dir / name).unlink()
@@ -256,7 +258,8 @@ def _digest(tensors: dict[str, torch.Tensor]) -> str:
 
 def save_checkpoint(run_dir: Path, tensors: dict[str, torch.Tensor], state: dict[str, Any]) -> None:
     """Write ``checkpoint.safetensors`` atomically: ``tensors`` and the JSON ``state`` (with a
-    SHA-256 of the tensors, so a corrupted file is detected on load)."""
+    SHA-256 of the tensors, so a corrupted file is detected on load).
+    """
     from safetensors.torch import save
 
     tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
@@ -302,7 +305,8 @@ def load_checkpoint(run_dir: Path) -> tuple[dict[str, torch.Tensor], dict[str, A
 
 def cut_metrics(run_dir: Path, num_timesteps: int) -> int:
     """Drop rows of ``metrics.csv`` logged after ``num_timesteps`` (written by a run that died
-    after its last checkpoint); returns the rows kept."""
+    after its last checkpoint); returns the rows kept.
+    """
     path = Path(run_dir) / METRICS
     if not path.exists() or path.stat().st_size == 0:
         return 0

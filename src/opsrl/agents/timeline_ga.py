@@ -60,7 +60,7 @@ from deap import algorithms, base, tools
 from numpy.typing import NDArray
 
 from opsrl.envs.core import BatchCore
-from opsrl.tasks.base import ConfigError, get_task
+from opsrl.tasks.base import ConfigError, Task, get_task
 
 TIMELINE_SCHEMA = "opsrl-timeline/1"
 STATE_SCHEMA = "opsrl-ga-state/1"
@@ -186,6 +186,16 @@ def load_timeline(path: Path) -> TimelinePolicy:
     """Read and validate a ``timeline.json`` (ConfigError naming file, field and value)."""
     path = Path(path)
     where = str(path)
+    d = _read_timeline_json(path)
+    task = _timeline_task(d, where)
+    modes = _timeline_modes(d, where, task.n_modes)
+    fitness, inter, history, config = _timeline_record(d, where)
+    return TimelinePolicy(task.name, modes, fitness, inter, history, config)
+
+
+def _read_timeline_json(path: Path) -> dict[str, Any]:
+    """The file's top-level JSON object (ConfigError: missing, not JSON, not an object)."""
+    where = str(path)
     try:
         d = json.loads(path.read_text())
     except FileNotFoundError as e:
@@ -194,23 +204,37 @@ def load_timeline(path: Path) -> TimelinePolicy:
         raise ConfigError("timeline", where, f"not valid JSON: {e}") from e
     if not isinstance(d, dict):
         raise ConfigError("timeline", where, "must hold a JSON object")
+    return d
+
+
+def _timeline_task(d: dict[str, Any], where: str) -> Task:
+    """The registered task a timeline document names (after checking its schema tag)."""
     if d.get("schema") != TIMELINE_SCHEMA:
         raise ConfigError(f"{where}: schema", d.get("schema"), f"expected {TIMELINE_SCHEMA!r}")
     task_name = d.get("task")
     if not isinstance(task_name, str):
         raise ConfigError(f"{where}: task", task_name, "must be a task name")
     try:
-        task = get_task(task_name)
+        return get_task(task_name)
     except ConfigError as e:
         raise ConfigError(f"{where}: task", task_name, e.why) from e
+
+
+def _timeline_modes(d: dict[str, Any], where: str, n_modes: int) -> list[int]:
+    """The open-loop mode sequence: a non-empty list of integers in ``[0, n_modes)``."""
     modes = d.get("modes")
     if not isinstance(modes, list) or not modes:
         raise ConfigError(f"{where}: modes", modes, "must be a non-empty list of mode indices")
     for i, m in enumerate(modes):
-        if isinstance(m, bool) or not isinstance(m, int) or not 0 <= m < task.n_modes:
-            raise ConfigError(
-                f"{where}: modes[{i}]", m, f"must be an integer in [0, {task.n_modes})"
-            )
+        if isinstance(m, bool) or not isinstance(m, int) or not 0 <= m < n_modes:
+            raise ConfigError(f"{where}: modes[{i}]", m, f"must be an integer in [0, {n_modes})")
+    return modes
+
+
+def _timeline_record(
+    d: dict[str, Any], where: str
+) -> tuple[float, int, list[dict[str, Any]], dict[str, Any]]:
+    """The search record: fitness (NaN if absent), interactions, history and GA config."""
     fitness = d.get("fitness", math.nan)
     if fitness is None:
         fitness = math.nan
@@ -225,7 +249,7 @@ def load_timeline(path: Path) -> TimelinePolicy:
     config = d.get("config", {})
     if not isinstance(config, dict):
         raise ConfigError(f"{where}: config", config, "must be an object")
-    return TimelinePolicy(task.name, modes, float(fitness), inter, history, config)
+    return float(fitness), inter, history, config
 
 
 # -- batched fitness ---------------------------------------------------------------------

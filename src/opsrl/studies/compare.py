@@ -41,7 +41,7 @@ from opsrl.agents.evaluate import evaluate
 from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
-from opsrl.tasks.base import ConfigError, get_task
+from opsrl.tasks.base import ConfigError, Task, get_task
 
 SCHEMA = "opsrl-compare/1"
 EVAL_SEED = 1000
@@ -441,6 +441,31 @@ def compare(
         "values": asdict(pr),
         "seed": seed,
     }
+    _claim_out(out, settings)
+    t_start = time.perf_counter()
+    specs = agent_specs(out, t.name)
+    trained: dict[str, dict[str, Any]] = {}
+    for name, shield in (("ppo", False), ("shielded_ppo", True)):
+        cfg = TrainConfig(task=t.name, timesteps=pr.ppo_timesteps, seed=seed, shield=shield)
+        trained[name] = _train_part(out, name, cfg, progress, log)
+    ga = _ga_part(out, t.name, pr, seed, log)
+    evals = _evaluations(out, t, specs, pr, process_backends, workers, log)
+    trace_wall = 0.0
+    for name, spec in specs.items():  # demonstration traces, on disk for the report
+        tr = _part(
+            out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name, name), log
+        )
+        trace_wall += tr["wall_s"]
+    results = _results(out, t, preset, pr, seed, specs, trained, ga, evals, process_backends)
+    results["wall_s"]["traces"] = trace_wall
+    results["wall_s"]["this_call"] = time.perf_counter() - t_start
+    _write_json(out / "results.json", results)
+    (out / "table4.md").write_text(markdown_table(results))
+    return results
+
+
+def _claim_out(out: Path, settings: dict[str, Any]) -> None:
+    """Make ``out`` this study's directory: new, empty, or a resumable one with equal settings."""
     marker = out / "compare.json"
     if marker.exists():
         saved = json.loads(marker.read_text())
@@ -452,16 +477,14 @@ def compare(
         raise ConfigError("out", str(out), "exists and is not a compare directory")
     out.mkdir(parents=True, exist_ok=True)
     _write_json(marker, settings)
-    t_start = time.perf_counter()
-    specs = agent_specs(out, t.name)
 
-    trained: dict[str, dict[str, Any]] = {}
-    for name, shield in (("ppo", False), ("shielded_ppo", True)):
-        cfg = TrainConfig(task=t.name, timesteps=pr.ppo_timesteps, seed=seed, shield=shield)
-        trained[name] = _train_part(out, name, cfg, progress, log)
 
+def _ga_part(
+    out: Path, task: str, pr: Preset, seed: int, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """The timeline GA search (paper Table 2), resumed from its state file if there is one."""
     ga_cfg = GAConfig(
-        task=t.name, generations=pr.ga_generations, noise_seeds=pr.ga_noise_seeds, seed=seed
+        task=task, generations=pr.ga_generations, noise_seeds=pr.ga_noise_seeds, seed=seed
     )
 
     def run_ga_part() -> dict[str, Any]:
@@ -475,8 +498,23 @@ def compare(
             "config": ga_cfg.to_dict(),
         }
 
-    ga = _part(out, "ga", run_ga_part, log)
+    return _part(out, "ga", run_ga_part, log)
 
+
+def _evaluations(
+    out: Path,
+    t: Task,
+    specs: dict[str, dict[str, Any]],
+    pr: Preset,
+    process_backends: bool,
+    workers: int | None,
+    log: Callable[[str], None],
+) -> dict[tuple[str, str], dict[str, Any]]:
+    """Every agent on demo and random ICs: default backend in-process, others in processes.
+
+    Returns:
+        ``(agent name, "<backend>-<ic>")`` -> the evaluation part (returns, rates, wall_s).
+    """
     evals: dict[tuple[str, str], dict[str, Any]] = {}
     for name, spec in specs.items():
         for ic in ("demo", "random"):
@@ -499,14 +537,22 @@ def compare(
                         ((name, f"{pb}-{ic}"), key, (spec, t.name, ic, pr.process_episodes, pb))
                     )
         evals.update(_run_parallel(out, jobs, workers, log))
+    return evals
 
-    trace_wall = 0.0
-    for name, spec in specs.items():  # demonstration traces, on disk for the report
-        tr = _part(
-            out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name, name), log
-        )
-        trace_wall += tr["wall_s"]
 
+def _results(
+    out: Path,
+    t: Task,
+    preset: str,
+    pr: Preset,
+    seed: int,
+    specs: dict[str, dict[str, Any]],
+    trained: dict[str, dict[str, Any]],
+    ga: dict[str, Any],
+    evals: dict[tuple[str, str], dict[str, Any]],
+    process_backends: bool,
+) -> dict[str, Any]:
+    """The results document (results.json) without the trace and this-call wall times."""
     curves = {n: read_metrics(out / n) for n in ("ppo", "shielded_ppo")}
     fig9 = {
         "ga": {
@@ -533,7 +579,7 @@ def compare(
             if agent == name:
                 row["evaluations"][where] = _summarise(ev)
         agents[name] = row
-    results = {
+    return {
         "schema": SCHEMA,
         "task": t.name,
         "preset": preset,
@@ -556,13 +602,8 @@ def compare(
                 )
                 for b in [t.default_backend, *sorted(t.process_backends)]
             },
-            "traces": trace_wall,
-            "this_call": time.perf_counter() - t_start,
         },
     }
-    _write_json(out / "results.json", results)
-    (out / "table4.md").write_text(markdown_table(results))
-    return results
 
 
 def _summarise(ev: dict[str, Any]) -> dict[str, Any]:
