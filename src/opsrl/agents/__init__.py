@@ -1,0 +1,1 @@
+"""Agents: policies, PPO training (run directories), the timeline GA and evaluation."""

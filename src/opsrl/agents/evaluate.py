@@ -31,17 +31,21 @@ class EvalResult:
 
     @property
     def mean(self) -> float:
+        """Mean episode return."""
         return float(np.mean(self.returns))
 
     @property
     def std(self) -> float:
+        """Standard deviation of the episode returns (population, ``ddof=0``)."""
         return float(np.std(self.returns))
 
     @property
     def failure_rate(self) -> float:
+        """Fraction of episodes that ended in a failure."""
         return float(np.mean([f != "" for f in self.failures]))
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON-ready): the per-episode lists plus mean, std and failure rate."""
         return {
             "policy": self.policy,
             "task": self.task,

@@ -31,6 +31,16 @@ class HeuristicPolicy:
         self._nominal[list(shield.nominal_states)] = True
 
     def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Algorithm 2 for a batch: the reward mode in nominal states, else the shield's strategy.
+
+        Args:
+            obs: observations (N, dim); classified through ``obs_summary`` and the shield's
+                abstraction.
+            step: decisions taken so far (N,), unused.
+
+        Returns:
+            Modes (N,) int64.
+        """
         q = self.shield.classify(self.obs_summary(obs))
         fallback = np.where(
             self.shield.strategy[q] >= 0, self.shield.strategy[q], self.shield.reward_mode

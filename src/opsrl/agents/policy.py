@@ -20,7 +20,16 @@ class Policy(Protocol):
 
     name: str
 
-    def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]: ...
+    def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The modes of a batch of N spacecraft.
+
+        Args:
+            obs: observations (N, dim), the task's observation model.
+            step: decisions taken so far in each episode (N,).
+
+        Returns:
+            Modes (N,) int64.
+        """
 
 
 class RandomPolicy:
@@ -32,6 +41,7 @@ class RandomPolicy:
         self.rng = np.random.default_rng(seed)
 
     def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Modes drawn uniformly from ``[0, n_modes)`` with the policy's generator."""
         return self.rng.integers(self.n_modes, size=len(obs))
 
 
@@ -43,6 +53,7 @@ class ConstantPolicy:
         self.mode = mode
 
     def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        """``mode`` for every spacecraft."""
         return np.full(len(obs), self.mode, dtype=np.int64)
 
 
@@ -55,6 +66,7 @@ class SB3Policy:
         self.deterministic = deterministic
 
     def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The model's action for each observation (deterministic unless configured otherwise)."""
         action, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.int64).reshape(-1)
 

@@ -68,7 +68,9 @@ class Interrupted(KeyboardInterrupt):
 
 
 class _Signals:
-    """SIGINT and SIGTERM raise :class:`Interrupted` once; later signals, and any arriving inside
+    """SIGINT and SIGTERM handling for a training session.
+
+    The first signal raises :class:`Interrupted`; later signals, and any arriving inside
     :meth:`deferred` (while a checkpoint is written), are noted and do not interrupt.
     """
 
@@ -144,8 +146,10 @@ def _monitored_env(cfg: TrainConfig) -> Any:
 
 
 def make_vec_env(cfg: TrainConfig) -> VecEnv:
-    """The training VecEnv: one batched backend call per step, or (for backends holding one
-    simulation per process, such as Basilisk) ``n_envs`` subprocesses.
+    """The training VecEnv of ``cfg``.
+
+    One batched backend call per step, or (for backends holding one simulation per process,
+    such as Basilisk) ``n_envs`` subprocesses.
     """
     task = get_task(cfg.task)
     if cfg.backend in task.process_backends:
@@ -217,8 +221,9 @@ def build_model(cfg: TrainConfig, env: VecEnv | None, seed: int | None) -> Any:
 
 
 def _tensors(model: BaseAlgorithm) -> dict[str, torch.Tensor]:
-    """Copies of the policy's and the optimizer's tensors, named ``policy/...``,
-    ``optimizer/<param index>/<state>``.
+    """Copies of the policy's and the optimizer's tensors.
+
+    Named ``policy/...`` and ``optimizer/<param index>/<state>``.
     """
     out = {f"policy/{k}": v.detach().clone() for k, v in model.policy.state_dict().items()}
     for i, st in model.policy.optimizer.state_dict()["state"].items():
@@ -272,8 +277,11 @@ def _load_tensors(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where:
 
 
 def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
-    """ConfigError naming the fields (beyond :data:`RESUMABLE_CHANGES`) where ``cfg`` differs
-    from ``stored``, the config of the checkpoint (or of ``config.yaml``) called ``what``.
+    """Refuse to resume with a config that differs from the stored one.
+
+    Raises a ConfigError naming the fields (beyond :data:`RESUMABLE_CHANGES`) where ``cfg``
+    differs from ``stored``, the config of the checkpoint (or of ``config.yaml``) called
+    ``what``.
     """
     now = cfg.to_dict()
     diff = [
@@ -352,7 +360,9 @@ class _AppendingCSV(CSVOutputFormat):
 
 
 class _Checkpoint(BaseCallback):
-    """Snapshots the model at every rollout boundary (in memory), writes one every
+    """Checkpointing callback of a training session.
+
+    Snapshots the model at every rollout boundary (in memory), writes one every
     ``cfg.checkpoint_every`` timesteps, and keeps the last training episodes' outcomes.
     """
 
@@ -417,8 +427,10 @@ class _Checkpoint(BaseCallback):
 
 
 def rollout_steps(cfg: TrainConfig, done: int = 0) -> int:
-    """Timesteps a run trains to reach ``cfg.timesteps`` from ``done``: PPO collects whole
-    rollouts of ``n_envs * n_steps`` decisions, so the request is rounded up to them.
+    """Timesteps a run trains to reach ``cfg.timesteps`` from ``done``.
+
+    PPO collects whole rollouts of ``n_envs * n_steps`` decisions, so the request is rounded
+    up to them.
     """
     per = cfg.n_envs * cfg.n_steps
     return math.ceil(max(0, cfg.timesteps - done) / per) * per

@@ -152,8 +152,10 @@ def check_out(out: Path, *, force: bool) -> None:
 
 
 class RunLock:
-    """Exclusive lock of a run directory (``filelock`` on ``.opsrl.lock``; the OS releases it
-    when the holder dies, so a killed run can be resumed at once).
+    """Exclusive lock of a run directory.
+
+    ``filelock`` on ``.opsrl.lock``; the OS releases it when the holder dies, so a killed run
+    can be resumed at once.
     """
 
     def __init__(self, run_dir: Path) -> None:
@@ -163,6 +165,7 @@ class RunLock:
         self._lock = FileLock(str(self.run_dir / LOCK), timeout=0)
 
     def acquire(self) -> RunLock:
+        """Take the lock, not waiting: ConfigError (field ``out``) if another process holds it."""
         from filelock import Timeout
 
         try:
@@ -181,6 +184,7 @@ class RunLock:
         return self
 
     def release(self) -> None:
+        """Release the lock (the lock file stays)."""
         self._lock.release()
 
     def __enter__(self) -> RunLock:
@@ -233,8 +237,10 @@ def open_for_resume(run_dir: Path) -> RunLock:
 
 
 def clear_progress(run_dir: Path) -> None:
-    """Forget a run's training output (metrics, TensorBoard, results, exports), keeping
-    ``config.yaml`` and the marker: a resume without a checkpoint starts again from step 0.
+    """Forget a run's training output (metrics, TensorBoard, results, exports).
+
+    ``config.yaml`` and the marker stay: a resume without a checkpoint starts again from
+    step 0.
     """
     for name in (METRICS, RESULTS, SB3_EXPORT, CHECKPOINT):
         with contextlib.suppress(FileNotFoundError):
@@ -257,8 +263,10 @@ def _digest(tensors: dict[str, torch.Tensor]) -> str:
 
 
 def save_checkpoint(run_dir: Path, tensors: dict[str, torch.Tensor], state: dict[str, Any]) -> None:
-    """Write ``checkpoint.safetensors`` atomically: ``tensors`` and the JSON ``state`` (with a
-    SHA-256 of the tensors, so a corrupted file is detected on load).
+    """Write ``checkpoint.safetensors`` atomically.
+
+    It holds ``tensors`` and the JSON ``state``, with a SHA-256 of the tensors so that a
+    corrupted file is detected on load.
     """
     from safetensors.torch import save
 
@@ -304,8 +312,12 @@ def load_checkpoint(run_dir: Path) -> tuple[dict[str, torch.Tensor], dict[str, A
 
 
 def cut_metrics(run_dir: Path, num_timesteps: int) -> int:
-    """Drop rows of ``metrics.csv`` logged after ``num_timesteps`` (written by a run that died
-    after its last checkpoint); returns the rows kept.
+    """Drop rows of ``metrics.csv`` logged after ``num_timesteps``.
+
+    Those were written by a run that died after its last checkpoint.
+
+    Returns:
+        The number of rows kept.
     """
     path = Path(run_dir) / METRICS
     if not path.exists() or path.stat().st_size == 0:

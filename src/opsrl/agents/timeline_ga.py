@@ -132,6 +132,7 @@ class GAConfig:
         return self.noise_seeds if get_task(self.task).noise_dim else 1
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain data of the config (saved in the GA state and in ``timeline.json``)."""
         return dataclasses.asdict(self)
 
 
@@ -164,10 +165,12 @@ class TimelinePolicy:
         self.config = dict(config or {})
 
     def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        """``modes[step]`` for every spacecraft (the last mode once past the timeline's end)."""
         idx = np.clip(np.asarray(step, dtype=np.int64), 0, len(self.modes) - 1)
         return np.broadcast_to(self.modes[idx], (len(obs),)).astype(np.int64)
 
     def to_dict(self) -> dict[str, Any]:
+        """The ``opsrl-timeline/1`` document that :func:`load_timeline` reads back."""
         return {
             "schema": TIMELINE_SCHEMA,
             "task": self.task,
@@ -179,6 +182,7 @@ class TimelinePolicy:
         }
 
     def save(self, path: Path) -> None:
+        """Write :meth:`to_dict` to ``path`` as JSON (through a temporary file, then renamed)."""
         _write_json(Path(path), self.to_dict())
 
 
