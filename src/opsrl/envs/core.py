@@ -105,6 +105,11 @@ class BatchCore:
         return self.backend.initial_state(ics)
 
     def reset(self) -> NDArray[np.float32]:
+        """Start N new episodes from initial conditions drawn with the spacecraft's generators.
+
+        Returns:
+            The first observations (N, dim) float32.
+        """
         self.state = self._initial(np.arange(self.n_envs))
         self._summary = None
         self.t[:] = 0
@@ -114,6 +119,7 @@ class BatchCore:
 
     # -- stepping ------------------------------------------------------------------------
     def check_actions(self, actions: Any) -> NDArray[np.int64]:
+        """The actions as (N,) int64 modes; ValueError if not N integers in ``[0, n_modes)``."""
         a = np.asarray(actions).reshape(-1)
         if a.shape[0] != self.n_envs:
             raise ValueError(f"expected {self.n_envs} actions, got {a.shape[0]}")
@@ -126,6 +132,20 @@ class BatchCore:
         return a
 
     def step(self, actions: Any) -> BatchStep:
+        """Advance every spacecraft one decision interval under ``actions``.
+
+        The shield (if any) first replaces disallowed modes (post-posed, paper Fig. 2); the
+        intervention penalty is then subtracted from the reward. Finished episodes are reset in the
+        same step when ``autoreset`` is on (their last observation in ``final_obs``).
+
+        Args:
+            actions: N modes (anything :meth:`check_actions` accepts).
+
+        Returns:
+            A :class:`BatchStep` with the observations, rewards, termination and truncation flags,
+            failure codes, info arrays and the returns, lengths and interventions of episodes that
+            ended.
+        """
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         modes = self.check_actions(actions)
@@ -182,6 +202,7 @@ class BatchCore:
         return self.shield.mask(self.summary())
 
     def failure_names(self, failure: NDArray[np.int64]) -> NDArray[np.object_]:
+        """Failure reason names of failure codes (N,): ``""`` for code 0, else the reason."""
         reasons = np.array(["", *self.task.failure_reasons[1:]], dtype=object)
         return reasons[failure]
 

@@ -13,9 +13,11 @@ from opsrl.tasks.base import Params, Task
 
 
 def resolve_shield(task: str | Task, shield: Any) -> Any:
-    """The shield an environment runs behind: ``True`` is the task's default lambda = 1
-    shield (:func:`opsrl.envs.shielding.default_shield`), a shield object is used as is,
-    ``None`` / ``False`` is none. What ``gymnasium.make(id, shield=...)`` resolves.
+    """The shield an environment runs behind (what ``gymnasium.make(id, shield=...)`` resolves).
+
+    ``True`` is the task's default lambda = 1 shield
+    (:func:`opsrl.envs.shielding.default_shield`), a shield object is used as is,
+    ``None`` / ``False`` is none.
     """
     if shield is True:
         from opsrl.envs.shielding import default_shield
@@ -28,28 +30,36 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
     """Mode selection for one spacecraft (paper Sec. III.A: operations as a hybrid system).
 
     ## Action Space
-    ``Discrete(n_modes)``: the operational mode held for the next decision interval
-    (stationkeeping: 0 science, 1 orbit determination, 2 orbit control).
+    ``Discrete(n_modes)``: the operational mode held for the next decision interval, in the
+    order of the task's ``mode_names`` (stationkeeping: 0 science, 1 orbit determination,
+    2 orbit control; LEO: 0 science, 1 charge, 2 desaturation).
 
     ## Observation Space
-    ``Box(-inf, inf, (dim,), float32)`` of the chosen ``obs_model``; stationkeeping:
+    ``Box(-inf, inf, (dim,), float32)`` of the chosen ``obs_model``, one of the task's
+    declared models (``Task.observations``; ``Task.obs_dims`` gives each ``dim``). The
+    built-in tasks' models, all scaled and dimensionless:
 
-    | model | dim | content (scaled, dimensionless) |
-    |---|---|---|
-    | ``full`` | 18 | estimate (6) and reference (6) over a_ref and n a_ref; sigma (6) |
-    | ``error_vector`` | 12 | control error x_hat - x* (6) over L_obs, n L_obs; sigma (6) |
-    | ``ldr`` | 4 | norms of the position/velocity parts of the error and of sigma |
+    | task | model | dim | content |
+    |---|---|---|---|
+    | stationkeep | ``full`` | 18 | estimate (6) and reference (6) over a_ref, n a_ref; sigma (6) |
+    | stationkeep | ``error_vector`` | 12 | error x_hat - x* (6) over L_obs, n L_obs; sigma (6) |
+    | stationkeep | ``ldr`` | 4 | norms of the position/velocity error and of sigma |
+    | leo | ``full`` | 13 | sigma_BR, sigma_BN, omega / 0.05 rad/s, wheels / limit, charge |
+    | leo | ``ldr`` | 5 | abs(sigma_BR), abs(omega), max wheel / limit, charge, eclipse |
 
-    sigma = sqrt(diag P), the estimator's 1-sigma. The true state is never observed.
+    Stationkeeping's sigma = sqrt(diag P) is the estimator's 1-sigma: the true state is never
+    observed. :mod:`opsrl.tasks.stationkeep.dynamics` and :mod:`opsrl.tasks.leo.task` define
+    each feature (paper Sec. III.A.1, Eqs. 17, 19).
 
     ## Rewards
-    Science mode earns (1 / n_decisions) / (1 + (|e_s| / L)^2) at the end of the interval, so a
-    perfect episode scores at most 1; a failure gives -1 and ends the episode (paper Eq. 16,
-    Sec. IV.B normalisation).
+    The task's reward for the decision, normalised so that a perfect episode scores at most 1:
+    science mode only, 1 / n_decisions times a pointing or tracking score (stationkeeping
+    paper Eq. 16: 1 / (1 + (|e_s| / L)^2); LEO Eq. 18: 1 / (1 + sigma^T sigma)). A failure
+    gives -1 and ends the episode (Sec. IV.B normalisation).
 
     ## Starting State
-    ``ic="random"`` (default): drawn by ``params.sample``; ``ic="demo"``: the fixed
-    demonstration IC of Table 4.
+    ``ic="random"`` (default): drawn by ``params.sample``; ``ic="demo"``: the task's fixed
+    demonstration IC (``params.demonstration_ic()``, Table 4 for stationkeeping).
 
     ## Episode End
     Terminated on failure (``info["failure_reason"]`` names it); truncated after
@@ -103,6 +113,11 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode (``seed`` reseeds the environment's generator, as Gymnasium does).
+
+        Returns:
+            The first observation (dim,) and the state summary as Python scalars.
+        """
         super().reset(seed=seed)
         self.core.rngs = [self.np_random]
         obs = self.core.reset()
@@ -110,6 +125,13 @@ class OpsEnv(gymnasium.Env[np.ndarray, np.int64]):
         return obs[0], self._info_from(self.core.summary())
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Hold mode ``action`` for one decision interval.
+
+        Returns:
+            ``(obs, reward, terminated, truncated, info)``; ``info`` holds the state summary, the
+            mode applied, ``shield_intervened``, ``episode_interventions`` and ``failure_reason``
+            (``""`` unless the episode failed).
+        """
         if self._done:
             raise RuntimeError("episode has ended: call reset()")
         out = self.core.step([action])

@@ -54,10 +54,12 @@ class ShieldWrapper(gymnasium.Wrapper):
         self.interventions = 0
 
     def reset(self, **kwargs: Any) -> Any:
+        """Reset the environment and the episode's intervention count."""
         self.interventions = 0
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> Any:
+        """Step the environment; ``info['episode_interventions']`` counts this episode's."""
         obs, r, term, trunc, info = self.env.step(action)
         self.interventions += int(bool(info.get("shield_intervened", False)))
         info["episode_interventions"] = self.interventions
@@ -74,7 +76,9 @@ class ShieldVecEnv(VecEnvWrapper):
         self.shield = core.shield
 
     def reset(self) -> Any:
+        """Reset the shielded vector environment (the shield lives in its core)."""
         return self.venv.reset()
 
     def step_wait(self) -> Any:
+        """Step the shielded vector environment (the core applies the shield)."""
         return self.venv.step_wait()

@@ -34,10 +34,12 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
 
 
 class OpsVectorEnv(gymnasium.vector.VectorEnv):
-    """N spacecraft of one task (``gymnasium.make_vec(..., vectorization_mode=
-    "vector_entry_point")``). Same-step auto-reset: ``info["final_obs"]`` and
-    ``info["_final_obs"]`` carry the last observation of episodes that ended.
-    ``reset(seed=s)`` seeds spacecraft i with s + i, like N ``OpsEnv`` seeded s + i.
+    """N spacecraft of one task as a Gymnasium vector environment.
+
+    Made by ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``. Same-step
+    auto-reset: ``info["final_obs"]`` and ``info["_final_obs"]`` carry the last observation of
+    episodes that ended. ``reset(seed=s)`` seeds spacecraft i with s + i, like N ``OpsEnv``
+    seeded s + i. Spaces, rewards and episode ends are the task's (see its ``OpsEnv``).
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}
@@ -78,6 +80,11 @@ class OpsVectorEnv(gymnasium.vector.VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all N spacecraft; ``seed=s`` seeds spacecraft i with s + i (or a list, one each).
+
+        Returns:
+            Observations (N, dim) and the summary arrays, each with its ``_key`` mask.
+        """
         if seed is not None:
             self.core.seed(_seeds(seed, self.num_envs))
         obs = self.core.reset()
@@ -86,6 +93,12 @@ class OpsVectorEnv(gymnasium.vector.VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One decision for all N spacecraft; finished episodes reset in the same step.
+
+        Returns:
+            ``(obs, rewards, terminated, truncated, info)``, arrays over N; ``info`` adds
+            ``failure_reason`` and, where episodes ended, ``final_obs``.
+        """
         out = self.core.step(actions)
         info = self._with_masks(out.info)
         info["failure_reason"] = self.core.failure_names(out.failure)
@@ -120,15 +133,24 @@ class OpsSB3VecEnv(VecEnv):
         self._t0 = time.time()
 
     def reset(self) -> VecEnvObs:
+        """Reset all N spacecraft (seeded by :meth:`seed` if it was called)."""
         if any(s is not None for s in self._seeds):
             self.core.seed(list(self._seeds))
         self._reset_seeds()
         return self.core.reset()
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Store the actions for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
+        """Step all N spacecraft with the stored actions (one backend call).
+
+        Returns:
+            ``(obs, rewards float32, dones, infos)``; the info of a finished episode holds
+            ``terminal_observation``, ``TimeLimit.truncated``, ``episode``, ``failure_reason`` and
+            ``shield_interventions``.
+        """
         out = self.core.step(self._actions)
         done = out.terminated | out.truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
@@ -151,23 +173,28 @@ class OpsSB3VecEnv(VecEnv):
         return out.obs, out.reward.astype(np.float32), done, infos
 
     def close(self) -> None:
+        """Nothing to release (no subprocesses, no files)."""
         return None
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        """The core's attribute, once per requested index (``render_mode`` is None)."""
         value = None if attr_name == "render_mode" else getattr(self.core, attr_name)
         return [value] * len(self._indices(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set the attribute on the shared core (all spacecraft at once)."""
         setattr(self.core, attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
     ) -> list[Any]:
+        """Only ``action_masks`` (sb3-contrib MaskablePPO's hook): the shield's (N, A) masks."""
         if method_name == "action_masks":  # sb3-contrib MaskablePPO's hook
             return list(self.core.action_masks()[self._indices(indices)])
         raise NotImplementedError(f"OpsSB3VecEnv has no per-env method {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        """False for every index: the batch has no per-env Gymnasium wrappers."""
         return [False] * len(self._indices(indices))
 
     def _indices(self, indices: Any) -> list[int]:
