@@ -49,6 +49,7 @@ def _console() -> Any:
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
+    """``opsrl shield synth``: write a shield file (and optional PRISM exports); returns 0."""
     from rich.table import Table
 
     from opsrl.envs.shield_workflow import synthesize_file  # imports the environments
@@ -103,6 +104,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
+    """``opsrl shield verify``: Storm and a re-solve against a shield file; 0 if all agree."""
     from rich.table import Table
 
     res = verify_file(args.shield, args.prism_mdp)

@@ -59,6 +59,7 @@ class Variable:
             raise ValueError(f"variable {self.name!r}: failure labels {unknown} not in labels")
 
     def level(self, values: Any) -> NDArray[np.int64]:
+        """Interval index of each value (N,): number of thresholds strictly below it."""
         v = np.asarray(values, dtype=float)
         return np.searchsorted(np.asarray(self.thresholds), v, side="left").astype(np.int64)
 
@@ -78,6 +79,7 @@ class Abstraction:
 
     @cached_property
     def state_names(self) -> tuple[str, ...]:
+        """``var=label&...`` for every safe combination (first variable slowest), then ``fail``."""
         names = [
             "&".join(f"{v.name}={v.labels[k]}" for v, k in zip(self.variables, lv, strict=True))
             for lv in self._safe_levels
@@ -86,10 +88,12 @@ class Abstraction:
 
     @property
     def n_states(self) -> int:
+        """Discrete states: the safe label combinations plus ``fail``."""
         return len(self.state_names)
 
     @property
     def fail_state(self) -> int:
+        """Index of the lumped ``fail`` state (the last)."""
         return self.n_states - 1
 
     @cached_property

@@ -219,8 +219,9 @@ _ARROW = re.compile(r"->")
 
 
 def _scan(text: str, path: str, hints: _Hints) -> Iterator[tuple[str, str, int]]:
-    """Tokens ``(kind, text, line)`` of PRISM text, one line at a time; ``// @actions`` and
-    ``// @state`` comments go to ``hints``. Ends with one ``eof`` token.
+    """Tokens ``(kind, text, line)`` of PRISM text, one line at a time.
+
+    ``// @actions`` and ``// @state`` comments go to ``hints``. Ends with one ``eof`` token.
     """
     lineno, start = 0, 0
     while start <= len(text):

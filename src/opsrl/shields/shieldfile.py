@@ -491,8 +491,9 @@ _MAX_PROB = 1.0 + 1e-9  # the schema's rows[i][4] maximum
 
 
 def _plain_row(row: Any) -> bool:
-    """True for a row ``[int >= 0] * 4 + [0 < float <= 1 + 1e-9]`` (what the writer writes);
-    False: let the schema decide.
+    """True for a row ``[int >= 0] * 4 + [0 < float <= 1 + 1e-9]`` (what the writer writes).
+
+    False means: let the schema decide.
     """
     if type(row) is not list or len(row) != 5:
         return False

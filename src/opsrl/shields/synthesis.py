@@ -148,6 +148,7 @@ class Shield:
     reward_mode: int = 0
 
     def classify(self, summary: Mapping[str, Any]) -> NDArray[np.int64]:
+        """Discrete state (N,) of a batch summary, through the shield's abstraction."""
         return self.abstraction.classify(summary)
 
     def filter(
@@ -165,6 +166,16 @@ class Shield:
 
 
 def shield_from_solution(model: SafetyModel, sol: SafetySolution, lam: float) -> Shield:
+    """The lambda-shield of a solved safety game (paper Sec. III.D).
+
+    Args:
+        model: the safety model the game was built from (abstraction, modes, nominal states).
+        sol: its ``G !fail`` solution.
+        lam: the shield's lambda in [0, 1] (1: only actions as safe as the best).
+
+    Returns:
+        The shield with ``sol``'s strategy as the fallback action.
+    """
     allowed = sol.shield_table(lam)
     return Shield(
         model.abstraction,
@@ -198,8 +209,9 @@ def synthesize_spec(
     kind: Literal["mdp", "game"] = "mdp",
     counts: Mapping[tuple[int, int, int], int] | None = None,
 ) -> tuple[Shield, SpecSolution]:
-    """A shield for a safety spec over the abstraction's labels, e.g.
-    ``"G !fail & G (charge_low -> X !wheel_alert)"`` (labels ``<variable>_<label>`` and
+    """A shield for a safety spec over the abstraction's labels.
+
+    E.g. ``"G !fail & G (charge_low -> X !wheel_alert)"`` (labels ``<variable>_<label>`` and
     ``fail``), solved on the product with the spec's monitor (:func:`solve_spec`).
 
     The result is still a memoryless table over the discrete states: for conjunctions of

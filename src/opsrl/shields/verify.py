@@ -146,10 +146,11 @@ def storm_prism_file(
     optimum: Literal["max", "min"] = "max",
     precision: float = 1e-12,
 ) -> FloatArray | None:
-    """Per-state ``P{optimum}=? [F fail]`` of a one-variable PRISM ``mdp`` file whose
-    states are all initial (:func:`opsrl.shields.prism.to_prism_mdp` with
-    ``all_initial=True``), indexed by the variable's value; None if Storm builds another
-    number of states than ``n_states``.
+    """Per-state ``P{optimum}=? [F fail]`` of a one-variable PRISM ``mdp`` file, by Storm.
+
+    The file's states are all initial (:func:`opsrl.shields.prism.to_prism_mdp` with
+    ``all_initial=True``); the result is indexed by the variable's value, None if Storm
+    builds another number of states than ``n_states``.
     """
     import stormpy  # lazy: optional heavy dependency
 
@@ -231,9 +232,11 @@ def worst_case_fail(
 # ---------------------------------------------------------------------- shield files
 @dataclass(frozen=True)
 class VerifyResult:
-    """A shield file checked: Storm against ours per state, and the stored values and table
-    against a re-solve of the game (``file_problem``: a ``--prism-mdp`` file that is not the
-    shield-restricted MDP of the shield file).
+    """A shield file checked by :func:`verify_file`.
+
+    Storm against ours per state, and the stored values and table against a re-solve of the
+    game (``file_problem``: a ``--prism-mdp`` file that is not the shield-restricted MDP of the
+    shield file).
     """
 
     game: SafetyGame

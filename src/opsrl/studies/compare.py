@@ -104,6 +104,7 @@ PRESETS: dict[str, dict[str, Preset]] = {
 
 
 def preset_for(task: str, preset: str) -> Preset:
+    """The study sizes of ``preset`` for ``task`` (stationkeep's if the task has none)."""
     if preset not in PRESETS:
         raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
     table = PRESETS[preset]
@@ -131,6 +132,7 @@ def _json_default(x: Any) -> Any:
 
 
 def slug(name: str) -> str:
+    """``name`` lower-cased with runs of other characters as ``-`` (file names of parts)."""
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
 
 
@@ -152,7 +154,7 @@ def _part(out: Path, name: str, make: Callable[[], Any], log: Callable[[str], No
 
 
 def agent_specs(out: Path, task: str) -> dict[str, dict[str, Any]]:
-    """name -> plain-data description of the agent (what a worker needs to rebuild it)."""
+    """Agent name -> plain-data description (what a worker process needs to rebuild it)."""
     return {
         "heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False},
         "GA timeline": {
@@ -201,6 +203,7 @@ class CountingShield:
         self.calls: list[np.ndarray] = []
 
     def filter(self, summary: Any, actions: Any) -> tuple[Any, Any]:
+        """The wrapped shield's filter, recording which rows it overrode."""
         modes, intervened = self.shield.filter(summary, actions)
         self.calls.append(np.asarray(intervened, dtype=bool).copy())
         return modes, intervened
