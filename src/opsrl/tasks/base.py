@@ -88,8 +88,9 @@ class Params:
 
     @property
     def n_decisions(self) -> int:
-        """Decisions per episode: episodes are truncated after this many (a dataclass field
-        of every task's Params).
+        """Decisions per episode: episodes are truncated after this many.
+
+        A dataclass field of every task's Params.
         """
         raise NotImplementedError(
             f"{type(self).__name__} must declare n_decisions (decisions per episode)"
@@ -102,8 +103,10 @@ class Params:
         )
 
     def sample(self, rng: np.random.Generator) -> Any:
-        """One spacecraft's initial condition: :meth:`demonstration_ic` when ``ic='demo'``,
-        else drawn with ``rng`` (the only source of randomness). Backends stack them.
+        """One spacecraft's initial condition.
+
+        :meth:`demonstration_ic` when ``ic='demo'``, else drawn with ``rng`` (the only source
+        of randomness). Backends stack them.
         """
         raise NotImplementedError(
             f"{type(self).__name__} must define sample(rng) (one initial condition)"
@@ -118,6 +121,7 @@ class Params:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
+        """The init fields by name (what :meth:`replace` and a config's ``task_params`` take)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
 
 
@@ -238,6 +242,7 @@ class Task:
 
     @property
     def n_modes(self) -> int:
+        """Number of operational modes (the size of the discrete action space)."""
         return len(self.mode_names)
 
     @property
@@ -246,6 +251,7 @@ class Task:
         return self.observations.dims
 
     def check_obs_model(self, obs_model: str) -> None:
+        """ConfigError (field ``obs_model``) unless the task declares ``obs_model``."""
         if obs_model not in self.observations.models:
             raise ConfigError(
                 "obs_model",
@@ -254,8 +260,9 @@ class Task:
             )
 
     def obs_summary(self, obs: Any, obs_model: str, params: Params) -> dict[str, Any]:
-        """The summary keys the shield's abstraction reads, recovered from an observation
-        batch (the inverse of the observation model; numpy float64 arrays (N,)).
+        """The summary keys the shield's abstraction reads, recovered from an observation batch.
+
+        The inverse of the observation model; numpy float64 arrays (N,).
         """
         self.check_obs_model(obs_model)
         return self.observations.invert(obs, obs_model, params)
@@ -269,6 +276,10 @@ class Task:
         return factory(params)
 
     def make_backend(self, params: Params, n_envs: int, backend: str | None = None) -> Backend:
+        """A backend of N = ``n_envs`` spacecraft (``backend`` None: the task's default).
+
+        Raises a ConfigError (field ``backend``) for a backend the task does not have.
+        """
         name = backend or self.default_backend
         if name not in self.backends:
             raise ConfigError(
@@ -282,8 +293,10 @@ _LOADED: dict[str, Task] = {}
 
 
 def register_task(name: str, factory: str | Callable[[], Task]) -> None:
-    """Register (or replace) a task: ``factory`` is a no-argument callable returning the
-    :class:`Task`, or its ``"package.module:function"`` (imported on first use).
+    """Register (or replace) a task.
+
+    ``factory`` is a no-argument callable returning the :class:`Task`, or its
+    ``"package.module:function"`` (imported on first use).
     """
     _REGISTERED[name] = factory
     _LOADED.pop(name, None)
@@ -325,8 +338,10 @@ def get_task(name: str) -> Task:
 
 
 def loaded_tasks(names: Sequence[str] | None = None) -> list[Task]:
-    """The tasks named (default: all of :func:`task_names`), skipping with a warning any
-    plugin that fails to load, so one broken package cannot break every command.
+    """The tasks named (default: all of :func:`task_names`).
+
+    Skips with a warning any plugin that fails to load, so one broken package cannot break
+    every command.
     """
     out = []
     for name in task_names() if names is None else names:

@@ -141,6 +141,7 @@ class ObservationModels:
 
     @property
     def by_name(self) -> dict[str, Quantity]:
+        """Quantity name -> declared :class:`Quantity`."""
         return {q.name: q for q in self.quantities}
 
     @property
@@ -176,6 +177,7 @@ class ObservationModels:
         return tuple(blocks)
 
     def check_model(self, model: str) -> None:
+        """KeyError unless ``model`` is one of the declared observation models."""
         if model not in self.models:
             raise KeyError(model)
 
@@ -223,8 +225,10 @@ class ObservationModels:
     def _readout_plan(
         self, model: str, r: Readout
     ) -> tuple[Literal["direct", "block"], Any, Scale]:
-        """How ``model`` gives back ``r``: one column times its scale (``direct``), or the
-        reduction of scaled components (``block``: a list of (coef, columns)).
+        """How ``model`` gives back ``r``.
+
+        One column times its scale (``direct``), or the reduction of scaled components
+        (``block``: a list of (coef, columns)).
         """
         where = f"readout {r.key!r} of observation model {model!r}"
         lo, hi = self._span(r.quantity, r.components, where)
@@ -273,8 +277,9 @@ class ObservationModels:
         return parts, scales.pop()
 
     def invert(self, obs: Any, model: str, params: Any) -> dict[str, NDArray[np.float64]]:
-        """The readouts' summary keys recovered from an observation batch (N, dim), in the
-        quantities' units (numpy, float64).
+        """The readouts' summary keys recovered from an observation batch (N, dim).
+
+        In the quantities' units (numpy, float64).
         """
         o = np.asarray(obs, dtype=float)
         out: dict[str, NDArray[np.float64]] = {}

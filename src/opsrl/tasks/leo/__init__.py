@@ -1,0 +1,1 @@
+"""The LEO attitude and health task (paper Sec. IV.B): Basilisk and surrogate backends."""

@@ -41,8 +41,10 @@ TORQUE_SCALE_MARGIN_PCT = 0.5  # improvement [% points] needed to move off torqu
 
 
 def _fresh_sim(params: LEOParams) -> Any:
-    """A new BasiliskLEOSim per rollout (~10 ms): a re-used one skips a dump that starts at the
-    same simulated time as the last request before its reset (lastDeltaHInMsgTime survives).
+    """A new BasiliskLEOSim per rollout (~10 ms).
+
+    A re-used one skips a dump that starts at the same simulated time as the last request
+    before its reset (lastDeltaHInMsgTime survives).
     """
     from opsrl.tasks.leo.basilisk import BasiliskLEOSim
 
@@ -197,6 +199,7 @@ def calibrate(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``opsrl calibrate leo``: fit the surrogate's constants to Basilisk and write the JSON."""
     ap = argparse.ArgumentParser(prog="opsrl calibrate leo", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=sur.DEFAULT_CALIBRATION, help="JSON to write")
     ap.add_argument("--quick", action="store_true", help="nominal mass only, fewer rollouts")

@@ -106,6 +106,7 @@ def rule_policy(charge_below_wh: float = 6.0, desat_above_rpm: float = 1000.0) -
 
 
 def default_policies() -> dict[str, Policy]:
+    """The gap study's policies: science, charge, alternating, a desaturation block, the rule."""
     return {
         "science": sequence_policy([0]),
         "charge": sequence_policy([1]),
@@ -465,6 +466,7 @@ def case_label(params: dict[str, Any]) -> str:
 
 
 def print_table(result: dict[str, Any], file: Any = None) -> None:
+    """Print the gap table of one :func:`measure_gap` result with rich (to ``file`` or stdout)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -528,6 +530,7 @@ def markdown_table(results: Sequence[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``opsrl gap leo``: measure the surrogate-Basilisk gap and print it (JSON, Markdown opt.)."""
     ap = argparse.ArgumentParser(prog="opsrl gap leo", description=__doc__.split("\n")[0])
     ap.add_argument(
         "--random-ics",

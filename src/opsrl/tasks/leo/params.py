@@ -296,18 +296,22 @@ class LEOParams(Params):
 
     @property
     def battery_capacity_j(self) -> float:
+        """Battery capacity [J] (Basilisk's ``simpleBattery`` unit)."""
         return self.battery_capacity_wh * 3600.0
 
     @property
     def wheel_speed_limit_rad_s(self) -> float:
+        """Wheel over-speed failure limit [rad/s]."""
         return self.wheel_speed_limit_rpm * 2.0 * math.pi / 60.0
 
     @property
     def orbit_period_s(self) -> float:
+        """Keplerian period of the ``sma_km`` orbit, 2 pi sqrt(a^3 / mu) [s]."""
         return 2.0 * math.pi * math.sqrt((self.sma_km * 1e3) ** 3 / self.mu_earth_m3_s2)
 
     @property
     def episode_duration_s(self) -> float:
+        """Simulated time of a full episode, ``decision_dt_s * n_decisions`` [s]."""
         return self.decision_dt_s * self.n_decisions
 
     # -- initial conditions --------------------------------------------------------------

@@ -46,6 +46,16 @@ ABSTRACTION = Abstraction((RATE, WHEEL, CHARGE_V))
 
 
 def next_labels(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
+    """Possible labels of variable ``var`` after one decision in ``mode`` (the module's rules).
+
+    Args:
+        var: the variable's name.
+        cur: current label of every variable, by name.
+        mode: the decision's mode index.
+
+    Returns:
+        The labels ``var`` may take next (the safety MDP's support, paper Eq. 8).
+    """
     r, w, c = cur["rate"], cur["wheel"], cur["charge"]
     if var == "rate":
         if mode == DESAT:
@@ -67,6 +77,11 @@ def next_labels(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
 
 
 def safety_model(params: LEOParams | None = None) -> SafetyModel:
+    """The LEO safety model: Table 1's abstraction, Fig. 6's transitions.
+
+    ``params`` is unused: the thresholds are the paper's. Nominal state: all three variables
+    nominal; reward mode: science.
+    """
     nominal = frozenset(
         {ABSTRACTION.state_index(rate="nominal", wheel="nominal", charge="nominal")}
     )

@@ -137,6 +137,7 @@ class BasiliskBackend:
         )
 
     def initial_state(self, ics: Sequence[LEOInitialCondition]) -> LEOSummary:
+        """Reset the one simulation to ``ics[0]`` (ValueError for more than one)."""
         if len(ics) != 1:
             raise ValueError("the basilisk backend simulates one spacecraft")
         return self._as_state(self.sim.reset(ics[0]))
@@ -148,6 +149,11 @@ class BasiliskBackend:
         noise: NDArray[np.float64],
         obs_model: str,
     ) -> tuple[LEOSummary, StepOut]:
+        """One decision of the simulation in mode ``modes[0]`` (Basilisk holds one spacecraft).
+
+        Returns:
+            The new summary state and its StepOut (reward, failure code, summary, observation).
+        """
         d = self.sim.step(int(modes[0]))
         new = self._as_state(d)
         failure = np.array([FAILURE_REASONS.index(d["failure_reason"] or "none")])
@@ -155,9 +161,11 @@ class BasiliskBackend:
         return new, StepOut(np.array([float(d["reward"])]), failure, summary_dict(new), obs)
 
     def observe(self, state: LEOSummary, obs_model: str) -> NDArray[np.float32]:
+        """Observation (1, dim) of ``obs_model`` from the summary state."""
         return np.asarray(observe(state, obs_model, self.params, np), dtype=np.float32)
 
     def summary(self, state: LEOSummary) -> dict[str, NDArray[Any]]:
+        """Plain-data summary (``LEOSummary`` fields plus derived keys) of the state."""
         return summary_dict(state)
 
 
@@ -201,6 +209,7 @@ class SurrogateBackend:
             raise ValueError(f"array={array!r}: expected 'auto', 'numba', 'jax' or 'numpy'")
 
     def initial_state(self, ics: Sequence[LEOInitialCondition]) -> Any:
+        """The surrogate state of ``ics``; ConfigError for an IC beyond a failure limit."""
         from opsrl.tasks.leo import surrogate
 
         for ic in ics:  # beyond a failure limit: refused, as on Basilisk
@@ -210,6 +219,11 @@ class SurrogateBackend:
     def step(
         self, state: Any, modes: NDArray[np.int64], noise: NDArray[np.float64], obs_model: str
     ) -> tuple[Any, StepOut]:
+        """One decision of all N spacecraft with the selected array backend.
+
+        Returns:
+            The new state and its StepOut; the info merges the surrogate's outputs with the summary.
+        """
         new, reward, failure, info, summ = self._step(state, modes)
         if self.array == "jax":
             new = type(new)(*(np.asarray(a) for a in new))
@@ -231,19 +245,23 @@ class SurrogateBackend:
         return LEOSummary(*(np.asarray(d[k], dtype=float) for k in LEOSummary._fields))
 
     def observe(self, state: Any, obs_model: str) -> NDArray[np.float32]:
+        """Observation (N, dim) of ``obs_model`` from the state's summary."""
         return np.asarray(
             observe(self._summary(state), obs_model, self.params, np), dtype=np.float32
         )
 
     def summary(self, state: Any) -> dict[str, NDArray[Any]]:
+        """Plain-data summary of the state (cached for the last stepped state)."""
         return summary_dict(self._summary(state))
 
 
 def _surrogate_step(
     state: Any, modes: Any, params: LEOParams, consts: Any, xp: Any
 ) -> tuple[Any, ...]:
-    """One surrogate decision plus the summary of the new state (jitted as one function;
-    observations are taken outside so a new observation model does not recompile).
+    """One surrogate decision plus the summary of the new state.
+
+    Jitted as one function; observations are taken outside so a new observation model does
+    not recompile.
     """
     from opsrl.tasks.leo import surrogate
 
@@ -267,7 +285,7 @@ def _with_summary(new: Any, reward: Any, failure: Any, info: Any, xp: Any) -> tu
 
 
 def _auto_array(params: LEOParams, consts: Any) -> str:
-    """numba if importable and supported for ``params``, else jax if installed, else numpy."""
+    """Array backend name: numba if importable and supported, else jax if installed, else numpy."""
     try:
         from opsrl.tasks.leo import surrogate_kernel
     except ImportError:

@@ -88,6 +88,12 @@ def second_order_transition(k1: float, k2: float, t: np.ndarray) -> np.ndarray:
 
 
 def make_consts(p: StationkeepParams) -> Consts:
+    """The constants one step needs, precomputed once per parameter set.
+
+    The control mode's closed-loop transition matrices at every half sub-step (Eq. 13), the
+    orbit-determination decay exp(a T) and noise 1-sigma (Eq. 15) [km, km/s], the covariance
+    growth Q T per decision (Eq. 14) [km^2, km^2/s^2] and the failure and science limits [km].
+    """
     n = p.n_substeps
     h = p.integrator_dt_s
     T = p.decision_dt_s

@@ -139,6 +139,7 @@ class StationkeepParams(Params):
     # -- derived values ------------------------------------------------------------------
     @property
     def n_substeps(self) -> int:
+        """Integrator sub-steps per decision, ``decision_dt_s / integrator_dt_s``."""
         return round(self.decision_dt_s / self.integrator_dt_s)
 
     @property
@@ -159,16 +160,20 @@ class StationkeepParams(Params):
 
     @property
     def p_post_od_diag(self) -> np.ndarray:
+        """(6,) covariance diagonal right after an orbit determination [km^2, km^2/s^2]."""
         return self.p_post_od_pos_km2 * self.block_scale
 
     @property
     def p0_diag(self) -> np.ndarray:
+        """(6,) initial covariance diagonal [km^2, km^2/s^2]."""
         return self.p0_pos_km2 * self.block_scale
 
     # -- initial conditions --------------------------------------------------------------
     def demonstration_ic(self) -> StationkeepIC:
-        """Table 4's demonstration IC: truth a = 7100 km, reference 7105 km 0.01 rad ahead,
-        estimate at 7110 km (equatorial, same eccentricity; parameters.md).
+        """Table 4's demonstration IC.
+
+        Truth a = 7100 km, reference 7105 km 0.01 rad ahead, estimate at 7110 km (equatorial,
+        same eccentricity; parameters.md).
         """
         mu = self.mu_km3_s2
         x = elements_to_rv(mu, self.truth_sma_km, self.truth_ecc, 0.0, 0.0, 0.0, 0.0)

@@ -45,6 +45,16 @@ ABSTRACTION = Abstraction((CTRL, COV))
 
 
 def next_labels(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
+    """Possible labels of variable ``var`` after one decision in ``mode`` (the module's rules).
+
+    Args:
+        var: the variable's name.
+        cur: current label of every variable, by name.
+        mode: the decision's mode index.
+
+    Returns:
+        The labels ``var`` may take next (the safety MDP's support, paper Eq. 8).
+    """
     c, p = cur["ctrl"], cur["cov"]
     if var == "cov":
         return (
@@ -65,6 +75,11 @@ def next_labels(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
 
 
 def safety_model(params: StationkeepParams | None = None) -> SafetyModel:
+    """The stationkeeping safety model: ``ctrl`` x ``cov`` abstraction, Fig. 7's transitions.
+
+    ``params`` is unused: the thresholds are fixed (module docstring). Nominal state: ctrl
+    nominal with low covariance; reward mode: science.
+    """
     nominal = frozenset({ABSTRACTION.state_index(ctrl="nominal", cov="low")})
     return SafetyModel(
         ABSTRACTION,

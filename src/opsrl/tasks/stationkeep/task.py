@@ -40,6 +40,7 @@ class StationkeepBackend:
             raise ValueError(f"array={array!r}: expected 'auto', 'numpy' or 'jax'")
 
     def initial_state(self, ics: Sequence[StationkeepIC]) -> dynamics.StationkeepState:
+        """Stacked truth, reference and estimate of ``ics``, with the initial covariance."""
         p0 = np.broadcast_to(self.params.p0_diag, (len(ics), 6)).copy()
         return dynamics.StationkeepState(
             np.stack([ic.x_true for ic in ics]),
@@ -55,6 +56,17 @@ class StationkeepBackend:
         noise: NDArray[np.float64],
         obs_model: str,
     ) -> tuple[dynamics.StationkeepState, StepOut]:
+        """One decision for all N spacecraft (paper Eqs. 13-16).
+
+        Args:
+            state: the batch state.
+            modes: (N,) modes.
+            noise: (N, noise_dim) standard normals (used by orbit determination).
+            obs_model: observation model of the returned observation.
+
+        Returns:
+            The new state and its StepOut (reward, failure code, info, observation).
+        """
         if self.array == "jax":
             # one (N, K) array crosses from JAX to numpy; the parts are views of it
             packed = np.asarray(self._step(state, modes, noise, obs_model=obs_model))
@@ -69,9 +81,11 @@ class StationkeepBackend:
         return new, StepOut(reward, failure, info, obs)
 
     def observe(self, state: dynamics.StationkeepState, obs_model: str) -> NDArray[np.float32]:
+        """Observation (N, dim) of ``obs_model``: on-board knowledge only."""
         return np.asarray(dynamics.observe(state, obs_model, self.params, np), dtype=np.float32)
 
     def summary(self, state: dynamics.StationkeepState) -> dict[str, Any]:
+        """State, control and 1-sigma errors [km] (N,) (cached for the last stepped state)."""
         cache = getattr(self, "_cache", None)
         if cache is not None and cache[0] is state:
             info = cache[1]
