@@ -530,7 +530,7 @@ def markdown_table(results: Sequence[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``opsrl gap leo``: measure the surrogate-Basilisk gap and print it (JSON, Markdown opt.)."""
+    """``opsrl gap leo``: measure the surrogate-Basilisk gap; print it, write JSON or Markdown."""
     ap = argparse.ArgumentParser(prog="opsrl gap leo", description=__doc__.split("\n")[0])
     ap.add_argument(
         "--random-ics",
