@@ -69,8 +69,10 @@ def _train_config(args: argparse.Namespace) -> Any:
 
 
 def _resume_config(args: argparse.Namespace) -> Any:
-    """The stored config of ``--resume DIR`` with a new ``--timesteps``; ConfigError naming
-    every other requested field that differs from the stored one."""
+    """The stored config of ``--resume DIR`` with a new ``--timesteps``.
+
+    Raises a ConfigError naming every other requested field that differs from the stored one.
+    """
     from opsrl.agents import rundir
     from opsrl.config import from_dict, load_yaml
 
@@ -142,6 +144,7 @@ def _train(cfg: Any, out: Path, args: argparse.Namespace, *, resume: bool = Fals
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """``opsrl train``: train PPO into a run directory (new, ``--force`` or ``--resume``)."""
     if args.resume:
         cfg = _resume_config(args)
         out = Path(args.resume)
@@ -215,6 +218,7 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``opsrl evaluate``: a trained run or a baseline over episodes, as a table (and JSON)."""
     from opsrl.agents import rundir
     from opsrl.agents.evaluate import MAX_EPISODES, evaluate
 
@@ -256,6 +260,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def print_results(results: list[Any]) -> None:
+    """Print evaluation results as one rich table (mean, std, failure rate per policy and IC)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -275,6 +280,11 @@ def print_results(results: list[Any]) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """``opsrl demo``: train PPO on stationkeeping, then compare it with the baselines.
+
+    100 episodes per policy from the demonstration and from random ICs (seed 1000); the table
+    is printed and saved as ``demo_results.json`` in the run directory.
+    """
     from opsrl.agents import rundir
     from opsrl.agents.evaluate import evaluate
     from opsrl.agents.policy import SB3Policy, baseline_policy
@@ -326,6 +336,7 @@ def _task_help() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``opsrl`` argument parser: one subcommand per command and task tool."""
     p = argparse.ArgumentParser(prog="opsrl", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
 
@@ -550,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    """``opsrl compare``: the Table 4 study into ``--out`` (resumable), then its report."""
     from opsrl.report import write_report
     from opsrl.studies.compare import compare
 
@@ -573,6 +585,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """``opsrl report``: write the report of a finished compare directory."""
     from opsrl.report import write_report
 
     _say(f"report: {write_report(Path(args.dir))}")
@@ -604,6 +617,12 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``opsrl``.
+
+    Returns:
+        The exit status: the command's, 2 for a :class:`ConfigError` (printed as one line),
+        130 (or the command's code) when interrupted by Ctrl-C or SIGTERM.
+    """
     with _sigterm_as_interrupt():
         try:
             args = build_parser().parse_args(argv)

@@ -78,7 +78,7 @@ class TrainConfig:
     action_masking: bool = False
     """Preemptive shield: sb3-contrib MaskablePPO never samples disallowed modes."""
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # noqa: C901  flat field checks, split after merges
         for name in ("task", "obs_model"):
             if not isinstance(getattr(self, name), str):
                 raise ConfigError(name, getattr(self, name), "must be a string")
@@ -170,14 +170,17 @@ class TrainConfig:
         return self.n_envs * self.n_steps // self.n_minibatches
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain data (``config.yaml``): every field, ``net_arch`` as a list."""
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
         return d
 
     def replace(self, **changes: Any) -> TrainConfig:
+        """A copy with some fields changed, validated like a loaded config."""
         return from_dict({**self.to_dict(), **changes})
 
     def save(self, path: Path) -> None:
+        """Write the config as YAML to ``path`` (through a temporary file, then renamed)."""
         tmp = path.with_suffix(".tmp")
         tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
         tmp.replace(path)
