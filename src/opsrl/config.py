@@ -26,9 +26,10 @@ class TrainConfig:
     """Everything that defines a training run (saved resolved as ``config.yaml``)."""
 
     task: str = "stationkeep"
-    """Registered task name (``stationkeep``)."""
+    """Registered task name (``stationkeep``, ``leo`` or a plugin's, ``opsrl.tasks.base``)."""
     obs_model: str = "ldr"
-    """Observation model: ``full``, ``error_vector`` or ``ldr`` (paper Sec. III.A.1)."""
+    """One of the task's observation models (paper Sec. III.A.1; stationkeep: ``full``,
+    ``error_vector``, ``ldr``; leo: ``full``, ``ldr``)."""
     backend: str | None = None
     """Task backend; None picks the task's default."""
     timesteps: int = 300_000

@@ -7,7 +7,7 @@ Both backends run the same open-loop sequences from the demonstration IC and two
 * stored charge within 1 W h;
 * wheel-speed magnitude |Omega| (the observation of paper Eq. 19) within 10 % of Basilisk's
   (floored at 100 rpm), 20 % right after a desaturation that starts from a slew (the dump is
-  delivered while the body turns; its pulses are modelled as a constant rate); the
+  delivered while the body turns, which smears its body-fixed pulses in inertial space); the
   wheel-speed *vector* within 10 % after science decisions (nadir
   fixes the attitude, so the axes are comparable) and within 35 % after sun pointing, where
   the roll about the panel normal is path dependent and the surrogate reproduces it only

@@ -39,7 +39,8 @@ class OpsVectorEnv(gymnasium.vector.VectorEnv):
     Made by ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``. Same-step
     auto-reset: ``info["final_obs"]`` and ``info["_final_obs"]`` carry the last observation of
     episodes that ended. ``reset(seed=s)`` seeds spacecraft i with s + i, like N ``OpsEnv``
-    seeded s + i. Spaces, rewards and episode ends are the task's (see its ``OpsEnv``).
+    seeded s + i. Spaces, rewards and episode ends are the task's (see
+    :class:`~opsrl.envs.env.OpsEnv`).
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}
