@@ -1,0 +1,23 @@
+"""Job functions for the runner tests (importable by worker processes and Ray workers)."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+
+def square(cfg: dict[str, Any]) -> dict[str, Any]:
+    """x^2; with ``kill_marker``, the first call kills its own worker process (SIGKILL)."""
+    marker = cfg.get("kill_marker")
+    if marker is not None and not Path(marker).exists():
+        Path(marker).write_text(str(os.getpid()))
+        os.kill(os.getpid(), signal.SIGKILL)
+    if cfg.get("fail"):
+        raise ValueError(f"job {cfg['x']} fails on purpose")
+    log = cfg.get("log")
+    if log is not None:
+        with open(log, "a") as f:
+            f.write(f"{cfg['x']}\n")
+    return {"x": cfg["x"], "y": cfg["x"] ** 2, "pid": os.getpid()}
