@@ -45,7 +45,28 @@ def _cli_fields(args: argparse.Namespace) -> dict[str, Any]:
         "shield_lambda": args.shield_lambda,
         "intervention_penalty": args.intervention_penalty,
         "action_masking": True if args.action_masking else None,
+        "task_params": _task_params(args) or None,
     }
+
+
+def _task_params(args: argparse.Namespace) -> dict[str, Any]:
+    """``--param NAME=VALUE`` overrides (repeatable), typed like the task's parameters."""
+    if not getattr(args, "param", None):
+        return {}
+    from opsrl.tasks import DEFAULT_TASK
+    from opsrl.tasks.base import get_task, parse_param
+
+    task = args.task
+    run = getattr(args, "run", None) or getattr(args, "resume", None)
+    if task is None and run:
+        from opsrl.agents import rundir
+        from opsrl.config import load_yaml
+
+        task = load_yaml(Path(run) / rundir.CONFIG).get("task")
+    base = _config_file(args) if getattr(args, "config", None) else {}
+    task = task or base.get("task")
+    ptype = get_task(task or DEFAULT_TASK).params_type
+    return {**(base.get("task_params") or {}), **dict(parse_param(p, ptype) for p in args.param)}
 
 
 def _config_file(args: argparse.Namespace) -> dict[str, Any]:
@@ -243,7 +264,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         obs_model=spec["obs_model"],
         seed=args.seed,
         backend=spec["backend"],
-        task_params=spec["task_params"],
+        task_params={**spec["task_params"], **_task_params(args)},
         shield=shield,
     )
     print_results([res])
@@ -424,6 +445,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: off)",
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
+    t.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a task parameter, e.g. j2_scale=10 (repeatable) (default: none)",
+    )
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser(
@@ -483,6 +510,13 @@ def build_parser() -> argparse.ArgumentParser:
         dest="shield_file",
         metavar="PATH",
         help="run behind this shield file (from `opsrl shield synth`) instead (default: none)",
+    )
+    e.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a task parameter, e.g. j2_scale=100 (repeatable; over a run's own) "
+        "(default: none)",
     )
     e.set_defaults(func=cmd_evaluate)
 

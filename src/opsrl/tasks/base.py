@@ -154,6 +154,42 @@ class Backend(Protocol):
         ...
 
 
+def parse_param(text: str, params_type: type[Params]) -> tuple[str, Any]:
+    """``NAME=VALUE`` -> (name, value typed like the ``params_type`` field); ConfigError else.
+
+    Numbers for numeric fields, ``true``/``false`` for booleans, comma-separated numbers for
+    vectors (``panel_normal_b=0,1,0``), text for the rest (``ic=demo``). The value's range is
+    checked when the parameters are built (:meth:`Params.replace`). Used by ``opsrl train``
+    and ``opsrl evaluate --param`` (e.g. ``--param j2_scale=100``, paper Table 5).
+    """
+    name, sep, raw = text.partition("=")
+    name, raw = name.strip(), raw.strip()
+    if not sep or not name:
+        raise ConfigError("param", text, "expected NAME=VALUE, e.g. mass_kg=200")
+    fields = {f.name: f for f in dataclasses.fields(params_type) if f.init}
+    if name not in fields:
+        raise ConfigError(name, raw, f"unknown parameter of {params_type.__name__}")
+    default = fields[name].default
+    try:
+        value: Any
+        if isinstance(default, bool):
+            if raw.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            value = raw.lower() in ("true", "1")
+        elif isinstance(default, int):
+            value = int(raw)
+        elif isinstance(default, float):
+            value = float(raw)
+        elif isinstance(default, tuple):
+            value = tuple(float(x) for x in raw.split(","))
+        else:
+            value = raw
+    except ValueError:
+        kind = type(default).__name__
+        raise ConfigError(name, raw, f"not a valid {kind} value") from None
+    return name, value
+
+
 def load_object(target: str) -> Any:
     """The object a ``"package.module:attribute"`` string names (imported now)."""
     module, sep, attr = target.partition(":")

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from opsrl.tasks.base import ConfigError
+from opsrl.tasks.base import parse_param as _parse_param
 from opsrl.tasks.leo import surrogate as sur
 from opsrl.tasks.leo.params import LEOInitialCondition, LEOParams
 
@@ -117,38 +118,9 @@ def default_policies() -> dict[str, Policy]:
 
 # -- user input ----------------------------------------------------------------------------------
 def parse_param(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` -> (name, value typed like the LEOParams field); ConfigError otherwise.
-
-    Numbers for numeric fields, ``true``/``false`` for booleans, comma-separated numbers for
-    vectors (``panel_normal_b=0,1,0``), text for the rest (``ic=demo``). The value's range is
-    checked when the parameters are built (:meth:`LEOParams.replace`).
-    """
-    name, sep, raw = text.partition("=")
-    name, raw = name.strip(), raw.strip()
-    if not sep or not name:
-        raise ConfigError("param", text, "expected NAME=VALUE, e.g. mass_kg=200")
-    fields = {f.name: f for f in dataclasses.fields(LEOParams) if f.init}
-    if name not in fields:
-        raise ConfigError(name, raw, "unknown parameter of LEOParams")
-    default = fields[name].default
-    try:
-        value: Any
-        if isinstance(default, bool):
-            if raw.lower() not in ("true", "false", "1", "0"):
-                raise ValueError
-            value = raw.lower() in ("true", "1")
-        elif isinstance(default, int):
-            value = int(raw)
-        elif isinstance(default, float):
-            value = float(raw)
-        elif isinstance(default, tuple):
-            value = tuple(float(x) for x in raw.split(","))
-        else:
-            value = raw
-    except ValueError:
-        kind = type(default).__name__
-        raise ConfigError(name, raw, f"not a valid {kind} value") from None
-    return name, value
+    """``NAME=VALUE`` -> (name, value typed like the LEOParams field); ConfigError otherwise
+    (:func:`opsrl.tasks.base.parse_param` on :class:`LEOParams`)."""
+    return _parse_param(text, LEOParams)
 
 
 def params_from_args(pairs: Sequence[str], base: LEOParams | None = None) -> LEOParams:
