@@ -1,0 +1,266 @@
+"""Robustness to mismodelled parameters (paper Sec. V.C, Table 5, Figs. 12-13).
+
+Each agent (the GA timeline, PPO, shielded PPO, the heuristic; optionally any agent behind a
+shield file, e.g. a robust shield from ``opsrl shield synth --robust``) runs the demonstration
+IC at every point of the Table 5 grid, ``samples`` noise seeds per point (paper: 3): one study
+job per (agent, point), :mod:`opsrl.studies.runner`. Stationkeeping varies ``j2_scale`` and
+``q_scale`` over 0.1x-100x on a log grid; LEO varies ``mass_kg`` over 200-400 kg and ``load_w``
+over 3-7 W. Per agent, scikit-learn's :class:`~sklearn.gaussian_process.GaussianProcessRegressor`
+(constant x RBF + white noise, on log10 axes for the log grid, each axis scaled to [0, 1]) is
+fitted to all samples and predicts the mean reward on a 41 x 41 grid: the contour plots.
+
+Reported per agent: its nominal reward (the GP mean at the nominal parameters), the share of
+the fine grid where the GP mean keeps 90 % of it (``mean >= nominal - 0.1 |nominal|``), and the
+share of grid points where at least one sample failed, with the overall failure rate.
+
+The agents come from a compare directory (``agents_from``, :mod:`opsrl.studies.compare`) or are
+trained here (into ``out/agents``) with the compare's parts at the preset's budget.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from opsrl.errors import ConfigError
+from opsrl.studies.runner import Job, run_study
+
+SCHEMA = "opsrl-robustness/1"
+EVAL_SEED = 1000
+JOB_FN = "opsrl.studies.robustness:evaluate_point"
+AGENTS = ("heuristic", "GA timeline", "PPO", "shielded PPO")
+
+# Table 5: (parameter, low, high, log axis), nominal values of the task.
+TABLE5: dict[str, tuple[tuple[str, float, float, bool], ...]] = {
+    "stationkeep": (("j2_scale", 0.1, 100.0, True), ("q_scale", 0.1, 100.0, True)),
+    "leo": (("mass_kg", 200.0, 400.0, False), ("load_w", 3.0, 7.0, False)),
+}
+NOMINAL = {"stationkeep": (1.0, 1.0), "leo": (330.0, 5.0)}
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Budget of a robustness study."""
+
+    points: int
+    """Grid points per parameter (both ends included)."""
+    samples: int = 3
+    """Noise seeds per grid point (paper: 3)."""
+    ppo_timesteps: int = 300_000
+    """Decisions per PPO run when the agents are trained here."""
+    ga_generations: int = 60
+    """GA generations when the timeline is optimised here."""
+
+
+PRESETS = {
+    "quick": Preset(points=4, samples=3, ppo_timesteps=300_000, ga_generations=60),
+    "paper": Preset(points=7, samples=3, ppo_timesteps=1_000_000, ga_generations=300),
+}
+
+
+def grid(task: str, points: int) -> list[dict[str, float]]:
+    """The Table 5 grid of ``task``: ``points`` per axis (log-spaced on log axes)."""
+    if task not in TABLE5:
+        raise ConfigError("task", task, f"robustness grids exist for {sorted(TABLE5)}")
+    axes = []
+    for name, lo, hi, log in TABLE5[task]:
+        vals = np.geomspace(lo, hi, points) if log else np.linspace(lo, hi, points)
+        axes.append([(name, float(round(v, 6))) for v in vals])
+    return [dict(c) for c in itertools.product(*axes)]
+
+
+def evaluate_point(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Study job: one agent on the demonstration IC at one parameter point.
+
+    ``cfg``: ``spec`` (agent, :func:`opsrl.studies.compare.agent_specs`; ``shield_file``
+    optional), ``task``, ``params`` (task-parameter overrides), ``samples``.
+    """
+    from opsrl.agents.evaluate import evaluate
+    from opsrl.studies.compare import make_policy
+
+    spec = dict(cfg["spec"])
+    shield_file = spec.pop("shield_file", None)
+    if shield_file:
+        spec["shield"] = False
+    policy, obs_model, shield = make_policy(spec, cfg["task"])
+    if shield_file:
+        from opsrl.envs.shield_workflow import task_shield_from_file
+
+        shield = task_shield_from_file(shield_file, cfg["task"])
+    res = evaluate(
+        policy, cfg["task"], episodes=int(cfg["samples"]), ic="demo", obs_model=obs_model,
+        seed=EVAL_SEED, task_params=dict(cfg["params"]), shield=shield,
+    )  # fmt: skip
+    return {"returns": res.returns, "failures": res.failures, "mean": res.mean,
+            "failure_rate": res.failure_rate}  # fmt: skip
+
+
+def _features(task: str, pts: np.ndarray) -> np.ndarray:
+    cols = []
+    for i, (_, lo, hi, log) in enumerate(TABLE5[task]):
+        x = pts[:, i]
+        cols.append((np.log10(x) - np.log10(lo)) / (np.log10(hi) - np.log10(lo)) if log
+                    else (x - lo) / (hi - lo))  # fmt: skip
+    return np.stack(cols, axis=1)
+
+
+def fit_gp(task: str, pts: np.ndarray, y: np.ndarray, fine: int = 41) -> dict[str, Any]:
+    """GP mean reward on a ``fine`` x ``fine`` grid and at the nominal point."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(0.3, (0.05, 10.0)) + WhiteKernel(
+        1e-3, (1e-8, 1.0)
+    )
+    gp = GaussianProcessRegressor(kernel, normalize_y=True, random_state=0, n_restarts_optimizer=2)
+    gp.fit(_features(task, pts), y)
+    axes = []
+    for _, lo, hi, log in TABLE5[task]:
+        axes.append(np.geomspace(lo, hi, fine) if log else np.linspace(lo, hi, fine))
+    gx, gy = np.meshgrid(*axes, indexing="ij")
+    flat = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    mean = gp.predict(_features(task, flat)).reshape(gx.shape)
+    nominal = float(gp.predict(_features(task, np.array([NOMINAL[task]])))[0])
+    return {"axes": [a.tolist() for a in axes], "mean": mean.tolist(), "nominal": nominal,
+            "kernel": str(gp.kernel_)}  # fmt: skip
+
+
+def summarise(task: str, points: list[dict[str, float]], res: dict[str, Any]) -> dict[str, Any]:
+    """Per agent: GP fit, 90 %-of-nominal share, failing share (see the module doc)."""
+    names = [n for n, *_ in TABLE5[task]]
+    pts = np.array([[p[n] for n in names] for p in points], float)
+    xs = np.repeat(pts, [len(r["returns"]) for r in res["per_point"]], axis=0)
+    y = np.concatenate([r["returns"] for r in res["per_point"]])
+    gp = fit_gp(task, xs, y)
+    m = np.array(gp["mean"])
+    nom = gp["nominal"]
+    keep = float(np.mean(m >= nom - 0.1 * abs(nom)))
+    fail_pt = [r["failure_rate"] for r in res["per_point"]]
+    return {
+        "nominal_reward": nom, "share_keep90": keep,
+        "share_failing_points": float(np.mean([f > 0 for f in fail_pt])),
+        "failure_rate": float(np.mean(fail_pt)), "gp": gp,
+        "points": [{**p, "mean": r["mean"], "failure_rate": r["failure_rate"]}
+                   for p, r in zip(points, res["per_point"], strict=True)],
+    }  # fmt: skip
+
+
+def plot(task: str, agents: dict[str, Any], path: Path) -> None:
+    """Figs. 12-13: GP mean-reward contours per agent, samples' points marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n, *_ in TABLE5[task]]
+    logs = [log for *_, log in TABLE5[task]]
+    fig, axes = plt.subplots(1, len(agents), figsize=(4 * len(agents), 3.6), squeeze=False)
+    for ax, (agent, d) in zip(axes[0], agents.items(), strict=True):
+        gx, gy = d["gp"]["axes"]
+        cs = ax.contourf(gx, gy, np.array(d["gp"]["mean"]).T, levels=12, cmap="viridis")
+        fig.colorbar(cs, ax=ax)
+        px = [p[names[0]] for p in d["points"]]
+        py = [p[names[1]] for p in d["points"]]
+        ax.scatter(px, py, c=["r" if p["failure_rate"] > 0 else "w" for p in d["points"]],
+                   s=10, edgecolors="k", linewidths=0.3)  # fmt: skip
+        ax.set_xscale("log" if logs[0] else "linear")
+        ax.set_yscale("log" if logs[1] else "linear")
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+        ax.set_title(f"{agent}\n90 %: {d['share_keep90']:.0%}, failing: "
+                     f"{d['share_failing_points']:.0%}", fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def agent_specs_for(
+    task: str, pr: Preset, out: Path, agents_from: Path | None, progress: bool
+) -> dict[str, dict[str, Any]]:
+    """The agents' plain-data specs; trains them into ``out/agents`` unless ``agents_from``."""
+    from opsrl.studies import compare as cmp
+
+    if agents_from is not None:
+        return {k: v for k, v in cmp.agent_specs(Path(agents_from), task).items() if k in AGENTS}
+    from opsrl.agents.timeline_ga import GAConfig, run_ga
+    from opsrl.config import TrainConfig
+
+    home = out / "agents"
+    home.mkdir(parents=True, exist_ok=True)
+    for name, shield in (("ppo", False), ("shielded_ppo", True)):
+        cfg = TrainConfig(task=task, timesteps=pr.ppo_timesteps, seed=0, shield=shield)
+        cmp._train_part(home, name, cfg, progress, lambda _m: None)
+    ga_cfg = GAConfig(task=task, generations=pr.ga_generations, seed=0)
+    if not (home / "ga" / "timeline.json").exists():
+        resume = (home / "ga" / "ga_state.json").exists()
+        run_ga(ga_cfg, home / "ga", resume=resume, force=not resume)
+    return {k: v for k, v in cmp.agent_specs(home, task).items() if k in AGENTS}
+
+
+def robustness(
+    task: str,
+    preset: str | Preset,
+    out: Path,
+    *,
+    agents_from: Path | None = None,
+    specs: dict[str, dict[str, Any]] | None = None,
+    extra_specs: dict[str, dict[str, Any]] | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) the study into ``out``: results.json, table5.md, fig12.png.
+
+    ``specs`` replaces the four agents (plain-data specs as in
+    :func:`opsrl.studies.compare.agent_specs`); ``extra_specs`` adds agents, e.g. one behind a
+    robust shield file (``{"kind": ..., "arg": ..., "shield_file": PATH}``).
+    """
+    if isinstance(preset, str) and preset not in PRESETS:
+        raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
+    pr = PRESETS[preset] if isinstance(preset, str) else preset
+    out = Path(out)
+    points = grid(task, pr.points)
+    if specs is None:
+        specs = agent_specs_for(task, pr, out, agents_from, progress)
+    specs = {**specs, **(extra_specs or {})}
+    jobs = {
+        (a, i): Job(JOB_FN, {"spec": s, "task": task, "params": p, "samples": pr.samples})
+        for a, s in specs.items()
+        for i, p in enumerate(points)
+    }
+    res = run_study(jobs.values(), out, backend=backend, address=address, workers=workers,
+                    progress=progress)  # fmt: skip
+    res.raise_if_failed()
+    agents = {
+        a: summarise(task, points, {"per_point": [res.results[jobs[a, i].id]
+                                                  for i in range(len(points))]})
+        for a in specs
+    }  # fmt: skip
+    walls = [r["wall_s"] for r in res.results.values()]
+    results = {
+        "schema": SCHEMA,
+        "task": task,
+        "preset_values": asdict(pr),
+        "agents": agents,
+        "job_wall_s": {"mean": float(np.mean(walls)), "sum": float(np.sum(walls))},
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    (out / "table5.md").write_text(markdown(results))
+    plot(task, agents, out / "fig12.png")
+    return results
+
+
+def markdown(results: dict[str, Any]) -> str:
+    """Per agent: nominal reward, share keeping 90 % of it, failing share, failure rate."""
+    lines = ["| agent | nominal reward (GP) | grid keeping 90 % | grid points failing | "
+             "failure rate |", "|---|---|---|---|---|"]  # fmt: skip
+    for a, d in results["agents"].items():
+        lines.append(f"| {a} | {d['nominal_reward']:.4f} | {d['share_keep90']:.0%} | "
+                     f"{d['share_failing_points']:.0%} | {d['failure_rate']:.1%} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
