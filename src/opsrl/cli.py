@@ -577,6 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-progress", action="store_true", help="no progress bar (default: show it)"
     )
     cmp.set_defaults(func=cmd_compare)
+    _add_study_parser(sub)
     rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
     rep.add_argument("dir", help="a directory written by `opsrl compare`")
     rep.set_defaults(func=cmd_report)
@@ -603,6 +604,77 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return 130
     print((out / "table4.md").read_text())
     _say(f"report: {write_report(out)}")
+    return 0
+
+
+def _add_study_parser(sub: Any) -> None:
+    """``opsrl study sensitivity | robustness | intrinsic-dim`` (paper Sec. V.A, V.C, V.D)."""
+    st = sub.add_parser("study", help="paper studies: sensitivity, robustness, intrinsic-dim")
+    kinds = st.add_subparsers(dest="study", required=True)
+    helps = {
+        "sensitivity": "Table 3 / Figs. 10-11: PPO reward vs gamma, n_steps, clip, entropy",
+        "robustness": "Table 5 / Figs. 12-13: agents on the demo IC over mismodelled parameters",
+        "intrinsic-dim": "Table 6 / Fig. 14: random-subspace PPO, d_int90",
+    }
+    for name, text in helps.items():
+        q = kinds.add_parser(name, help=text)
+        q.add_argument("--task", required=True, help=_task_help())
+        q.add_argument("--preset", default="quick", choices=("quick", "paper"))
+        q.add_argument("--out", required=True, help="study directory; a rerun resumes")
+        q.add_argument("--backend", default="local", choices=("local", "ray"))
+        q.add_argument("--address", metavar="HOST:PORT", help="Ray cluster (--backend ray)")
+        q.add_argument("--workers", type=int, help="processes (default: CPU count)")
+        q.add_argument("--no-progress", action="store_true", help="no progress bar")
+        if name == "robustness":
+            q.add_argument("--agents-from", dest="agents_from", metavar="DIR",
+                           help="take the agents from an `opsrl compare` directory")  # fmt: skip
+            q.add_argument("--shield-file", dest="shield_file", action="append", default=[],
+                           metavar="PATH", help="also run PPO and always-science behind this "
+                           "shield file (e.g. a robust shield); repeatable")  # fmt: skip
+        q.set_defaults(func=cmd_study)
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """Run (or resume) one study; prints its table."""
+    common = {"backend": args.backend, "address": args.address, "workers": args.workers,
+              "progress": not args.no_progress}  # fmt: skip
+    out = Path(args.out)
+    if args.study == "sensitivity":
+        from opsrl.studies.sensitivity import sensitivity
+
+        sensitivity(args.task, args.preset, out, **common)
+        table = "table3.md"
+    elif args.study == "robustness":
+        from opsrl.studies.robustness import robustness
+
+        extra = {}
+        for f in args.shield_file:
+            path = str(Path(f).resolve())
+            extra[f"always-science behind {Path(f).name}"] = {
+                "kind": "baseline",
+                "arg": "always-science",
+                "shield": False,
+                "shield_file": path,
+            }
+            if args.agents_from:
+                extra[f"PPO behind {Path(f).name}"] = {
+                    "kind": "ppo", "arg": str(Path(args.agents_from) / "ppo"), "shield": False,
+                    "shield_file": path}  # fmt: skip
+        robustness(
+            args.task,
+            args.preset,
+            out,
+            extra_specs=extra,
+            agents_from=Path(args.agents_from) if args.agents_from else None,
+            **common,
+        )
+        table = "table5.md"
+    else:
+        from opsrl.studies.intrinsic_dim import intrinsic_dim
+
+        intrinsic_dim(args.task, args.preset, out, **common)
+        table = "table6.md"
+    print((out / table).read_text())
     return 0
 
 

@@ -58,7 +58,8 @@ def cmd_synth(args: argparse.Namespace) -> int:
     res = synthesize_file(
         task=args.task, from_prism=args.from_prism, lam=args.lam, kind=args.kind,
         spec=args.spec, estimate=args.estimate, episodes=args.episodes, steps=args.steps,
-        seed=args.seed,
+        seed=args.seed, abstraction=args.abstraction,
+        robust=_robust(args),
     )  # fmt: skip
     outputs = {Path(args.out): dump_document(res.document)}
     if args.prism:
@@ -100,6 +101,16 @@ def cmd_synth(args: argparse.Namespace) -> int:
         )
     con.print("wrote " + ", ".join(str(p) for p in outputs))
     return 0
+
+
+def _robust(args: argparse.Namespace) -> Any:
+    if not args.robust:
+        return None
+    from opsrl.envs.shield_workflow import parse_robust
+
+    if not args.task:
+        raise ConfigError("robust", args.robust, "needs --task (simulated transitions)")
+    return parse_robust(args.robust, args.task)
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
@@ -183,6 +194,17 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     s.add_argument("--episodes", type=int, default=256, help="parallel rollouts for --estimate")
     s.add_argument("--steps", type=int, default=200, help="decisions per rollout (--estimate)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--robust",
+        metavar="NAME=LO:HI,...",
+        help="robust shield: transitions pooled from simulations over these parameter ranges "
+        "(corners included), nature adversarial, e.g. j2_scale=0.1:100,q_scale=0.1:100",
+    )
+    s.add_argument(
+        "--abstraction",
+        help="a named variant of the task's abstraction (stationkeep: od_timer) (default: the "
+        "task's)",
+    )
     s.add_argument("--out", help="shield JSON to write")
     s.add_argument(
         "--prism",

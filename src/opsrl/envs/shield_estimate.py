@@ -26,14 +26,16 @@ def estimate_counts(
     seed: int = 0,
     params: Any = None,
     backend: str | None = None,
+    shield: Any = None,
 ) -> dict[tuple[int, int, int], int]:
     """(state, mode, next state) counts from random-mode rollouts of the batched backend.
 
     ``n_envs`` spacecraft from random ICs (seeds ``seed + i``) take uniformly random modes for
     ``n_steps`` decisions each (auto-reset after an episode ends); every decision from a
-    non-fail discrete state counts once, a terminated step as a move to ``fail``.
+    non-fail discrete state counts once, a terminated step as a move to ``fail``. Behind a
+    ``shield`` the random modes are filtered by it and the executed modes are counted.
     """
-    core = BatchCore(task, n_envs, params=params, backend=backend, autoreset=True)
+    core = BatchCore(task, n_envs, params=params, backend=backend, autoreset=True, shield=shield)
     core.seed([seed + i for i in range(n_envs)])
     core.reset()
     rng = np.random.default_rng(seed)
@@ -43,6 +45,8 @@ def estimate_counts(
         s0 = ab.classify(core.summary())
         modes = rng.integers(core.task.n_modes, size=n_envs)
         out = core.step(modes)
+        if shield is not None:
+            modes = np.asarray(out.info["mode"], dtype=np.int64)
         # the summary of the state each spacecraft reached (before any auto-reset)
         s1 = ab.classify(out.info)
         s1 = np.where(out.terminated, ab.fail_state, s1)

@@ -64,12 +64,44 @@ def next_labels(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
     return {"nominal", "failure"} if p == "high" else {"nominal"}
 
 
-def safety_model(params: StationkeepParams | None = None) -> SafetyModel:
-    nominal = frozenset({ABSTRACTION.state_index(ctrl="nominal", cov="low")})
+COV_TIMER = Variable(
+    "cov", "sigma_pos_km", (0.8, 1.5, 2.5, 4.0), ("od0", "od1", "od2", "od3", "high")
+)
+"""The ``od_timer`` variant's covariance: at nominal Q (Eq. 14) sigma is a clock since the last
+orbit determination: 0.39 km right after it (od0), 1.0-1.4 km 1-2 decisions later (od1),
+1.7-2.4 km at 3-6 (od2), 2.6-3.9 km at 7-16 (od3), >= 4 km from 17 on (high)."""
+ABSTRACTION_TIMER = Abstraction((CTRL, COV_TIMER))
+ABSTRACTIONS = {"default": ABSTRACTION, "od_timer": ABSTRACTION_TIMER}
+"""Abstractions a stationkeeping shield may use (``opsrl shield synth --abstraction``)."""
+
+
+def next_labels_timer(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
+    """Declared support of the ``od_timer`` abstraction: Fig. 7's rules with the covariance
+    split by time since the last orbit determination. Without one, sigma may stay in its bin
+    or grow into any higher one (faster under a larger Q); the control error follows the
+    default rules with ``cov=high`` as the high covariance and the od bins as low."""
+    order = COV_TIMER.labels
+    p = cur["cov"]
+    if var == "cov":
+        return {"od0"} if mode == ORBIT_DETERMINATION else set(order[order.index(p) :])
+    return next_labels(var, {"ctrl": cur["ctrl"], "cov": "high" if p == "high" else "low"}, mode)
+
+
+def safety_model(
+    params: StationkeepParams | None = None, abstraction: str = "default"
+) -> SafetyModel:
+    """The stationkeeping safety model; ``abstraction="od_timer"`` splits the covariance by
+    time since the last orbit determination (an option for robust shields; the default shield
+    and its numbers are unchanged)."""
+    if abstraction not in ABSTRACTIONS:
+        raise ValueError(f"abstraction {abstraction!r}: choose one of {sorted(ABSTRACTIONS)}")
+    ab = ABSTRACTIONS[abstraction]
+    low = "low" if abstraction == "default" else "od0"
+    nominal = frozenset({ab.state_index(ctrl="nominal", cov=low)})
     return SafetyModel(
-        ABSTRACTION,
+        ab,
         ("science", "orbit_determination", "orbit_control"),
-        next_labels,
+        next_labels if abstraction == "default" else next_labels_timer,
         nominal_states=nominal,
         reward_mode=SCIENCE,
     )
