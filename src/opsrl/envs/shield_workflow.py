@@ -242,7 +242,9 @@ def variant_model(task: str, abstraction: str | None) -> Any:
 
     t = get_task(task)
     f = t.safety_model_factory
-    factory = load_object(f) if isinstance(f, str) else f
+    if f is None:
+        raise ConfigError("task", task, "declares no safety model (no shield)")
+    factory: Any = load_object(f) if isinstance(f, str) else f
     try:
         return factory(None, abstraction=abstraction)
     except (TypeError, ValueError) as e:

@@ -73,6 +73,8 @@ class Subspace(torch.nn.Module):
                 flat.append(p.detach().reshape(-1))
                 del mod._parameters[name]
                 setattr(mod, name, p.detach().clone())
+        self.theta0: torch.Tensor
+        self.P: torch.Tensor
         self.register_buffer("theta0", torch.cat(flat))
         self.n_params = int(self.theta0.numel())
         self.seed = int(seed)
@@ -182,7 +184,8 @@ def train_subspace(cfg: dict[str, Any]) -> dict[str, Any]:
         device="cpu", verbose=0,
     )  # fmt: skip
     n_total = sum(p.numel() for p in model.policy.parameters())
-    n_params = model.policy.subspace.n_params if cfg["d"] is not None else n_total
+    sub: Any = getattr(model.policy, "subspace", None)
+    n_params = int(sub.n_params) if sub is not None else n_total
     model.learn(tc.timesteps)
     venv.close()
     res = evaluate(SB3Policy(model), tc.task, episodes=int(cfg["episodes"]), ic="random",
@@ -246,7 +249,7 @@ def intrinsic_dim(
             "D": D,
             "baseline": {"mean": bm, "std": float(np.std(base))},
             "curve": curve,
-            "d_int90": d_int90([c["d"] for c in curve], [c["mean"] for c in curve], bm),
+            "d_int90": d_int90([int(c["d"]) for c in curve], [c["mean"] for c in curve], bm),
         }
     results = {"schema": SCHEMA, "task": task, "preset_values": asdict(pr), "obs_models": per,
                "paper_table6": PAPER_TABLE6}  # fmt: skip

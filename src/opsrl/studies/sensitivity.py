@@ -123,9 +123,9 @@ def summarise(rows: list[tuple[str, Any, Job]], results: dict[str, Any]) -> dict
         values = sorted({v for v, _ in pts})
         per = []
         for v in values:
-            ys = [y for x, y in pts if x == v]
-            per.append({"value": v, "mean": float(np.mean(ys)), "std": float(np.std(ys)),
-                        "n": len(ys)})  # fmt: skip
+            at = [y for x, y in pts if x == v]
+            per.append({"value": v, "mean": float(np.mean(at)), "std": float(np.std(at)),
+                        "n": len(at)})  # fmt: skip
         fit: dict[str, Any] = {"slope": None, "intercept": None, "r2": None}
         xs, ys = np.array([p[0] for p in pts], float), np.array([p[1] for p in pts], float)
         if len(set(xs)) >= 2:
