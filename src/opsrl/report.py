@@ -21,7 +21,6 @@ import base64
 import html
 import io
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -32,9 +31,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from opsrl.figures import mode_timeline_figure
 from opsrl.tasks.base import ConfigError
 
-MODE_COLOURS = ("#4C72B0", "#DD8452", "#55A868", "#C44E52", "#8172B3", "#937860")
 IC_LABELS = {"demo": "demonstration", "random": "random ICs"}
 
 
@@ -171,78 +170,9 @@ def training_figure(results: dict[str, Any]) -> Figure:
 
 def trace_figure(trace: dict[str, Any]) -> Figure:
     """One episode: mode bands (+ eclipse, shield overrides) over the state summary."""
-    modes = np.asarray(trace["modes"])
-    n = len(modes)
-    dt = trace.get("decision_dt_s")
-    scale, unit = (dt / 3600.0, "h") if dt and math.isfinite(dt) else (1.0, "decision")
-    edges = np.arange(n + 1) * scale
-    keys = [k for k in trace["summary"] if k != "eclipse"]
-    fig, axes = plt.subplots(
-        len(keys) + 1,
-        1,
-        figsize=(10, 1.5 + 1.6 * len(keys)),
-        sharex=True,
-        gridspec_kw={"height_ratios": [0.7] + [1.0] * len(keys)},
-    )
-    ax = axes[0]
-    for m, name in enumerate(trace["mode_names"]):
-        sel = np.flatnonzero(modes == m)
-        ax.broken_barh(
-            [(edges[i], scale) for i in sel],
-            (0.35, 0.6),
-            color=MODE_COLOURS[m % len(MODE_COLOURS)],
-            label=name,
-        )
-    ecl = trace["summary"].get("eclipse")
-    if ecl is not None:
-        e = np.asarray(ecl[1:]) > 0.5
-        ax.broken_barh(
-            [(edges[i], scale) for i in np.flatnonzero(e)], (0.0, 0.3), color="0.4", label="eclipse"
-        )
-    iv = np.flatnonzero(np.asarray(trace["shield_intervened"], dtype=bool))
-    if len(iv):
-        ax.plot(
-            edges[iv] + scale / 2,
-            np.full(len(iv), 1.08),
-            "v",
-            color="red",
-            ms=4,
-            label=f"shield override ({len(iv)})",
-            clip_on=False,
-        )
-    ax.set_yticks([])
-    ax.set_ylim(0, 1.15)
-    ax.legend(fontsize=7, ncol=6, loc="lower left", bbox_to_anchor=(0, 1.02), frameon=False)
     fail = f", failed: {trace['failure']}" if trace["failure"] else ""
-    fig.suptitle(f"{trace['agent']}: demonstration IC, return {trace['return']:.4f}{fail}")
-    limits = {lim["key"]: lim for lim in trace["limits"]}
-    t = np.arange(n + 1) * scale
-    for ax, k in zip(axes[1:], keys, strict=True):
-        y = np.asarray(trace["summary"][k])
-        ax.plot(t[: len(y)], y, color="k", lw=1)
-        lim = limits.get(k)
-        if lim:
-            failure = set(lim.get("failure", []))
-            for j, th in enumerate(lim["thresholds"]):
-                lo, hi = lim["labels"][j], lim["labels"][j + 1]
-                safety = lo in failure or hi in failure
-                ax.axhline(th, color="C3" if safety else "C1", ls="-" if safety else "--", lw=1)
-                kind = "safety" if safety else "operational"
-                ax.text(
-                    t[-1],
-                    th,
-                    f"{kind} limit {th:g} ({lo} | {hi})",
-                    fontsize=7,
-                    color="C3" if safety else "C1",
-                    va="bottom",
-                    ha="right",
-                )
-        for i in iv:
-            ax.axvline(edges[i] + scale / 2, color="red", alpha=0.15, lw=1)
-        ax.set_ylabel(k, fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel(f"time ({unit})")
-    return fig
+    title = f"{trace['agent']}: demonstration IC, return {trace['return']:.4f}{fail}"
+    return mode_timeline_figure(trace, title)
 
 
 # -- html --------------------------------------------------------------------------------

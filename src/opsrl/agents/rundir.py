@@ -52,6 +52,7 @@ LOCK = ".opsrl.lock"
 OPSRL_ENTRIES = frozenset(
     {STATUS, CONFIG, CHECKPOINT, METRICS, RESULTS, TENSORBOARD, SB3_EXPORT, LOCK}
     | {"demo_results.json"}
+    | {"procedure.json", "procedure.csv", "timeline.png", "summary.txt"}  # opsrl plan
 )
 """Entries opsrl writes into a run directory: the only ones ``--force`` deletes."""
 

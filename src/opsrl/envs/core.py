@@ -104,8 +104,15 @@ class BatchCore:
         ics = [self.params.sample(self.rngs[i]) for i in idx]
         return self.backend.initial_state(ics)
 
-    def reset(self) -> NDArray[np.float32]:
-        self.state = self._initial(np.arange(self.n_envs))
+    def reset(self, ics: list[Any] | None = None) -> NDArray[np.float32]:
+        """Start every spacecraft from ``ics`` (one initial condition each) or, by default,
+        from ``params.sample`` with its generator; returns the observations (N, dim)."""
+        if ics is not None:
+            if len(ics) != self.n_envs:
+                raise ValueError(f"expected {self.n_envs} initial conditions, got {len(ics)}")
+            self.state = self.backend.initial_state(list(ics))
+        else:
+            self.state = self._initial(np.arange(self.n_envs))
         self._summary = None
         self.t[:] = 0
         self.ep_return[:] = 0.0

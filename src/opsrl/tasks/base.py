@@ -186,6 +186,21 @@ class Tool(NamedTuple):
     help: str = ""
 
 
+class StartStates(NamedTuple):
+    """How a task reads and writes a user's start-state file (``opsrl plan --start FILE``).
+
+    ``schema`` is the published JSON Schema, as ``"package:file.json"`` package data; ``load``
+    and ``dump`` are ``"package.module:function"``: ``load(doc, params) -> (params, ic)`` turns
+    a schema-valid document into the task parameters it implies (e.g. the epoch) and one
+    initial condition; ``dump(ic, params) -> doc`` writes an initial condition back, so a
+    procedure carries its start state as the same document.
+    """
+
+    schema: str
+    load: str
+    dump: str
+
+
 @dataclass(frozen=True)
 class Task:
     """Static description of a reference problem: everything a tool needs to run on it.
@@ -209,6 +224,7 @@ class Task:
         env_ids: its Gymnasium ids.
         tools: extra ``opsrl`` subcommands that apply to it (``calibrate`` and ``gap`` where
             a task has a fast backend fitted to a high-fidelity one).
+        start_states: its start-state file format (:class:`StartStates`), None if it has none.
     """
 
     name: str
@@ -224,6 +240,7 @@ class Task:
     safety_model_factory: str | Callable[[Any], Any] | None = None
     env_ids: tuple[EnvId, ...] = ()
     tools: Mapping[str, Tool] = field(default_factory=dict)
+    start_states: StartStates | None = None
 
     def __post_init__(self) -> None:
         if self.default_backend not in self.backends:

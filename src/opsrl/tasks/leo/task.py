@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.tasks.base import ConfigError, EnvId, StepOut, Task, Tool
+from opsrl.tasks.base import ConfigError, EnvId, StartStates, StepOut, Task, Tool
 from opsrl.tasks.leo.params import MODE_NAMES, LEOInitialCondition, LEOParams
 from opsrl.tasks.observation import Feature, ObservationModels, Quantity, Readout
 from opsrl.xp import jax_numpy
@@ -312,6 +312,11 @@ def make_task() -> Task:
         env_ids=(
             EnvId("opsrl/LEOHealth-v0", "surrogate"),
             EnvId("opsrl/LEOHealthBasilisk-v0", "basilisk", vector=False),
+        ),
+        start_states=StartStates(
+            "opsrl.tasks.leo:start_state.schema.json",
+            "opsrl.tasks.leo.start_state:load",
+            "opsrl.tasks.leo.start_state:dump",
         ),
         tools={
             "calibrate": Tool(

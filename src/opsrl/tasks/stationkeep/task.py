@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.tasks.base import EnvId, StepOut, Task
+from opsrl.tasks.base import EnvId, StartStates, StepOut, Task
 from opsrl.tasks.stationkeep import dynamics
 from opsrl.tasks.stationkeep.params import StationkeepIC, StationkeepParams
 from opsrl.xp import jax_numpy
@@ -150,4 +150,9 @@ def make_task() -> Task:
         noise_modes=frozenset({dynamics.ORBIT_DETERMINATION}),
         safety_model_factory="opsrl.tasks.stationkeep.shield:safety_model",
         env_ids=(EnvId("opsrl/Stationkeep-v0"),),
+        start_states=StartStates(
+            "opsrl.tasks.stationkeep:start_state.schema.json",
+            "opsrl.tasks.stationkeep.start_state:load",
+            "opsrl.tasks.stationkeep.start_state:dump",
+        ),
     )
