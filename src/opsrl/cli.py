@@ -1,4 +1,4 @@
-"""The ``opsrl`` command line: train, evaluate, demo, shield, calibrate, gap.
+"""The ``opsrl`` command line: train, evaluate, demo, shield, calibrate, gap, plan, export.
 
 Bad input ends with one message naming the field and value and exit code 2; nothing is
 written for a run that could not start.
@@ -546,6 +546,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
     rep.add_argument("dir", help="a directory written by `opsrl compare`")
     rep.set_defaults(func=cmd_report)
+
+    from opsrl.procedures.cli import add_parsers as add_procedure_parsers
+
+    add_procedure_parsers(sub)
     return p
 
 

@@ -46,7 +46,8 @@ class PolicySpec:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _shield(task: str, shield_file: str | None, lam: float | None) -> tuple[Any, dict[str, Any]]:
+def shield_for(task: str, shield_file: str | None, lam: float | None) -> tuple[Any, dict[str, Any]]:
+    """The runtime shield (file, default lambda-shield, or None) and its description."""
     if shield_file:
         from opsrl.envs.shield_workflow import task_shield_from_file
 
@@ -64,7 +65,7 @@ def policy_from_run(run: Path) -> PolicySpec:
 
     cfg, model = load_run(Path(run))
     lam = cfg.shield_lambda if cfg.shield else None
-    shield, sinfo = _shield(cfg.task, cfg.shield_file, lam)
+    shield, sinfo = shield_for(cfg.task, cfg.shield_file, lam)
     name = f"{'shielded ' if shield is not None else ''}ppo ({run})"
     return PolicySpec(
         SB3Policy(model, name=name),
@@ -89,7 +90,7 @@ def policy_named(
         raise ConfigError("policy", name, f"choose one of {list(BASELINES)}")
     t = get_task(task)
     t.check_obs_model(obs_model)
-    shield, sinfo = _shield(t.name, shield_file, shield_lambda)
+    shield, sinfo = shield_for(t.name, shield_file, shield_lambda)
     policy = baseline_policy(name, t.n_modes, seed, task=t.name, obs_model=obs_model)
     return PolicySpec(
         policy, t.name, obs_model, shield, {}, {"kind": name, "name": name, "shield": sinfo}
@@ -103,7 +104,7 @@ def policy_from_timeline(
     from opsrl.agents.timeline_ga import load_timeline
 
     tl = load_timeline(Path(path))
-    shield, sinfo = _shield(tl.task, shield_file, shield_lambda)
+    shield, sinfo = shield_for(tl.task, shield_file, shield_lambda)
     overrides = dict(tl.config.get("task_params", {}) or {})
     return PolicySpec(
         tl,

@@ -271,6 +271,29 @@ class ObservationModels:
             raise ValueError(f"{where}: the components it needs have different scales {scales}")
         return parts, scales.pop()
 
+    def readout_matrix(
+        self, model: str, key: str, params: Any
+    ) -> tuple[NDArray[np.float64], str, float]:
+        """Readout ``key`` of ``model`` as plain arrays: ``reduce(M @ obs) * scale``.
+
+        Returns ``(M (k, dim), reduce, scale)`` with ``reduce`` one of ``none``, ``norm``,
+        ``max_abs``: what :meth:`invert` computes, for code that cannot import opsrl (the
+        onboard shield of ``opsrl export``)."""
+        r = next((r for r in self.readouts if r.key == key), None)
+        if r is None:
+            raise KeyError(f"no readout {key!r}; readouts: {[x.key for x in self.readouts]}")
+        kind, where, scale = self._readout_plan(model, r)
+        dim = self.dims[model]
+        if kind == "direct":
+            m = np.zeros((1, dim))
+            m[0, where] = 1.0
+            return m, "none", resolve_scale(scale, params)
+        m = np.zeros((len(where[0][1]), dim))
+        for coef, cols in where:
+            for j, c in enumerate(cols):
+                m[j, c] += coef
+        return m, r.reduce, resolve_scale(scale, params)
+
     def invert(self, obs: Any, model: str, params: Any) -> dict[str, NDArray[np.float64]]:
         """The readouts' summary keys recovered from an observation batch (N, dim), in the
         quantities' units (numpy, float64)."""

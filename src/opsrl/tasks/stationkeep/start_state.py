@@ -19,9 +19,7 @@ from opsrl.tasks.stationkeep.params import StationkeepIC, StationkeepParams
 SCHEMA = "opsrl-start/1"
 
 
-def load(
-    doc: dict[str, Any], params: StationkeepParams
-) -> tuple[StationkeepParams, StationkeepIC]:
+def load(doc: dict[str, Any], params: StationkeepParams) -> tuple[StationkeepParams, StationkeepIC]:
     """Parameters (``p0_pos_km2`` replaced when given) and the initial condition of a document.
 
     Args:
