@@ -132,7 +132,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
         raise ConfigError(
             "backend", args.backend, f"task {task.name!r} has {sorted(task.backends)}"
         )
-    v, _ = verify.replay(doc, args.backend)
+    v, _ = verify.replay(doc, args.backend, where=args.procedure)
     print(_fmt_verification(v, doc))
     crossed = v.safety_crossed
     if ranges is not None:

@@ -67,13 +67,14 @@ def json_path(parts: Any) -> str:
     return out or "$"
 
 
-def validate(doc: Any, resource: str, where: str) -> None:
+def validate(doc: Any, resource: str, where: str, prefix: str = "") -> None:
     """ConfigError naming ``where``, the JSON path and value of the first schema violation.
 
     Args:
         doc: the parsed document.
         resource: its schema (``"package:file.json"``, see :func:`load_schema`).
         where: the file name (or a description) for the message.
+        prefix: JSON path of ``doc`` inside its file (``start`` for a procedure's start).
     """
     from jsonschema import Draft202012Validator
 
@@ -82,7 +83,7 @@ def validate(doc: Any, resource: str, where: str) -> None:
     if not errors:
         return
     e = errors[0]
-    path = json_path(e.absolute_path)
+    path = json_path([*([prefix] if prefix else []), *e.absolute_path])
     value = e.instance if not isinstance(e.instance, dict | list) else "..."
     if e.validator == "required" or e.validator == "additionalProperties":
         value = "..."

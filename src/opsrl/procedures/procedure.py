@@ -214,6 +214,8 @@ def check(doc: Any, where: str) -> tuple[dict[str, Any], Task, list[int]]:
         )
     if doc["start"].get("task") != task.name:
         raise ConfigError(f"{where}: start.task", doc["start"].get("task"), "differs from task")
+    if task.start_states is not None:
+        validate(doc["start"], task.start_states.schema, where, "start")
     modes = []
     for i, d in enumerate(doc["decisions"]):
         if d["index"] != i:

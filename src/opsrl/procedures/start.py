@@ -48,7 +48,7 @@ def _formats(task: Task) -> StartStates:
     return task.start_states
 
 
-def from_doc(task: Task, doc: Any, params: Params, where: str = "start") -> Start:
+def from_doc(task: Task, doc: Any, params: Params, where: str = "start", prefix: str = "") -> Start:
     """Validate a start-state document against the task's schema and resolve it.
 
     Args:
@@ -56,16 +56,19 @@ def from_doc(task: Task, doc: Any, params: Params, where: str = "start") -> Star
         doc: the parsed document.
         params: the parameters it modifies (task parameters of the policy's run).
         where: the file name for messages.
+        prefix: the document's JSON path inside that file (``start`` in a procedure).
 
     Raises:
         ConfigError: a schema violation or a state the task refuses (naming the field).
     """
     fmt = _formats(task)
-    validate(doc, fmt.schema, where)
+    validate(doc, fmt.schema, where, prefix)
     try:
         p, ic = load_object(fmt.load)(doc, params)
     except ConfigError as e:
-        raise ConfigError(f"{where}: {e.field}", e.value, e.why) from e
+        raise ConfigError(
+            f"{where}: {prefix + '.' if prefix else ''}{e.field}", e.value, e.why
+        ) from e
     epoch = str(getattr(p, "epoch_utc", None) or doc.get("epoch_utc") or J2000_UTC)
     return Start(p, ic, doc, epoch.removesuffix("Z"))
 

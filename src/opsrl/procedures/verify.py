@@ -121,7 +121,10 @@ def _params(task: Task, doc: dict[str, Any], overrides: dict[str, float] | None)
 
 
 def replay(
-    doc: dict[str, Any], backend: str | None = None, overrides: dict[str, float] | None = None
+    doc: dict[str, Any],
+    backend: str | None = None,
+    overrides: dict[str, float] | None = None,
+    where: str = "procedure",
 ) -> tuple[Verification, Trace]:
     """Replay a procedure document open loop and assess it (see the module docstring).
 
@@ -129,10 +132,11 @@ def replay(
         doc: a procedure document (validated here).
         backend: the backend (None: the one it was planned with).
         overrides: parameter values replacing the procedure's (a dispersion sample).
+        where: the file name for messages.
     """
-    doc, task, modes = check(doc, "procedure")
+    doc, task, modes = check(doc, where)
     backend = backend or doc["backend"]
-    start = from_doc(task, doc["start"], _params(task, doc, overrides), where="procedure: start")
+    start = from_doc(task, doc["start"], _params(task, doc, overrides), where, "start")
     trace = propagate(
         task, start, len(modes), modes=modes, obs_model=doc["obs_model"], backend=backend
     )
