@@ -18,13 +18,23 @@ ACTIVATIONS: dict[str, Any] = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 
 
 
 def load(path: str) -> dict[str, Any]:
-    """The arrays of an exported policy (a dict); never unpickles."""
-    with np.load(path, allow_pickle=False) as z:
+    """The arrays of an exported policy (a dict, plus ready-to-use ``layers``, ``vars``)."""
+    with np.load(path, allow_pickle=False) as z:  # plain arrays only: never unpickles
         p = {k: z[k] for k in z.files}
     if str(p["format"]) != "opsrl-onboard/1":
         raise ValueError(f"{path}: not an opsrl-onboard/1 policy")
     p["layers"] = [(p[f"W{i}"], p[f"b{i}"]) for i in range(int(p["n_layers"]))]
     p["act"] = ACTIVATIONS[str(p["activation"])]
+    p["vars"] = []
+    for j in range(int(p["n_vars"])):
+        M, red = p[f"v{j}_M"], str(p[f"v{j}_reduce"])
+        unit = red == "none" and M.shape[0] == 1 and np.count_nonzero(M) == 1 and M.max() == 1
+        col = int(np.argmax(M[0])) if unit else None  # the observation's own column
+        th = [float(t) for t in p[f"v{j}_thresholds"]]
+        p["vars"].append((col, M, red, float(p[f"v{j}_scale"]), th))
+    if bool(p["shielded"]):
+        p["allowed"] = p["shield_allowed"].tolist()
+        p["strategy"] = p["shield_strategy"].tolist()
     return p
 
 
@@ -41,11 +51,14 @@ def shield_state(p: dict[str, Any], obs: np.ndarray) -> int:
     """The safety state of one observation (index into ``shield_allowed``)."""
     x = np.asarray(obs, dtype=np.float64)
     levels = []
-    for j in range(int(p["n_vars"])):
-        v = p[f"v{j}_M"] @ x
-        red = str(p[f"v{j}_reduce"])
-        v = np.sqrt(v @ v) if red == "norm" else (np.max(np.abs(v)) if red == "max_abs" else v[0])
-        levels.append(int(np.searchsorted(p[f"v{j}_thresholds"], v * p[f"v{j}_scale"], "left")))
+    for col, M, reduce, scale, thresholds in p["vars"]:
+        if col is not None:  # the observation holds the variable itself, scaled
+            v = float(x[col]) * scale
+        else:
+            y = M @ x
+            r = {"norm": np.sqrt(y @ y), "max_abs": np.abs(y).max()}.get(reduce, y[0])
+            v = float(r) * scale
+        levels.append(sum(t < v for t in thresholds))  # on a threshold: the lower label
     return int(p["shield_lookup"][tuple(levels)])
 
 
@@ -55,6 +68,6 @@ def act(p: dict[str, Any], obs: np.ndarray) -> int:
     if not bool(p["shielded"]):
         return a
     q = shield_state(p, obs)
-    if p["shield_allowed"][q, a] or p["shield_strategy"][q] < 0:
+    if p["allowed"][q][a] or p["strategy"][q] < 0:
         return a
-    return int(p["shield_strategy"][q])
+    return p["strategy"][q]
