@@ -8,10 +8,10 @@ import pytest
 
 pytest.importorskip("Basilisk")
 
-from opsrl.cli import main  # noqa: E402
-from opsrl.procedures import verify  # noqa: E402
-from opsrl.procedures.plan import plan, policy_named  # noqa: E402
-from opsrl.tasks.base import get_task  # noqa: E402
+from opsrl.cli import main
+from opsrl.procedures import verify
+from opsrl.procedures.plan import plan, policy_named
+from opsrl.tasks.base import get_task
 
 pytestmark = pytest.mark.basilisk
 

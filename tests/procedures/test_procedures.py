@@ -99,9 +99,7 @@ def test_shielded_plan_times_margins_and_clean_replay(shielded_plan):
     )
     s = doc["summary"]
     assert s["mission_mode"] == "science"
-    assert s["time_in_mission_h"] == pytest.approx(
-        sum(x["mode"] == "science" for x in dec) * 0.05
-    )
+    assert s["time_in_mission_h"] == pytest.approx(sum(x["mode"] == "science" for x in dec) * 0.05)
     assert 0 < s["fraction_in_mission"] < 1  # it charges from 6 W h
     v, _ = verify.replay(doc)
     assert not v.safety_crossed and v.failure == "" and v.decisions == 95
