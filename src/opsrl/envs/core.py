@@ -104,13 +104,22 @@ class BatchCore:
         ics = [self.params.sample(self.rngs[i]) for i in idx]
         return self.backend.initial_state(ics)
 
-    def reset(self) -> NDArray[np.float32]:
-        """Start N new episodes from initial conditions drawn with the spacecraft's generators.
+    def reset(self, ics: list[Any] | None = None) -> NDArray[np.float32]:
+        """Start N new episodes.
+
+        Args:
+            ics: one initial condition per spacecraft; by default each is drawn by
+                ``params.sample`` with that spacecraft's generator.
 
         Returns:
             The first observations (N, dim) float32.
         """
-        self.state = self._initial(np.arange(self.n_envs))
+        if ics is not None:
+            if len(ics) != self.n_envs:
+                raise ValueError(f"expected {self.n_envs} initial conditions, got {len(ics)}")
+            self.state = self.backend.initial_state(list(ics))
+        else:
+            self.state = self._initial(np.arange(self.n_envs))
         self._summary = None
         self.t[:] = 0
         self.ep_return[:] = 0.0
