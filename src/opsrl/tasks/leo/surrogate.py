@@ -113,11 +113,14 @@ WHEEL_TORQUE_MAX_NM = 0.2  # Honeywell HR16 u_max
 FAILURE_REASONS = ("none", "battery_empty", "wheel_overspeed")
 SCIENCE, CHARGE, DESATURATION = 0, 1, 2
 DEFAULT_CALIBRATION = Path(__file__).with_name("surrogate_calibration.json")
-# Within a decision: explicit attitude steps of ODE_DT_S over the first SLEW_WINDOW_S (the
-# slews and dumps), then TAIL_SAMPLES evenly spaced samples of the settled tail.
-ODE_DT_S = 4.0
+# Within a decision: one attitude step per FSW period (fsw_dt_s) until the spacecraft settles
+# (error MRP below SETTLE_SIGMA, rate error below SETTLE_RATE_RAD_S, dump finished), then the
+# settled tail in closed form, sampled at TAIL_SAMPLES evenly spaced times of the decision.
+SETTLE_SIGMA = 1e-3
+SETTLE_RATE_RAD_S = 1e-4
+TAIL_SAMPLES = 6
+# The earlier model's fixed slew window [s]; calibrate.py fits the tail decay after it.
 SLEW_WINDOW_S = 100.0
-TAIL_SAMPLES = 1
 
 
 class SurrogateState(NamedTuple):
@@ -133,6 +136,9 @@ class SurrogateState(NamedTuple):
         wheel_speed_rpm: (N, 3) wheel speeds (derived from the above, kept for the summary).
         sigma_br_nadir: (N, 3) MRP error w.r.t. the Hill frame (derived, for the summary).
         eclipse: (N,) 1.0 inside the cylindrical shadow, else 0.0 (derived, for the summary).
+        u_last: (N, 3) the last wheel torque command on the hub, body frame [N m]: it still
+            acts for the first FSW period of the next decision (after a reset, the nadir
+            command at t = 0).
     """
 
     time_s: Any
@@ -144,6 +150,7 @@ class SurrogateState(NamedTuple):
     wheel_speed_rpm: Any
     sigma_br_nadir: Any
     eclipse: Any
+    u_last: Any
 
 
 @dataclass(frozen=True)
@@ -343,8 +350,10 @@ def wheel_inertia_kg_m2(params: LEOParams) -> float:
 def initial_state(
     ics: Sequence[LEOInitialCondition], params: LEOParams, consts: SurrogateConstants
 ) -> SurrogateState:
-    """Stack one initial condition per spacecraft (numpy)."""
-    del consts  # no empirical constant enters the initial state
+    """Stack one initial condition per spacecraft (numpy).
+
+    ``u_last`` is the command of Basilisk's FSW tick at t = 0 (nadir pointing, hillPoint +
+    attTrackingError + mrpFeedback), which acts during the first FSW period."""
     n = len(ics)
     el = np.empty((n, 6))
     for k, ic in enumerate(ics):
@@ -366,10 +375,22 @@ def initial_state(
     wheels = np.array([ic.wheel_speed_rpm for ic in ics], dtype=float).reshape(n, 3) * RPM_TO_RAD_S
     c_bn = mrp_to_dcm(np, sigma)
     h_b = omega @ params.inertia_kg_m2.T + wheel_inertia_kg_m2(params) * (wheels + omega)
-    r_n, _, hill, _ = _orbit(np, el, np.zeros((n, 1)), params)
+    r_n, h_hat, hill, f_dot = _orbit(np, el, np.zeros((n, 1)), params)
     jd = julian_date(datetime.fromisoformat(params.epoch_utc))
     s_n = _unit(np, sun_position_m(np.full(n, jd), np))
     dist = _shadow_distance_m(np, r_n[:, 0], s_n, params.earth_radius_km * 1e3)
+    sigma_nadir = dcm_to_mrp(np, _mmt(np, c_bn, hill[:, 0]))
+    w_rn = np.einsum("nij,nj->ni", c_bn, h_hat[:, 0] * f_dot[:, :1])
+    inertia = np.asarray(params.inertia_kg_m2, dtype=float)
+    u_max = consts.torque_scale * WHEEL_TORQUE_MAX_NM
+    u_last = np.clip(
+        -params.mrp_k_nm * sigma_nadir
+        - params.mrp_p_nms * (omega - w_rn)
+        + np.cross(w_rn, h_b)
+        - np.cross(omega, w_rn) @ inertia.T,
+        -u_max,
+        u_max,
+    )
     return SurrogateState(
         time_s=np.zeros(n),
         elements=el,
@@ -378,8 +399,9 @@ def initial_state(
         h_total_n_nms=_mtv(np, c_bn, h_b),
         stored_charge_wh=np.array([ic.stored_charge_wh for ic in ics], dtype=float),
         wheel_speed_rpm=wheels / RPM_TO_RAD_S,
-        sigma_br_nadir=dcm_to_mrp(np, _mmt(np, c_bn, hill[:, 0])),
+        sigma_br_nadir=sigma_nadir,
         eclipse=np.where(dist < 0, 1.0, 0.0),
+        u_last=u_last,
     )
 
 
@@ -436,14 +458,20 @@ def dump_impulses(xp: Any, on_t: Sequence[Any], times: np.ndarray, params: LEOPa
 
 
 def sample_times_s(params: LEOParams) -> np.ndarray:
-    """Sample times within a decision [s]: the slew window at ODE_DT_S, then TAIL_SAMPLES."""
-    n_ode = round(SLEW_WINDOW_S / ODE_DT_S)
-    head = np.arange(n_ode + 1) * ODE_DT_S
-    tail = (
-        SLEW_WINDOW_S
-        + (params.decision_dt_s - SLEW_WINDOW_S) * np.arange(1, TAIL_SAMPLES + 1) / TAIL_SAMPLES
-    )
-    return np.concatenate([head, tail])
+    """Sample times within a decision [s]: every fsw_dt_s from 0 to decision_dt_s."""
+    n = round(params.decision_dt_s / params.fsw_dt_s)
+    return np.arange(n + 1) * float(params.fsw_dt_s)
+
+
+def tail_indices(params: LEOParams) -> np.ndarray:
+    """Indices into :func:`sample_times_s` of the TAIL_SAMPLES evenly spaced tail samples (the
+    last one the decision end); decision_dt_s / fsw_dt_s must be a multiple of TAIL_SAMPLES."""
+    n = round(params.decision_dt_s / params.fsw_dt_s)
+    if n % TAIL_SAMPLES:
+        raise ValueError(
+            f"decision_dt_s / fsw_dt_s = {n}: the surrogate needs a multiple of {TAIL_SAMPLES}"
+        )
+    return np.arange(1, TAIL_SAMPLES + 1) * (n // TAIL_SAMPLES)
 
 
 # -- fast structure-of-arrays kernels (vectors are tuples of (N,) or (K, N) arrays) ----------
@@ -784,7 +812,10 @@ class StepContext(NamedTuple):
             axis at 180 deg).
         torque_b: disturbance torque, body frame [N m].
         times: sample times within the decision (K + 1,) [s]; dts their intervals (K,) [s].
-        n_ode: attitude steps in the slew window; dt: their length ODE_DT_S [s].
+        n_ode: attitude steps of a decision; dt: their length fsw_dt_s [s].
+        fired: seconds each thruster couple may have fired by each sample (K + 1,) [s].
+        tail_idx: indices of the tail samples into ``times``.
+        roll_rate: sun-pointing roll rate about the panel normal, (L_B . p_B) / P [rad/s].
         epoch_jd: Julian date of t = 0.
         cap: battery capacity [W h]; load: power load [W].
         u_max: wheel torque limit torque_scale * 0.2 N m [N m].
@@ -801,6 +832,9 @@ class StepContext(NamedTuple):
     dts: np.ndarray
     n_ode: int
     dt: float
+    fired: np.ndarray
+    tail_idx: np.ndarray
+    roll_rate: float
     epoch_jd: float
     cap: float
     load: float
@@ -824,8 +858,12 @@ def step_context(params: LEOParams, consts: SurrogateConstants) -> StepContext:
         torque_b=cast(Any, tuple(float(x) for x in params.disturbance_torque_nm)),
         times=times,
         dts=times[1:] - times[:-1],
-        n_ode=round(SLEW_WINDOW_S / ODE_DT_S),
-        dt=float(ODE_DT_S),
+        n_ode=len(times) - 1,
+        dt=float(params.fsw_dt_s),
+        fired=dump_pulse_counts(times, params) * params.fsw_dt_s,
+        tail_idx=tail_indices(params),
+        roll_rate=float(np.dot(params.disturbance_torque_nm, p_raw / np.linalg.norm(p_raw)))
+        / params.mrp_p_nms,
         epoch_jd=julian_date(datetime.fromisoformat(params.epoch_utc)),
         cap=params.battery_capacity_wh,
         load=params.load_w,
@@ -883,6 +921,12 @@ class Carry(NamedTuple):
         cos_prev: panel-Sun cosine (clipped at 0) at the previous sample.
         dcm_prev: [BN] at the previous sample, row-major 9-tuple (the tail's trapezoid).
         wheel_rpm: wheel speeds at the last tail sample, 3-tuple [rpm].
+        lit_s: sunlit seconds integrated so far [s].
+        active: True until the spacecraft settles (its slew steps stop).
+        t_settle: time of settling within the decision (decision_dt_s if never) [s].
+        hill_prev, dist_prev: Hill frame quaternion and shadow distance at the last sample.
+        u_prev: the torque command held over the last step [N m].
+        sig_old: locationPointing's error at the last step (its rate differences it).
     """
 
     quat_bn: tuple[Any, Any, Any, Any]
@@ -896,6 +940,13 @@ class Carry(NamedTuple):
     cos_prev: Any
     dcm_prev: tuple[Any, ...]
     wheel_rpm: tuple[Any, Any, Any]
+    lit_s: Any
+    active: Any
+    t_settle: Any
+    hill_prev: tuple[Any, Any, Any, Any]
+    dist_prev: Any
+    u_prev: tuple[Any, Any, Any]
+    sig_old: tuple[Any, Any, Any]
 
 
 def sun_orbit(state: SurrogateState, ctx: StepContext, params: LEOParams, xp: Any) -> SunOrbit:
@@ -911,15 +962,18 @@ def sun_orbit(state: SurrogateState, ctx: StepContext, params: LEOParams, xp: An
         * (AU_M / sun_dist) ** 2
     )
     b_hn, dist, omega_rn_n = _orbit_soa(xp, state.elements, state.time_s, ctx.times, params, s_n)
-    d0, d1 = dist[:-1], dist[1:]
+    return SunOrbit(s_n, p_max, b_hn, dist, omega_rn_n, _lit_fraction(xp, dist[:-1], dist[1:]))
+
+
+def _lit_fraction(xp: Any, d0: Any, d1: Any) -> Any:
+    """Sunlit fraction of an interval from the shadow distances at its ends (linear)."""
     cross = xp.abs(d0) / xp.maximum(xp.abs(d0 - d1), 1e-9)
     lit = xp.where(
         (d0 > 0) & (d1 > 0),
         1.0,
         xp.where((d0 <= 0) & (d1 <= 0), 0.0, xp.where(d0 > 0, cross, 1.0 - cross)),
     )
-    lit = xp.clip(lit, 0.0, 1.0)
-    return SunOrbit(s_n, p_max, b_hn, dist, omega_rn_n, lit)
+    return xp.clip(lit, 0.0, 1.0)
 
 
 def dump_request(
@@ -959,68 +1013,67 @@ def _power_battery(
 
 
 def _slew_substep(
-    xp: Any, ctx: StepContext, sci: Any, so: SunOrbit, carry: Carry, x: tuple[Any, ...]
-) -> Carry:
-    """One ODE_DT_S attitude step of the slew window (see :func:`slew`)."""
-    ii, p_b, dt, p_gain, u_max = ctx.inertia, ctx.p_b, ctx.dt, ctx.p_gain, ctx.u_max
+    xp: Any, ctx: StepContext, sci: Any, so: SunOrbit, on_max: Any, carry: Carry,
+    x: tuple[Any, ...],
+) -> Carry:  # fmt: skip
+    """One fsw_dt_s attitude step of the slew (see :func:`slew`), masked once settled."""
+    ii, p_b, dt, u_max = ctx.inertia, ctx.p_b, ctx.dt, ctx.u_max
     quat, w, h_n = carry.quat_bn, carry.omega_bn, carry.h_total_n
     c_bn = _qdcm(quat)
-    hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
-    # Errors: nadir (Hill frame) and locationPointing's sun error, selected per mode.
+    (hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2, dist1, hn0, hn1, hn2, hn3, t_k,
+     fired_k, first) = x  # fmt: skip
+    # Errors at t_k: nadir (Hill frame) and locationPointing's sun error, selected per mode.
     err = _qcompose(quat, _qconj((hq0, hq1, hq2, hq3)))
     sig_nadir = _q_to_mrp(xp, err)
     s_b = _cv(c_bn, so.s_n)
     sig_sun = _sun_error_soa(xp, p_b, ctx.perp, s_b)
-    # Guidance rates (omega_BR, omega_RN in body). hillPoint + attTrackingError: omega_RN is
-    # the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 dsigma/dt (it
-    # differences its error over the FSW period; here the derivative itself, the Sun direction
-    # moving as s_b' = s_b x w), plus the rate about the Sun line (boresight rate damping);
-    # omega_RN = omega_BN - omega_BR.
     w_rn_hill = _cv(c_bn, (om0, om1, om2))
-    sig_dot = _sun_error_rate_soa(xp, p_b, s_b, _cross3(s_b, w))
-    w_br_sun = _binv_mrp(sig_sun, tuple(4.0 * v for v in sig_dot))
+    sig = tuple(xp.where(sci, sig_nadir[i], sig_sun[i]) for i in range(3))
+    # Settled (no further step needed): error and rate w.r.t. the reference below the
+    # SETTLE_* thresholds and the dump finished; the tail takes over from t_k.
+    r_err = tuple(w[i] - xp.where(sci, w_rn_hill[i], 0.0) for i in range(3))
+    settled = (
+        (_dot3(sig, sig) < SETTLE_SIGMA**2)
+        & (_dot3(r_err, r_err) < SETTLE_RATE_RAD_S**2)
+        & (fired_k >= on_max)
+    )
+    act = carry.active & ~settled
+    # Guidance rates (omega_BR, omega_RN in body). hillPoint + attTrackingError: omega_RN is
+    # the Hill frame's rate. locationPointing: omega_BR = 4 B(sigma)^-1 (sigma - sigma_old) /
+    # fsw_dt (its error differenced over the FSW period) plus the rate about the Sun line
+    # (boresight rate damping); omega_RN = omega_BN - omega_BR.
+    d_sig = tuple(4.0 * (sig_sun[i] - carry.sig_old[i]) / dt for i in range(3))
+    w_br_sun = _binv_mrp(sig_sun, d_sig)
     w_bore = _dot3(w, s_b)
     w_br = tuple(xp.where(sci, w[i] - w_rn_hill[i], w_br_sun[i] + w_bore * s_b[i])
                  for i in range(3))  # fmt: skip
     w_rn = tuple(w[i] - w_br[i] for i in range(3))
     h_b = _cv(c_bn, h_n)  # total momentum in body: I w + h_w
     wxh = _cross3(w, h_b)
-    # mrpFeedback (control law 0, integral off, domega_RN = 0):
-    # u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN).
+    # mrpFeedback (control law 0, integral off, domega_RN = 0), computed once per FSW period
+    # and held (zero-order hold, as rwMotorTorque's command is): u = -K sigma - P omega_BR +
+    # omega_RN x H - I (omega x omega_RN), each axis clipped to u_max. In the first period of
+    # a decision the previous command still acts (Basilisk's FSW tick at the decision start
+    # belongs to the previous decision): u_last.
     rnxh = _cross3(w_rn, h_b)
     i_wxrn = _cv(ii, _cross3(w, w_rn))
-    u_exp = tuple(
-        -ctx.k_gain * xp.where(sci, sig_nadir[i], sig_sun[i])
-        - p_gain * w_br[i]
-        + rnxh[i]
-        - i_wxrn[i]
+    u_cmd = tuple(
+        xp.clip(-ctx.k_gain * sig[i] - ctx.p_gain * w_br[i] + rnxh[i] - i_wxrn[i], -u_max, u_max)
         for i in range(3)
     )  # torque on the hub, taken from the wheels
-    # Rate damping by the trapezoidal rule on the unsaturated axes, u = u_exp - P (w+ - w) / 2
-    # (for the Hill frame exactly the linear term; d omega_BR / d omega ~ 1 for sun pointing),
-    # the wheel torque limit elsewhere. Explicit damping diverges for P dt / I > 2 (200 kg box:
-    # 2.8 at dt = 4 s): it chatters against the torque limit and amplifies rounding chaotically
-    # (1e-12 rad/s -> 60 rpm in 30 decisions); backward Euler is stable but over-damps (gap:
-    # 11.6 % vs 6.6 % per-axis wheel error).
-    free = tuple(xp.abs(u_exp[i]) < u_max for i in range(3))
-    u = tuple(
-        xp.where(free[i], u_exp[i] + 0.5 * p_gain * w[i], xp.clip(u_exp[i], -u_max, u_max))
-        for i in range(3)
-    )
-    dpd = tuple(xp.where(free[i], 0.5 * dt * p_gain, 0.0) for i in range(3))
+    u = tuple(xp.where(first, carry.u_prev[i], u_cmd[i]) for i in range(3))
     # External momentum: disturbance and thruster dump (body-fixed impulses).
     tq = ctx.torque_b
     dh_b = (tq[0] * dt + ip0, tq[1] * dt + ip1, tq[2] * dt + ip2)
     # Euler's equation I w' = H x w + u + L with the gyroscopic term at the midpoint:
-    # (I - dt/2 [h_b x] + dt P D / 2) w+ = I w + dt/2 h_b x w + u dt + dh_b (D: free axes),
-    # solved by the adjugate.
+    # (I - dt/2 [h_b x]) w+ = I w + dt/2 h_b x w + u dt + dh_b, solved by the adjugate.
     iw = _cv(ii, w)
     rhs = tuple(iw[i] - 0.5 * dt * wxh[i] + u[i] * dt + dh_b[i] for i in range(3))
     g = 0.5 * dt
     m = (
-        ii[0] + dpd[0], ii[1] + g * h_b[2], ii[2] - g * h_b[1],
-        ii[3] - g * h_b[2], ii[4] + dpd[1], ii[5] + g * h_b[0],
-        ii[6] + g * h_b[1], ii[7] - g * h_b[0], ii[8] + dpd[2],
+        ii[0], ii[1] + g * h_b[2], ii[2] - g * h_b[1],
+        ii[3] - g * h_b[2], ii[4], ii[5] + g * h_b[0],
+        ii[6] + g * h_b[1], ii[7] - g * h_b[0], ii[8],
     )  # fmt: skip
     r0, r1, r2 = m[0:3], m[3:6], m[6:9]
     a0, a1, a2 = _cross3(r1, r2), _cross3(r2, r0), _cross3(r0, r1)
@@ -1028,7 +1081,7 @@ def _slew_substep(
     w_new = tuple((a0[i] * rhs[0] + a1[i] * rhs[1] + a2[i] * rhs[2]) * inv_det
                   for i in range(3))  # fmt: skip
     dh_n = _ctv(c_bn, dh_b)
-    h_n = (h_n[0] + dh_n[0], h_n[1] + dh_n[1], h_n[2] + dh_n[2])
+    h_new = (h_n[0] + dh_n[0], h_n[1] + dh_n[1], h_n[2] + dh_n[2])
     # Exact Euler-parameter update for the rate held over dt (polynomial cos / sinc).
     wn2 = _dot3(w_new, w_new)
     ch, sc = _cos_sinc(wn2 * (0.25 * dt * dt), 2)  # exact for |omega| dt / 2 <= 2 rad
@@ -1042,22 +1095,37 @@ def _slew_substep(
         ch * b3 + sc * (-b2 * v0 + b1 * v1 + b0 * v2),
     )
     inv_n = 1.0 / xp.sqrt(nq[0] * nq[0] + nq[1] * nq[1] + nq[2] * nq[2] + nq[3] * nq[3])
-    quat = (nq[0] * inv_n, nq[1] * inv_n, nq[2] * inv_n, nq[3] * inv_n)
-    c_bn = _qdcm(quat)
-    h_bn = _cv(c_bn, h_n)
+    q_new = (nq[0] * inv_n, nq[1] * inv_n, nq[2] * inv_n, nq[3] * inv_n)
+    c_new = _qdcm(q_new)
+    h_bn = _cv(c_new, h_new)
     iw = _cv(ii, w_new)
     spd = tuple(xp.abs((h_bn[i] - iw[i]) * ctx.inv_js - w_new[i]) for i in range(3))
-    cos_now, q, q_min, energy = _power_battery(xp, carry, c_bn, so, lit_k, dt, ctx)
+    cos_now, q, q_min, energy = _power_battery(xp, carry, c_new, so, lit_k, dt, ctx)
+
+    def sel(new: Any, old: Any) -> Any:
+        return xp.where(act, new, old)
+
+    def sel3(new: Sequence[Any], old: Sequence[Any]) -> Any:
+        return tuple(xp.where(act, a, b) for a, b in zip(new, old, strict=True))
+
     return carry._replace(
-        quat_bn=quat,
-        omega_bn=w_new,
-        h_total_n=h_n,
-        charge_wh=q,
-        min_charge_wh=q_min,
-        max_wheel=xp.maximum(carry.max_wheel, xp.maximum(spd[0], xp.maximum(spd[1], spd[2]))),
-        peak_rate2=xp.maximum(carry.peak_rate2, wn2),
-        energy_j=energy,
-        cos_prev=cos_now,
+        quat_bn=sel3(q_new, quat),
+        omega_bn=sel3(w_new, w),
+        h_total_n=sel3(h_new, h_n),
+        charge_wh=sel(q, carry.charge_wh),
+        min_charge_wh=sel(q_min, carry.min_charge_wh),
+        max_wheel=sel(xp.maximum(carry.max_wheel, xp.maximum(spd[0], xp.maximum(spd[1], spd[2]))),
+                      carry.max_wheel),  # fmt: skip
+        peak_rate2=sel(xp.maximum(carry.peak_rate2, wn2), carry.peak_rate2),
+        energy_j=sel(energy, carry.energy_j),
+        cos_prev=sel(cos_now, carry.cos_prev),
+        lit_s=sel(carry.lit_s + lit_k * dt, carry.lit_s),
+        active=act,
+        t_settle=xp.where(carry.active & settled, t_k, carry.t_settle),
+        hill_prev=sel3((hn0, hn1, hn2, hn3), carry.hill_prev),
+        dist_prev=sel(dist1, carry.dist_prev),
+        u_prev=sel3(u, carry.u_prev),
+        sig_old=sel3(sig_sun, carry.sig_old),
     )
 
 
@@ -1069,15 +1137,19 @@ def slew(
     ctx: StepContext,
     xp: Any,
 ) -> Carry:
-    """Stage 3: the slew window, ``n_ode`` explicit steps of ODE_DT_S (one traced body).
+    """Stage 3: the slew, one step per FSW period over the decision, each spacecraft until it
+    settles (one traced body; a settled spacecraft's carry is held by ``where``).
 
     The rigid hub under ``mrpFeedback`` (K, P, gyroscopic feed-forward) with the guidance
-    rates of ``hillPoint`` (``sci``) or ``locationPointing``, the wheel torque limit, the
-    disturbance and the dump impulses; wheel speeds from momentum conservation and the battery
-    at every step. Returns the carry at the end of the window (``max_wheel`` in rad/s)."""
+    rates of ``hillPoint`` (``sci``) or ``locationPointing``, the command held over the FSW
+    period and clipped to the wheel torque limit, the disturbance and the dump impulses; wheel
+    speeds from momentum conservation and the battery at every step. Returns the carry at the
+    settling time ``t_settle`` (the decision end if it never settles; ``max_wheel`` in
+    rad/s)."""
     quat0 = tuple(state.quat_bn[:, i] for i in range(4))
     c0 = _qdcm(quat0)
     zero = xp.zeros_like(state.time_s)
+    n = ctx.n_ode
     carry0 = Carry(
         quat_bn=cast(Any, quat0),
         omega_bn=cast(Any, tuple(state.omega_bn_rad_s[:, i] for i in range(3))),
@@ -1090,63 +1162,90 @@ def slew(
         cos_prev=xp.maximum(_dot3(ctx.p_b, _cv(c0, so.s_n)), 0.0),
         dcm_prev=c0,
         wheel_rpm=(zero, zero, zero),
+        lit_s=zero,
+        active=xp.ones_like(state.time_s, dtype=bool),
+        t_settle=zero + float(ctx.times[n]),
+        hill_prev=cast(Any, tuple(a[0] for a in so.b_hn)),
+        dist_prev=so.dist[0],
+        u_prev=cast(Any, tuple(state.u_last[:, i] for i in range(3))),
+        sig_old=(zero, zero, zero),
     )
-    n = ctx.n_ode
+    on = dump.on_times_s
+    on_max = xp.maximum(xp.maximum(on[0], on[1]), xp.maximum(on[2], on[3]))
+    first = np.zeros(n)
+    first[0] = 1.0
+    fired = ctx.fired
     xs = (*(a[:n] for a in so.b_hn), *(a[:n] for a in so.omega_rn_n), so.lit[:n],
-          *(a[:n] for a in dump.impulse_b))  # fmt: skip
-    return _scan(xp, lambda c, x: _slew_substep(xp, ctx, sci, so, c, x), carry0, xs)
+          *(a[:n] for a in dump.impulse_b), so.dist[1 : n + 1], *(a[1 : n + 1] for a in so.b_hn),
+          xp.asarray(ctx.times[:n]), xp.asarray(fired[:n]), xp.asarray(first > 0.5))  # fmt: skip
+    return _scan(xp, lambda c, x: _slew_substep(xp, ctx, sci, so, on_max, c, x), carry0, xs)
 
 
 class _Settling(NamedTuple):
-    """The error left at the end of the slew window and how the tail removes it."""
+    """The error left at the settling time and how the tail removes it."""
 
     axis: tuple[Any, Any, Any]  # eigen-axis of the error (body)
-    theta_w: Any  # its angle at the end of the window [rad]
+    theta_w: Any  # its angle at the settling time [rad]
     decay: Any  # closed-loop decay rate [1/s]
     b_rn_sun: tuple[Any, Any, Any, Any]  # [RN] of the sun-pointing attitude reached
+    roll: Any  # roll rate about the panel normal: L.p / P in sun pointing, else 0 [rad/s]
 
 
 def _tail_sample(
     xp: Any, ctx: StepContext, sci: Any, so: SunOrbit, st: _Settling, carry: Carry,
     x: tuple[Any, ...],
 ) -> Carry:  # fmt: skip
-    """One sample of the settled tail (see :func:`settled_tail`)."""
-    ii, axis = ctx.inertia, st.axis
-    t_k, dt_k, hq0, hq1, hq2, hq3, om0, om1, om2, lit_k, ip0, ip1, ip2 = x
-    theta = st.theta_w * xp.exp(-st.decay * t_k)
+    """One sample of the settled tail (see :func:`settled_tail`), held before t_settle."""
+    ii, axis, p_b = ctx.inertia, st.axis, ctx.p_b
+    t_a, t_b, hq0, hq1, hq2, hq3, om0, om1, om2, dist1 = x
+    act = t_b > carry.t_settle
+    dt_k = xp.maximum(t_b - xp.maximum(t_a, carry.t_settle), 0.0)
+    tau = xp.maximum(t_b - carry.t_settle, 0.0)
+    theta = st.theta_w * xp.exp(-st.decay * tau)
     cth, sth = _cos_sin(0.5 * theta, 2)  # theta / 2 <= pi / 2
     e_t = (cth, sth * axis[0], sth * axis[1], sth * axis[2])
-    b_rn = tuple(xp.where(sci, h_, s_) for h_, s_ in zip((hq0, hq1, hq2, hq3), st.b_rn_sun,
+    # Sun pointing: the roll about the panel normal at the damping-equilibrium rate.
+    cph, sph = _cos_sin(0.5 * st.roll * tau, 2)  # exact for |roll tau| <= 4 rad
+    b_sun = _qcompose((cph, sph * p_b[0], sph * p_b[1], sph * p_b[2]), st.b_rn_sun)
+    b_rn = tuple(xp.where(sci, h_, s_) for h_, s_ in zip((hq0, hq1, hq2, hq3), b_sun,
                                                          strict=True))  # fmt: skip
     quat_t = _qcompose(e_t, b_rn)  # [BN] = [BR] [RN]
     c_t = _qdcm(quat_t)
     w_rn = _cv(c_t, (om0, om1, om2))
-    w_t = tuple(-(st.decay * theta) * axis[i] + xp.where(sci, w_rn[i], 0.0) for i in range(3))
-    # H_N: trapezoidal disturbance impulse, dump impulse at the mid attitude.
+    w_t = tuple(-(st.decay * theta) * axis[i] + xp.where(sci, w_rn[i], st.roll * p_b[i])
+                for i in range(3))  # fmt: skip
+    # H_N: trapezoidal disturbance impulse (the dump has finished before settling).
     c_prev, h_cur = carry.dcm_prev, carry.h_total_n
     tq_prev, tq_now = _ctv(c_prev, ctx.torque_b), _ctv(c_t, ctx.torque_b)
-    c_mid = tuple(0.5 * (u_ + v_) for u_, v_ in zip(c_t, c_prev, strict=True))
-    dump_n = _ctv(c_mid, (ip0, ip1, ip2))
-    h_cur = tuple(h_cur[i] + 0.5 * (tq_now[i] + tq_prev[i]) * dt_k + dump_n[i]
-                  for i in range(3))  # fmt: skip
+    h_cur = tuple(h_cur[i] + 0.5 * (tq_now[i] + tq_prev[i]) * dt_k for i in range(3))
     hb = _cv(c_t, h_cur)
     iw = _cv(ii, w_t)
     wt = tuple(((hb[i] - iw[i]) * ctx.inv_js - w_t[i]) * (1.0 / RPM_TO_RAD_S) for i in range(3))
     wheel_max = xp.maximum(
         carry.max_wheel, xp.maximum(xp.abs(wt[0]), xp.maximum(xp.abs(wt[1]), xp.abs(wt[2])))
     )
+    lit_k = _lit_fraction(xp, carry.dist_prev, dist1)
     cos_now, q, q_min, energy = _power_battery(xp, carry, c_t, so, lit_k, dt_k, ctx)
+
+    def sel(new: Any, old: Any) -> Any:
+        return xp.where(act, new, old)
+
+    def sel3(new: Sequence[Any], old: Sequence[Any]) -> Any:
+        return tuple(xp.where(act, a, b) for a, b in zip(new, old, strict=True))
+
     return carry._replace(
-        quat_bn=quat_t,
-        omega_bn=w_t,
-        h_total_n=h_cur,
-        charge_wh=q,
-        min_charge_wh=q_min,
-        max_wheel=wheel_max,
-        energy_j=energy,
-        cos_prev=cos_now,
-        dcm_prev=c_t,
-        wheel_rpm=wt,
+        quat_bn=sel3(quat_t, carry.quat_bn),
+        omega_bn=sel3(w_t, carry.omega_bn),
+        h_total_n=sel3(h_cur, carry.h_total_n),
+        charge_wh=sel(q, carry.charge_wh),
+        min_charge_wh=sel(q_min, carry.min_charge_wh),
+        max_wheel=sel(wheel_max, carry.max_wheel),
+        energy_j=sel(energy, carry.energy_j),
+        cos_prev=sel(cos_now, carry.cos_prev),
+        dcm_prev=sel3(c_t, carry.dcm_prev),
+        wheel_rpm=sel3(wt, carry.wheel_rpm),
+        lit_s=sel(carry.lit_s + lit_k * dt_k, carry.lit_s),
+        dist_prev=sel(dist1, carry.dist_prev),
     )
 
 
@@ -1159,17 +1258,19 @@ def settled_tail(
     consts: SurrogateConstants,
     xp: Any,
 ) -> Carry:
-    """Stage 4: the settled tail in closed form, TAIL_SAMPLES samples.
+    """Stage 4: the settled tail in closed form, from ``t_settle`` to the decision end, at the
+    TAIL_SAMPLES evenly spaced sample times after it (the first interval partial).
 
-    The error left at the end of the window decays about its eigen-axis at decay_scale times
-    the slow root of s^2 + (P/I_e) s + K/(4 I_e); the reference is the Hill frame (``sci``) or
-    the sun-pointing attitude reached. Returns the carry at the decision end (``max_wheel``
+    The error left at the settling time decays about its eigen-axis at decay_scale times the
+    slow root of s^2 + (P/I_e) s + K/(4 I_e); the reference is the Hill frame (``sci``) or the
+    sun-pointing attitude reached, rolling about the panel normal at L.p / P (issue 10:
+    ``locationPointing`` has no roll stiffness, so the roll component of the disturbance is
+    balanced by the rate damping alone). Returns the carry at the decision end (``max_wheel``
     in rpm, ``wheel_rpm`` set)."""
+    del dump  # finished before settling (see _slew_substep)
     ii, p_b, quat = ctx.inertia, ctx.p_b, carry.quat_bn
     c_bn = _qdcm(quat)
-    k0 = ctx.n_ode
-    hill_k0 = tuple(a[k0] for a in so.b_hn)
-    sig_nadir = _q_to_mrp(xp, _qcompose(quat, _qconj(hill_k0)))
+    sig_nadir = _q_to_mrp(xp, _qcompose(quat, _qconj(carry.hill_prev)))
     sig_sun = _sun_error_soa(xp, p_b, ctx.perp, _cv(c_bn, so.s_n))
     sig_w = tuple(xp.where(sci, sig_nadir[i], sig_sun[i]) for i in range(3))
     axis_norm = xp.sqrt(_dot3(sig_w, sig_w))
@@ -1183,18 +1284,24 @@ def settled_tail(
         theta_w=4.0 * xp.arctan(axis_norm),
         decay=consts.decay_scale * 0.5 * (b_ - xp.sqrt(xp.maximum(b_ * b_ - 4 * k_, 0.0))),
         b_rn_sun=_qcompose(_qconj(_mrp_to_q(sig_sun)), quat),  # [RN] = [BR]^T [BN]
+        roll=xp.where(sci, 0.0, ctx.roll_rate),
     )
-    kt = slice(k0 + 1, k0 + 1 + TAIL_SAMPLES)  # tail samples
-    ki = slice(k0, k0 + TAIL_SAMPLES)  # the intervals ending at them
+    # Wheel speeds at the settling time (the end, for a spacecraft that never settles).
+    hb = _cv(c_bn, carry.h_total_n)
+    iw = _cv(ii, carry.omega_bn)
+    wheel0 = tuple(((hb[i] - iw[i]) * ctx.inv_js - carry.omega_bn[i]) * (1.0 / RPM_TO_RAD_S)
+                   for i in range(3))  # fmt: skip
+    kt = ctx.tail_idx  # tail samples (indices into times)
+    ka = np.concatenate([[0], kt[:-1]])
     xs = (
-        xp.asarray(ctx.times[kt] - ctx.times[k0]),
-        xp.asarray(ctx.dts[ki]),
+        xp.asarray(ctx.times[ka]),
+        xp.asarray(ctx.times[kt]),
         *(a[kt] for a in so.b_hn),
         *(a[kt] for a in so.omega_rn_n),
-        so.lit[ki],
-        *(a[ki] for a in dump.impulse_b),
+        so.dist[kt],
     )
-    carry = carry._replace(max_wheel=carry.max_wheel / RPM_TO_RAD_S, dcm_prev=c_bn)
+    carry = carry._replace(max_wheel=carry.max_wheel / RPM_TO_RAD_S, dcm_prev=c_bn,
+                           wheel_rpm=wheel0)  # fmt: skip
     return _scan(xp, lambda c, x: _tail_sample(xp, ctx, sci, so, settling, c, x), carry, xs)
 
 
@@ -1248,11 +1355,12 @@ def step(
         sigma_br_nadir=xp.stack(sigma_end, axis=-1),
         # strongly typed, as the input state: a weak-typed output made jit trace step twice
         eclipse=xp.where(so.dist[-1] < 0, 1.0, 0.0).astype(xp.float64),
+        u_last=xp.stack(carry.u_prev, axis=-1),
     )
     total = float(params.decision_dt_s)
     info = {
         "power_generated_w": carry.energy_j / total,
-        "sunlit_fraction": xp.sum(so.lit * xp.asarray(ctx.dts)[:, None], axis=0) / total,
+        "sunlit_fraction": carry.lit_s / total,
         "max_wheel_speed_rpm": carry.max_wheel,
         "min_stored_charge_wh": carry.min_charge_wh,
         "dumped_nms": dump.total_nms,

@@ -72,8 +72,9 @@ C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
     R_WT0, R_WT1, R_WT2, R_X0, R_X1, R_X2, R_X3, R_X4, R_X5, R_X6, R_X7,
     R_OMK0, R_OMK1, R_WK0, R_WK1, R_MK0, R_MK1, R_OMD0, R_OMD1, R_WD0, R_WD1, R_MD0, R_MD1,
     R_ON0, R_ON1, R_ON2, R_ON3,
+    R_ACT, R_TSET, R_UL0, R_UL1, R_UL2, R_SO0, R_SO1, R_SO2, R_ROLL,
     N_ROWS,
-) = range(112)  # fmt: skip
+) = range(121)  # fmt: skip
 # Results of :func:`outcome` (scratch rows of the tail before it).
 R_SIG_END0, R_SIG_END1, R_SIG_END2, R_REWARD, R_FAILURE = R_X0, R_X1, R_X2, R_X3, R_X4
 MAX_KNOTS = 8
@@ -90,18 +91,19 @@ MAX_DECISION_S = 6000.0
 # Scalars passed in one float64 vector (index names).
 (
     P_DT, P_EPOCH, P_CAP, P_UMAX, P_K, P_P, P_LOAD, P_HSMIN, P_DEFF, P_DECAYS,
-    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, N_P,
-) = range(18)  # fmt: skip
+    P_MU, P_RAD, P_J2, P_PANEL, P_WLIM, P_NDEC, P_JS, P_ROLL, P_TSIG, P_TRATE, N_P,
+) = range(21)  # fmt: skip
 
 
 # Named output slots: :func:`kernel` writes the new state, reward and failure into the tuple
 # ``out`` and the info entries into ``info`` at these positions (see :func:`step`).
 OUT_FIELDS = ("time_s", "quat_bn", "omega_bn_rad_s", "h_total_n_nms", "stored_charge_wh",
-              "sigma_br_nadir", "wheel_speed_rpm", "eclipse", "reward", "failure")  # fmt: skip
+              "sigma_br_nadir", "wheel_speed_rpm", "eclipse", "reward", "failure",
+              "u_last")  # fmt: skip
 (
     O_TIME, O_QUAT, O_OMEGA, O_H, O_CHARGE, O_SIGMA, O_WHEEL, O_ECLIPSE, O_REWARD, O_FAILURE,
-    N_OUT,
-) = range(11)  # fmt: skip
+    O_ULAST, N_OUT,
+) = range(12)  # fmt: skip
 INFO_KEYS = ("power_generated_w", "sunlit_fraction", "max_wheel_speed_rpm",
              "min_stored_charge_wh", "dumped_nms", "peak_rate_rad_s")  # fmt: skip
 (I_POWER, I_SUNLIT, I_WHEEL_MAX, I_CHARGE_MIN, I_DUMPED, I_PEAK_RATE, N_INFO) = range(7)
@@ -316,9 +318,10 @@ def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
 
 @_inline
 def power_step(w: Any, i: int, c: Any, sn: Any, pb: Any, lit_k: float, dt_k: float,
-               load: float, cap: float) -> None:  # fmt: skip
+               load: float, cap: float, act: bool) -> None:  # fmt: skip
     """Panel power (trapezoid of the panel-Sun cosine over the interval, times its sunlit
-    fraction) into the battery, clipped to [0, capacity] (ref.step's power lines)."""
+    fraction) into the battery, clipped to [0, capacity] (ref._power_battery); only where
+    ``act`` (selects: the loop stays vectorised)."""
     cos_now = max(
         pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
         + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
@@ -326,12 +329,15 @@ def power_step(w: Any, i: int, c: Any, sn: Any, pb: Any, lit_k: float, dt_k: flo
         0.0,
     )
     power = w[R_PMAX * C + i] * 0.5 * (w[R_COSP * C + i] + cos_now) * lit_k
-    w[R_PSUM * C + i] += power * dt_k
+    psum = w[R_PSUM * C + i] + power * dt_k
     q = min(max(w[R_CHG * C + i] + (power - load) * (dt_k / 3600.0), 0.0), cap)
-    w[R_CHG * C + i] = q
-    w[R_CHGMIN * C + i] = min(w[R_CHGMIN * C + i], q)
-    w[R_COSP * C + i] = cos_now
-    w[R_LIT * C + i] += lit_k * dt_k
+    qmin = min(w[R_CHGMIN * C + i], q)
+    lit = w[R_LIT * C + i] + lit_k * dt_k
+    w[R_PSUM * C + i] = psum if act else w[R_PSUM * C + i]
+    w[R_CHG * C + i] = q if act else w[R_CHG * C + i]
+    w[R_CHGMIN * C + i] = qmin if act else w[R_CHGMIN * C + i]
+    w[R_COSP * C + i] = cos_now if act else w[R_COSP * C + i]
+    w[R_LIT * C + i] = lit if act else w[R_LIT * C + i]
 
 
 @_inline
@@ -387,7 +393,7 @@ def lit_fraction(d0: float, d1: float) -> float:
 def _load(st: Any, w: Any, lo: int, m: int) -> None:
     """Copy spacecraft [lo, lo + m) into the work rows (the compute loops then touch one array
     at constant row offsets, so LLVM can prove them independent and vectorise)."""
-    t_el, el, quat, omega, h_tot, charge, wheel, modes = st
+    t_el, el, quat, omega, h_tot, charge, wheel, modes, u_last = st
     for i in range(m):
         g = lo + i
         w[R_T0 * C + i] = t_el[g]
@@ -401,6 +407,8 @@ def _load(st: Any, w: Any, lo: int, m: int) -> None:
         w[R_WH0 * C + i], w[R_WH1 * C + i], w[R_WH2 * C + i] = wheel[g, 0], wheel[g, 1], wheel[g, 2]
         w[R_SCI * C + i] = 1.0 if modes[g] == ref.SCIENCE else 0.0
         w[R_DES * C + i] = 1.0 if modes[g] == ref.DESATURATION else 0.0
+        w[R_UL0 * C + i], w[R_UL1 * C + i] = u_last[g, 0], u_last[g, 1]
+        w[R_UL2 * C + i] = u_last[g, 2]
 
 
 @_compiled
@@ -422,6 +430,8 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
         out[O_ECLIPSE][g] = 1.0 if w[R_DIST * C + i] < 0 else 0.0
         out[O_REWARD][g] = w[R_REWARD * C + i]
         out[O_FAILURE][g] = int(w[R_FAILURE * C + i])
+        ul = out[O_ULAST]
+        ul[g, 0], ul[g, 1], ul[g, 2] = w[R_UL0 * C + i], w[R_UL1 * C + i], w[R_UL2 * C + i]
         info[I_POWER][g] = w[R_PSUM * C + i] / t_end
         info[I_SUNLIT][g] = w[R_LIT * C + i] / t_end
         info[I_WHEEL_MAX][g] = w[R_WMAX * C + i]
@@ -532,8 +542,9 @@ def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def slew(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 3 (ref.slew): the carry's accumulators reset, then the slew window's explicit
-    attitude steps (ref._slew_substep)."""
+    """Stage 3 (ref.slew): the carry's accumulators reset, then one attitude step per FSW
+    period (ref._slew_substep), each spacecraft held by selects once settled; the loop over
+    the steps ends when every spacecraft of the chunk has settled."""
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     cpl, fired = kin.cpl, kin.fired
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
@@ -541,29 +552,41 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
     ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
     umax, kg, pg = pr[P_UMAX], pr[P_K], pr[P_P]
+    tsig2, trate2 = pr[P_TSIG] * pr[P_TSIG], pr[P_TRATE] * pr[P_TRATE]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
     pb = (p_b[0], p_b[1], p_b[2])
     pp = (perp[0], perp[1], perp[2])
     tb = (tq[0], tq[1], tq[2])
+    t_end = times[n_ode]
     for i in range(m):
         w[R_CHGMIN * C + i] = w[R_CHG * C + i]
         w[R_WMAX * C + i] = 0.0
         w[R_PEAK2 * C + i] = 0.0
         w[R_PSUM * C + i] = 0.0
         w[R_LIT * C + i] = 0.0
+        w[R_ACT * C + i] = 1.0
+        w[R_TSET * C + i] = t_end
+        w[R_SO0 * C + i], w[R_SO1 * C + i], w[R_SO2 * C + i] = 0.0, 0.0, 0.0
         c = qdcm((w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i]))
         sx, sy, sz = w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i]
         sb0 = c[0] * sx + c[1] * sy + c[2] * sz
         sb1 = c[3] * sx + c[4] * sy + c[5] * sz
         sb2 = c[6] * sx + c[7] * sy + c[8] * sz
         w[R_COSP * C + i] = max(pb[0] * sb0 + pb[1] * sb1 + pb[2] * sb2, 0.0)
+        # the last couple's on-time bounds the dump (scratch row R_ROLL until the tail)
+        o0, o1 = w[R_ON0 * C + i], w[R_ON1 * C + i]
+        o2, o3 = w[R_ON2 * C + i], w[R_ON3 * C + i]
+        w[R_ROLL * C + i] = max(max(o0, o1), max(o2, o3))
     for k in range(n_ode):
         t_a, t_b = times[k], times[k + 1]
         fa, fb = fired[k], fired[k + 1]
+        first = k == 0
         wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
         wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
+        n_act = 0.0
         for i in range(m):
             sci = w[R_SCI * C + i] > 0.5
+            was = w[R_ACT * C + i] > 0.5
             quat_k = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
             hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
             wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
@@ -596,42 +619,49 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             wr0 = c[0] * orx + c[1] * ory + c[2] * orz
             wr1 = c[3] * orx + c[4] * ory + c[5] * orz
             wr2 = c[6] * orx + c[7] * ory + c[8] * orz
+            e0 = sg_n[0] if sci else sg_s[0]
+            e1 = sg_n[1] if sci else sg_s[1]
+            e2 = sg_n[2] if sci else sg_s[2]
+            # Settled: error, rate error and dump (ref._slew_substep).
+            q0 = wv[0] - (wr0 if sci else 0.0)
+            q1 = wv[1] - (wr1 if sci else 0.0)
+            q2 = wv[2] - (wr2 if sci else 0.0)
+            settled = (
+                (e0 * e0 + e1 * e1 + e2 * e2 < tsig2)
+                and (q0 * q0 + q1 * q1 + q2 * q2 < trate2)
+                and (fa >= w[R_ROLL * C + i])
+            )
+            act = was and not settled
             hb0 = c[0] * hn[0] + c[1] * hn[1] + c[2] * hn[2]
             hb1 = c[3] * hn[0] + c[4] * hn[1] + c[5] * hn[2]
             hb2 = c[6] * hn[0] + c[7] * hn[1] + c[8] * hn[2]
             x0 = wv[1] * hb2 - wv[2] * hb1
             x1 = wv[2] * hb0 - wv[0] * hb2
             x2 = wv[0] * hb1 - wv[1] * hb0
-            # Guidance rates (the reference's comments): the rate of locationPointing's error
-            # plus the boresight rate, or the Hill frame's rate.
-            sd = sun_error_rate(pb, sb, (sb[1] * wv[2] - sb[2] * wv[1],
-                                         sb[2] * wv[0] - sb[0] * wv[2],
-                                         sb[0] * wv[1] - sb[1] * wv[0]))  # fmt: skip
-            bs = binv_mrp(sg_s, (4.0 * sd[0], 4.0 * sd[1], 4.0 * sd[2]))
+            # Guidance rates: locationPointing's differenced error plus the boresight rate,
+            # or the Hill frame's rate.
+            bs = binv_mrp(sg_s, (4.0 * (sg_s[0] - w[R_SO0 * C + i]) / dt,
+                                 4.0 * (sg_s[1] - w[R_SO1 * C + i]) / dt,
+                                 4.0 * (sg_s[2] - w[R_SO2 * C + i]) / dt))  # fmt: skip
             bore = wv[0] * sb[0] + wv[1] * sb[1] + wv[2] * sb[2]
             br0 = wv[0] - wr0 if sci else bs[0] + bore * sb[0]
             br1 = wv[1] - wr1 if sci else bs[1] + bore * sb[1]
             br2 = wv[2] - wr2 if sci else bs[2] + bore * sb[2]
             rn0, rn1, rn2 = wv[0] - br0, wv[1] - br1, wv[2] - br2
-            # mrpFeedback: u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN).
+            # mrpFeedback: u = -K sigma - P omega_BR + omega_RN x H - I (omega x omega_RN),
+            # held over the period (the previous command in the first one).
             y0 = rn1 * hb2 - rn2 * hb1
             y1 = rn2 * hb0 - rn0 * hb2
             y2 = rn0 * hb1 - rn1 * hb0
             z0 = wv[1] * rn2 - wv[2] * rn1
             z1 = wv[2] * rn0 - wv[0] * rn2
             z2 = wv[0] * rn1 - wv[1] * rn0
-            e0 = sg_n[0] if sci else sg_s[0]
-            e1 = sg_n[1] if sci else sg_s[1]
-            e2 = sg_n[2] if sci else sg_s[2]
             u0 = -kg * e0 - pg * br0 + y0 - (iq[0] * z0 + iq[1] * z1 + iq[2] * z2)
             u1 = -kg * e1 - pg * br1 + y1 - (iq[3] * z0 + iq[4] * z1 + iq[5] * z2)
             u2 = -kg * e2 - pg * br2 + y2 - (iq[6] * z0 + iq[7] * z1 + iq[8] * z2)
-            # Rate damping by the trapezoidal rule on the unsaturated axes (ref.step).
-            f0, f1, f2 = abs(u0) < umax, abs(u1) < umax, abs(u2) < umax
-            u0 = u0 + 0.5 * pg * wv[0] if f0 else min(max(u0, -umax), umax)
-            u1 = u1 + 0.5 * pg * wv[1] if f1 else min(max(u1, -umax), umax)
-            u2 = u2 + 0.5 * pg * wv[2] if f2 else min(max(u2, -umax), umax)
-            hpd = 0.5 * dt * pg
+            u0 = w[R_UL0 * C + i] if first else min(max(u0, -umax), umax)
+            u1 = w[R_UL1 * C + i] if first else min(max(u1, -umax), umax)
+            u2 = w[R_UL2 * C + i] if first else min(max(u2, -umax), umax)
             db0 = tb[0] * dt + ip[0]
             db1 = tb[1] * dt + ip[1]
             db2 = tb[2] * dt + ip[2]
@@ -642,9 +672,9 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             rh1 = iw1 - 0.5 * dt * x1 + u1 * dt + db1
             rh2 = iw2 - 0.5 * dt * x2 + u2 * dt + db2
             gh = 0.5 * dt
-            m0, m1, m2 = iq[0] + (hpd if f0 else 0.0), iq[1] + gh * hb2, iq[2] - gh * hb1
-            m3, m4, m5 = iq[3] - gh * hb2, iq[4] + (hpd if f1 else 0.0), iq[5] + gh * hb0
-            m6, m7, m8 = iq[6] + gh * hb1, iq[7] - gh * hb0, iq[8] + (hpd if f2 else 0.0)
+            m0, m1, m2 = iq[0], iq[1] + gh * hb2, iq[2] - gh * hb1
+            m3, m4, m5 = iq[3] - gh * hb2, iq[4], iq[5] + gh * hb0
+            m6, m7, m8 = iq[6] + gh * hb1, iq[7] - gh * hb0, iq[8]
             # Adjugate columns a0 = r1 x r2, a1 = r2 x r0, a2 = r0 x r1.
             a00, a01, a02 = m4 * m8 - m5 * m7, m5 * m6 - m3 * m8, m3 * m7 - m4 * m6
             a10, a11, a12 = m7 * m2 - m8 * m1, m8 * m0 - m6 * m2, m6 * m1 - m7 * m0
@@ -664,46 +694,68 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             n1 = ch * bq1 + sc * (bq0 * v0 - bq3 * v1 + bq2 * v2)
             n2 = ch * bq2 + sc * (bq3 * v0 + bq0 * v1 - bq1 * v2)
             n3 = ch * bq3 + sc * (-bq2 * v0 + bq1 * v1 + bq0 * v2)
-            # The update is a rotation (cos^2 + sin^2 = 1 to rounding): the norm is restored once,
-            # at the end of the window (the reference normalises every step).
+            inv_n = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+            n0, n1, n2, n3 = n0 * inv_n, n1 * inv_n, n2 * inv_n, n3 * inv_n
             c = qdcm((n0, n1, n2, n3))
             om_w = wheel_rates(c, (hx, hy, hz), iq, (v0, v1, v2), inv_js)
             sp0, sp1, sp2 = abs(om_w[0]), abs(om_w[1]), abs(om_w[2])
-            w[R_WMAX * C + i] = max(w[R_WMAX * C + i], max(sp0, max(sp1, sp2)))
-            w[R_PEAK2 * C + i] = max(w[R_PEAK2 * C + i], wn2)
-            power_step(w, i, c, sn, pb, lit_k, t_b - t_a, load, cap)
-            w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i] = n0, n1, n2, n3
-            w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i] = v0, v1, v2
-            w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i] = hx, hy, hz
-            w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b1
-            w[R_ORX * C + i], w[R_ORY * C + i], w[R_ORZ * C + i] = om1
-            w[R_DIST * C + i] = dist1
+            wmax = max(w[R_WMAX * C + i], max(sp0, max(sp1, sp2)))
+            w[R_WMAX * C + i] = wmax if act else w[R_WMAX * C + i]
+            pk = max(w[R_PEAK2 * C + i], wn2)
+            w[R_PEAK2 * C + i] = pk if act else w[R_PEAK2 * C + i]
+            power_step(w, i, c, sn, pb, lit_k, t_b - t_a, load, cap, act)
+            w[R_TSET * C + i] = t_a if (was and settled) else w[R_TSET * C + i]
+            w[R_ACT * C + i] = 1.0 if act else 0.0
+            n_act += 1.0 if act else 0.0
+            w[R_Q0 * C + i] = n0 if act else bq0
+            w[R_Q1 * C + i] = n1 if act else bq1
+            w[R_Q2 * C + i] = n2 if act else bq2
+            w[R_Q3 * C + i] = n3 if act else bq3
+            w[R_WX * C + i] = v0 if act else wv[0]
+            w[R_WY * C + i] = v1 if act else wv[1]
+            w[R_WZ * C + i] = v2 if act else wv[2]
+            w[R_HX * C + i] = hx if act else hn[0]
+            w[R_HY * C + i] = hy if act else hn[1]
+            w[R_HZ * C + i] = hz if act else hn[2]
+            w[R_H0 * C + i] = b1[0] if act else hill[0]
+            w[R_H1 * C + i] = b1[1] if act else hill[1]
+            w[R_H2 * C + i] = b1[2] if act else hill[2]
+            w[R_H3 * C + i] = b1[3] if act else hill[3]
+            w[R_ORX * C + i] = om1[0] if act else orx
+            w[R_ORY * C + i] = om1[1] if act else ory
+            w[R_ORZ * C + i] = om1[2] if act else orz
+            w[R_DIST * C + i] = dist1 if act else w[R_DIST * C + i]
+            w[R_UL0 * C + i] = u0 if act else w[R_UL0 * C + i]
+            w[R_UL1 * C + i] = u1 if act else w[R_UL1 * C + i]
+            w[R_UL2 * C + i] = u2 if act else w[R_UL2 * C + i]
+            w[R_SO0 * C + i] = sg_s[0] if act else w[R_SO0 * C + i]
+            w[R_SO1 * C + i] = sg_s[1] if act else w[R_SO1 * C + i]
+            w[R_SO2 * C + i] = sg_s[2] if act else w[R_SO2 * C + i]
+        if n_act == 0.0:
+            break
 
 
 @_compiled
 def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 4 (ref.settled_tail): the error left at the end of the window, its axis and decay
-    rate, then the tail samples (ref._tail_sample)."""
+    """Stage 4 (ref.settled_tail): the error left at the settling time, its axis, decay rate
+    and sun-pointing roll, then the tail samples (ref._tail_sample), held before t_settle."""
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
-    cpl, fired = kin.cpl, kin.fired
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
     rad, load, cap = pr[P_RAD], pr[P_LOAD], pr[P_CAP]
-    ac = couple_torques(cpl)
     inv_js = 1.0 / pr[P_JS]
-    kg, pg, decay_s = pr[P_K], pr[P_P], pr[P_DECAYS]
+    kg, pg, decay_s, roll_rate = pr[P_K], pr[P_P], pr[P_DECAYS], pr[P_ROLL]
     iq = (ii[0], ii[1], ii[2], ii[3], ii[4], ii[5], ii[6], ii[7], ii[8])
     pb = (p_b[0], p_b[1], p_b[2])
     pp = (perp[0], perp[1], perp[2])
     tb = (tq[0], tq[1], tq[2])
-    n_t = times.shape[0]
-    t_k0 = times[n_ode]
-    # The error left at the end of the window, its axis and decay rate (math.atan and math.exp
+    stride = n_ode // ref.TAIL_SAMPLES
+    k2r = 1.0 / ref.RPM_TO_RAD_S
+    # The error left at the settling time, its axis and decay rate (math.atan and math.exp
     # are library calls: this loop stays scalar, the sample loop below is vectorised).
     for i in range(m):
         sci = w[R_SCI * C + i] > 0.5
         q0, q1, q2, q3 = w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i]
-        inv_n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-        quat_k = (q0 * inv_n, q1 * inv_n, q2 * inv_n, q3 * inv_n)
+        quat_k = (q0, q1, q2, q3)
         hill = (w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i])
         c = qdcm((quat_k[0], quat_k[1], quat_k[2], quat_k[3]))
         sg_n = q_to_mrp(qmul(quat_k, (hill[0], -hill[1], -hill[2], -hill[3])))
@@ -736,40 +788,53 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
         decay = decay_s * 0.5 * (bb - math.sqrt(max(bb * bb - 4 * kk, 0.0)))
         theta_w = 4.0 * math.atan(an)
         w[R_DECAY * C + i] = decay
+        w[R_ROLL * C + i] = 0.0 if sci else roll_rate
         w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i] = ax0, ax1, ax2
-        for j in range(n_t - 1 - n_ode):  # theta at each tail sample
-            w[(R_X0 + j) * C + i] = theta_w * math.exp(-decay * (times[n_ode + 1 + j] - t_k0))
+        t_s = w[R_TSET * C + i]
+        for j in range(ref.TAIL_SAMPLES):  # theta at each tail sample
+            tau = max(times[(j + 1) * stride] - t_s, 0.0)
+            w[(R_X0 + j) * C + i] = theta_w * math.exp(-decay * tau)
         w[R_WMAX * C + i] = w[R_WMAX * C + i] / ref.RPM_TO_RAD_S
-        # The attitude DCM of the previous sample (trapezoidal disturbance impulse).
+        # Wheel speeds at the settling time; the attitude DCM of the previous sample.
+        wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
+        om_w = wheel_rates(c, (w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i]), iq, wv,
+                           inv_js)  # fmt: skip
+        w[R_WT0 * C + i], w[R_WT1 * C + i] = om_w[0] * k2r, om_w[1] * k2r
+        w[R_WT2 * C + i] = om_w[2] * k2r
         w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i] = c[0], c[1], c[2]
         w[R_C3 * C + i], w[R_C4 * C + i], w[R_C5 * C + i] = c[3], c[4], c[5]
         w[R_C6 * C + i], w[R_C7 * C + i], w[R_C8 * C + i] = c[6], c[7], c[8]
-        w[R_COSP * C + i] = max(pb[0] * sb0 + pb[1] * sb1 + pb[2] * sb2, 0.0)
-    k2r = 1.0 / ref.RPM_TO_RAD_S
-    for k in range(n_ode, n_t - 1):
-        t_a, t_b = times[k], times[k + 1]
-        fa, fb = fired[k], fired[k + 1]
-        dt_k = t_b - t_a
-        row_theta = R_X0 + (k - n_ode)
+    for j in range(ref.TAIL_SAMPLES):
+        kb = (j + 1) * stride
+        t_a, t_b = times[kb - stride], times[kb]
+        row_theta = R_X0 + j
         for i in range(m):  # to a fixed row: a runtime row offset would block vectorisation
             w[R_THETA * C + i] = w[row_theta * C + i]
-        wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
-        wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
+        wa = (alpha[kb, 0], alpha[kb, 1], alpha[kb, 2])
+        wb = (beta[kb, 0], beta[kb, 1], beta[kb, 2])
         for i in range(m):
             sci = w[R_SCI * C + i] > 0.5
+            t_s = w[R_TSET * C + i]
+            act = t_b > t_s
+            dt_k = max(t_b - max(t_a, t_s), 0.0)
+            tau = max(t_b - t_s, 0.0)
             b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
-            ip = dump_impulse(w, i, ac, fa, fb)
             theta = w[R_THETA * C + i]
             decay = w[R_DECAY * C + i]
+            roll = w[R_ROLL * C + i]
             cth, sth = cos_sin(0.5 * theta, 2)
             ax = (w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i])
             e_t = (cth, sth * ax[0], sth * ax[1], sth * ax[2])
+            cph, sph = cos_sin(0.5 * roll * tau, 2)
+            bs = qmul((cph, sph * pb[0], sph * pb[1], sph * pb[2]),
+                      (w[R_RS0 * C + i], w[R_RS1 * C + i], w[R_RS2 * C + i],
+                       w[R_RS3 * C + i]))  # fmt: skip
             b_rn = (
-                b1[0] if sci else w[R_RS0 * C + i],
-                b1[1] if sci else w[R_RS1 * C + i],
-                b1[2] if sci else w[R_RS2 * C + i],
-                b1[3] if sci else w[R_RS3 * C + i],
+                b1[0] if sci else bs[0],
+                b1[1] if sci else bs[1],
+                b1[2] if sci else bs[2],
+                b1[3] if sci else bs[3],
             )
             qt = qmul(e_t, b_rn)
             c = qdcm((qt[0], qt[1], qt[2], qt[3]))
@@ -777,9 +842,9 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
             wr1 = c[3] * om1[0] + c[4] * om1[1] + c[5] * om1[2]
             wr2 = c[6] * om1[0] + c[7] * om1[1] + c[8] * om1[2]
             rate = -(decay * theta)
-            v0 = rate * ax[0] + (wr0 if sci else 0.0)
-            v1 = rate * ax[1] + (wr1 if sci else 0.0)
-            v2 = rate * ax[2] + (wr2 if sci else 0.0)
+            v0 = rate * ax[0] + (wr0 if sci else roll * pb[0])
+            v1 = rate * ax[1] + (wr1 if sci else roll * pb[1])
+            v2 = rate * ax[2] + (wr2 if sci else roll * pb[2])
             cp = (w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i], w[R_C3 * C + i],
                   w[R_C4 * C + i], w[R_C5 * C + i], w[R_C6 * C + i], w[R_C7 * C + i],
                   w[R_C8 * C + i])  # fmt: skip
@@ -789,39 +854,45 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
             tn0 = c[0] * tb[0] + c[3] * tb[1] + c[6] * tb[2]
             tn1 = c[1] * tb[0] + c[4] * tb[1] + c[7] * tb[2]
             tn2 = c[2] * tb[0] + c[5] * tb[1] + c[8] * tb[2]
-            dd0, dd1, dd2 = ip
-            cm = (0.5 * (c[0] + cp[0]), 0.5 * (c[1] + cp[1]), 0.5 * (c[2] + cp[2]),
-                  0.5 * (c[3] + cp[3]), 0.5 * (c[4] + cp[4]), 0.5 * (c[5] + cp[5]),
-                  0.5 * (c[6] + cp[6]), 0.5 * (c[7] + cp[7]), 0.5 * (c[8] + cp[8]))  # fmt: skip
-            hx = (
-                w[R_HX * C + i]
-                + 0.5 * (tn0 + tp0) * dt_k
-                + (cm[0] * dd0 + cm[3] * dd1 + cm[6] * dd2)
-            )
-            hy = (
-                w[R_HY * C + i]
-                + 0.5 * (tn1 + tp1) * dt_k
-                + (cm[1] * dd0 + cm[4] * dd1 + cm[7] * dd2)
-            )
-            hz = (
-                w[R_HZ * C + i]
-                + 0.5 * (tn2 + tp2) * dt_k
-                + (cm[2] * dd0 + cm[5] * dd1 + cm[8] * dd2)
-            )
+            hx = w[R_HX * C + i] + 0.5 * (tn0 + tp0) * dt_k
+            hy = w[R_HY * C + i] + 0.5 * (tn1 + tp1) * dt_k
+            hz = w[R_HZ * C + i] + 0.5 * (tn2 + tp2) * dt_k
             om_w = wheel_rates(c, (hx, hy, hz), iq, (v0, v1, v2), inv_js)
             wt0, wt1, wt2 = om_w[0] * k2r, om_w[1] * k2r, om_w[2] * k2r
-            w[R_WMAX * C + i] = max(w[R_WMAX * C + i], max(abs(wt0), max(abs(wt1), abs(wt2))))
+            wmax = max(w[R_WMAX * C + i], max(abs(wt0), max(abs(wt1), abs(wt2))))
+            w[R_WMAX * C + i] = wmax if act else w[R_WMAX * C + i]
             sn = (w[R_SX * C + i], w[R_SY * C + i], w[R_SZ * C + i])
-            power_step(w, i, c, sn, pb, lit_k, dt_k, load, cap)
-            w[R_C0 * C + i], w[R_C1 * C + i], w[R_C2 * C + i] = c[0], c[1], c[2]
-            w[R_C3 * C + i], w[R_C4 * C + i], w[R_C5 * C + i] = c[3], c[4], c[5]
-            w[R_C6 * C + i], w[R_C7 * C + i], w[R_C8 * C + i] = c[6], c[7], c[8]
-            w[R_HX * C + i], w[R_HY * C + i], w[R_HZ * C + i] = hx, hy, hz
-            w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i] = qt
-            w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i] = v0, v1, v2
-            w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b1
-            w[R_DIST * C + i] = dist1
-            w[R_WT0 * C + i], w[R_WT1 * C + i], w[R_WT2 * C + i] = wt0, wt1, wt2
+            power_step(w, i, c, sn, pb, lit_k, dt_k, load, cap, act)
+            w[R_C0 * C + i] = c[0] if act else cp[0]
+            w[R_C1 * C + i] = c[1] if act else cp[1]
+            w[R_C2 * C + i] = c[2] if act else cp[2]
+            w[R_C3 * C + i] = c[3] if act else cp[3]
+            w[R_C4 * C + i] = c[4] if act else cp[4]
+            w[R_C5 * C + i] = c[5] if act else cp[5]
+            w[R_C6 * C + i] = c[6] if act else cp[6]
+            w[R_C7 * C + i] = c[7] if act else cp[7]
+            w[R_C8 * C + i] = c[8] if act else cp[8]
+            w[R_HX * C + i] = hx if act else w[R_HX * C + i]
+            w[R_HY * C + i] = hy if act else w[R_HY * C + i]
+            w[R_HZ * C + i] = hz if act else w[R_HZ * C + i]
+            w[R_Q0 * C + i] = qt[0] if act else w[R_Q0 * C + i]
+            w[R_Q1 * C + i] = qt[1] if act else w[R_Q1 * C + i]
+            w[R_Q2 * C + i] = qt[2] if act else w[R_Q2 * C + i]
+            w[R_Q3 * C + i] = qt[3] if act else w[R_Q3 * C + i]
+            w[R_WX * C + i] = v0 if act else w[R_WX * C + i]
+            w[R_WY * C + i] = v1 if act else w[R_WY * C + i]
+            w[R_WZ * C + i] = v2 if act else w[R_WZ * C + i]
+            w[R_DIST * C + i] = dist1 if act else w[R_DIST * C + i]
+            w[R_WT0 * C + i] = wt0 if act else w[R_WT0 * C + i]
+            w[R_WT1 * C + i] = wt1 if act else w[R_WT1 * C + i]
+            w[R_WT2 * C + i] = wt2 if act else w[R_WT2 * C + i]
+        # the Hill frame at the decision end, for the outcome (held ones keep t_settle's)
+    wa = (alpha[n_ode, 0], alpha[n_ode, 1], alpha[n_ode, 2])
+    wb = (beta[n_ode, 0], beta[n_ode, 1], beta[n_ode, 2])
+    for i in range(m):
+        b1, dist1, om1 = orbit_sample(w, i, times[n_ode], wa, wb, rad)
+        w[R_H0 * C + i], w[R_H1 * C + i], w[R_H2 * C + i], w[R_H3 * C + i] = b1
+        w[R_DIST * C + i] = dist1
 
 
 @_compiled
@@ -885,12 +956,13 @@ def check_supported(params: LEOParams) -> None:
 def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> KernelInputs:
     """The kernel's parameter vector and small arrays for one (params, constants) pair."""
     times = ref.sample_times_s(params)
-    n_ode = round(ref.SLEW_WINDOW_S / ref.ODE_DT_S)
+    n_ode = len(times) - 1
+    ref.tail_indices(params)  # checks the tail samples fall on the grid
     check_supported(params)
     knots = np.linspace(float(times.min()), float(times.max()), ref.KEPLER_KNOTS)
     alpha, beta = ref._hermite_weights(times, knots)
     pr = np.zeros(N_P)
-    pr[P_DT] = ref.ODE_DT_S
+    pr[P_DT] = params.fsw_dt_s
     pr[P_EPOCH] = eph.julian_date(datetime.fromisoformat(params.epoch_utc))
     pr[P_CAP] = params.battery_capacity_wh
     pr[P_UMAX] = consts.torque_scale * ref.WHEEL_TORQUE_MAX_NM
@@ -907,6 +979,9 @@ def _constants(params: LEOParams, consts: ref.SurrogateConstants) -> KernelInput
     pr[P_NDEC] = params.n_decisions
     pr[P_JS] = ref.wheel_inertia_kg_m2(params)
     p_raw = np.array(params.panel_normal_b, dtype=float)
+    pr[P_ROLL] = float(np.dot(params.disturbance_torque_nm, p_raw / np.linalg.norm(p_raw)))
+    pr[P_ROLL] /= params.mrp_p_nms
+    pr[P_TSIG], pr[P_TRATE] = ref.SETTLE_SIGMA, ref.SETTLE_RATE_RAD_S
     perp = np.cross(p_raw, [0.3, 0.5, 0.81])
     a_cpl, g_cpl = ref.dump_couples()
     return KernelInputs(
@@ -939,6 +1014,7 @@ def state_arrays(state: ref.SurrogateState, modes: Any) -> tuple[np.ndarray, ...
         _f8(state.stored_charge_wh),
         _f8(state.wheel_speed_rpm),
         np.ascontiguousarray(modes, dtype=np.int64).reshape(len(state.time_s)),
+        _f8(state.u_last),
     )
 
 
@@ -946,7 +1022,7 @@ def _outputs(n: int) -> tuple[np.ndarray, ...]:
     """Empty output arrays, in the order of the O_* slots (:data:`OUT_FIELDS`)."""
     e = np.empty
     return (e(n), e((n, 4)), e((n, 3)), e((n, 3)), e(n), e((n, 3)), e((n, 3)), e(n), e(n),
-            e(n, dtype=np.int64))  # fmt: skip
+            e(n, dtype=np.int64), e((n, 3)))  # fmt: skip
 
 
 def step(
@@ -973,6 +1049,7 @@ def step(
         wheel_speed_rpm=out[O_WHEEL],
         sigma_br_nadir=out[O_SIGMA],
         eclipse=out[O_ECLIPSE],
+        u_last=out[O_ULAST],
     )
     return (
         new_state,
