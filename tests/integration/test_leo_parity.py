@@ -3,15 +3,13 @@
 Both backends run the same open-loop sequences from the demonstration IC and two random ICs
 (32 decisions, one orbit). Stated tolerances, worst over ICs and decisions:
 
-* episode reward (paper Eq. 18) within 0.05;
-* stored charge within 1 W h;
+* episode reward (paper Eq. 18) within 1e-3;
+* stored charge within 0.1 W h;
 * wheel-speed magnitude |Omega| (the observation of paper Eq. 19) within 10 % of Basilisk's
-  (floored at 100 rpm), 20 % right after a desaturation that starts from a slew (the dump is
-  delivered while the body turns; its pulses are modelled as a constant rate); the
-  wheel-speed *vector* within 10 % after science decisions (nadir
-  fixes the attitude, so the axes are comparable) and within 35 % after sun pointing, where
-  the roll about the panel normal is path dependent and the surrogate reproduces it only
-  approximately (see ``gap.py``);
+  (floored at 100 rpm); the wheel-speed *vector* within 10 % after science decisions (nadir
+  fixes the attitude, so the axes are comparable) and within 15 % after sun pointing, where
+  the roll about the panel normal is path dependent (issue 10: since the slew is stepped per
+  FSW period until it settles, the measured worst is ~10 %);
 * the nadir attitude error after science decisions within 5e-3 (both settle below it).
 
 README's gap table (``opsrl gap leo --corners --markdown``) is a tolerance too: at nominal
@@ -64,9 +62,9 @@ def runs():
 def test_reward_and_battery(runs, name) -> None:
     for rs, rb in runs[name]:
         assert len(rs) == len(rb) == N_ORBIT + 1
-        assert abs(sum(r["reward"] for r in rs) - sum(r["reward"] for r in rb)) <= 0.05
+        assert abs(sum(r["reward"] for r in rs) - sum(r["reward"] for r in rb)) <= 1e-3
         for a, b in zip(rs, rb, strict=True):
-            assert abs(a["stored_charge_wh"] - b["stored_charge_wh"]) <= 1.0
+            assert abs(a["stored_charge_wh"] - b["stored_charge_wh"]) <= 0.1
             assert a["failure"] == b["failure"]
 
 
@@ -78,9 +76,9 @@ def test_wheels_and_attitude(runs, name) -> None:
             dumped |= a["mode"] == 2
             ws, wb = np.array(a["wheel_speed_rpm"]), np.array(b["wheel_speed_rpm"])
             ref = max(np.linalg.norm(wb), gap.WHEEL_FLOOR_RPM)
-            norm_bound = 0.20 if a["mode"] == 2 else 0.10
+            norm_bound = 0.10
             assert abs(np.linalg.norm(ws) - np.linalg.norm(wb)) <= norm_bound * ref
-            bound = 0.10 if a["mode"] == 0 and not dumped else 0.35
+            bound = 0.10 if a["mode"] == 0 and not dumped else 0.15
             assert np.linalg.norm(ws - wb) <= bound * ref, (a["mode"], ws, wb)
             if a["mode"] == 0:
                 assert a["sigma_nadir_norm"] < 5e-3 and b["sigma_nadir_norm"] < 5e-3

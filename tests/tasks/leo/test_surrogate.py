@@ -87,7 +87,9 @@ def test_desaturation_near_rest_lowers_wheel_momentum() -> None:
     ic = dataclasses.replace(p.demonstration_ic(), wheel_speed_rpm=(1500.0, -1200.0, 900.0))
     steps = _run(p, [ic], [1, 2])
     before, after = steps[0][0], steps[1][0]
-    assert np.linalg.norm(before.omega_bn_rad_s) < 1e-4  # near rest in sun pointing
+    # near rest in sun pointing (the 180 s slew against 25 N m s of wheel momentum ends at
+    # ~1e-4 rad/s, stepped per FSW period as in Basilisk)
+    assert np.linalg.norm(before.omega_bn_rad_s) < 2e-4
     h0, h1 = _wheel_momentum(before, p)[0], _wheel_momentum(after, p)[0]
     assert h0 > 15.0
     # thrMomentumManagement requests the dump to hs_min = 4 N m s; the pulses take ~60 s, over
@@ -364,3 +366,19 @@ def test_dump_pulses_deliver_the_request_on_the_flight_software_schedule() -> No
     first = np.array([c[1, 0] for c in imp])  # the first pulse: every active couple fires 1 s
     a, _ = sur.dump_couples()
     np.testing.assert_allclose(first, 0.9 * (a[0] + a[1] + a[3]), atol=1e-12)
+
+
+def test_sun_pointing_roll_drift_matches_damping_equilibrium() -> None:
+    # Issue 10: locationPointing has no roll stiffness, so the disturbance's component along
+    # the panel normal is balanced by the rate damping alone: the body rolls about the Sun
+    # line at omega_p = (L_B . p_B) / P (3.2991e-6 rad/s nominal), as Basilisk does.
+    p = LEOParams()
+    steps = _run(p, [p.demonstration_ic()], [1] * 6)
+    pb = np.asarray(p.panel_normal_b, dtype=float)
+    pb /= np.linalg.norm(pb)
+    analytic = float(np.dot(p.disturbance_torque_nm, pb)) / p.mrp_p_nms
+    q1, q2 = steps[-2][0].quat_bn[0], steps[-1][0].quat_bn[0]
+    rel = sur._qcompose(tuple(q2), sur._qconj(tuple(q1)))  # [B2 B1]
+    roll = 2.0 * np.arctan2(np.dot(rel[1:], pb), rel[0]) / p.decision_dt_s
+    assert roll == pytest.approx(analytic, rel=0.05)
+    assert float(np.dot(steps[-1][0].omega_bn_rad_s[0], pb)) == pytest.approx(analytic, rel=0.05)

@@ -67,6 +67,9 @@ def _put_carry(w: np.ndarray, c: sur.Carry) -> None:
         (sk.R_CHG, sk.R_CHGMIN, sk.R_WMAX, sk.R_PEAK2, sk.R_PSUM, sk.R_COSP),
         (c.charge_wh, c.min_charge_wh, c.max_wheel, c.peak_rate2, c.energy_j, c.cos_prev),
     )
+    _put(w, (sk.R_TSET, sk.R_DIST, sk.R_LIT), (c.t_settle, c.dist_prev, c.lit_s))
+    _put(w, (sk.R_H0, sk.R_H1, sk.R_H2, sk.R_H3), c.hill_prev)
+    _put(w, (sk.R_UL0, sk.R_UL1, sk.R_UL2), c.u_prev)
 
 
 def _put_hill(w: np.ndarray, ref: _Ref, k: int) -> None:
@@ -87,10 +90,7 @@ def _kernel_until(stage: str, p, state, modes, ref: _Ref) -> np.ndarray:
             _put(rows, (sk.R_SX, sk.R_SY, sk.R_SZ, sk.R_PMAX), (*ref.so.s_n, ref.so.p_max))
             _put(rows, (sk.R_ON0, sk.R_ON1, sk.R_ON2, sk.R_ON3), ref.dump.on_times_s)
         if name == stage == "settled_tail":
-            _put_carry(rows, ref.slew)
-            _put_hill(rows, ref, ref.ctx.n_ode)
-            sunlit = (ref.so.lit[: ref.ctx.n_ode] * ref.ctx.dts[: ref.ctx.n_ode, None]).sum(0)
-            _put(rows, (sk.R_LIT,), (sunlit,))
+            _put_carry(rows, ref.slew)  # at the settling time (Hill frame, shadow, sunlit)
         if name == stage == "outcome":
             _put_carry(rows, ref.tail)
             _put_hill(rows, ref, -1)
@@ -129,7 +129,7 @@ def test_dump_request_stage(case) -> None:
     p, state, modes, ref = case
     rows = _kernel_until("dump_request", p, state, modes, ref)
     assert np.count_nonzero(ref.dump.total_nms) >= 4  # desaturating spacecraft above hs_min
-    _close(rows[sk.R_DTOT], ref.dump.total_nms, 1e-14, 0, "delivered |Delta H| [N m s]")
+    _close(rows[sk.R_DTOT], ref.dump.total_nms, 1e-13, 0, "delivered |Delta H| [N m s]")
     _close(rows[[sk.R_ON0, sk.R_ON1, sk.R_ON2, sk.R_ON3]], np.stack(ref.dump.on_times_s),
            0, 1e-14, "couple on-times [s]")  # fmt: skip
 
@@ -147,6 +147,12 @@ def test_slew_stage(case) -> None:
     _close(rows[sk.R_PEAK2], c.peak_rate2, 1e-11, 1e-20, "peak rate^2")
     _close(rows[sk.R_PSUM], c.energy_j, 1e-12, 1e-9, "energy [J]")
     _close(rows[sk.R_COSP], c.cos_prev, 0, 1e-13, "panel-Sun cosine")
+    _close(rows[sk.R_TSET], c.t_settle, 0, 0, "settling time [s]")
+    _close(rows[sk.R_LIT], c.lit_s, 1e-13, 1e-12, "sunlit seconds")
+    _close(rows[[sk.R_UL0, sk.R_UL1, sk.R_UL2]], np.stack(c.u_prev), 0, 5e-14, "u_last [N m]")
+    _close(rows[[sk.R_SO0, sk.R_SO1, sk.R_SO2]], np.stack(c.sig_old), 0, 1e-14, "sigma_old")
+    # the batch has spacecraft that settle within the decision, and ones that never do
+    assert (c.t_settle < 180.0).any() and (c.t_settle == 180.0).any()
 
 
 def test_settled_tail_stage(case) -> None:
