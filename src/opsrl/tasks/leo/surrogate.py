@@ -4,10 +4,11 @@ A pure model of what :class:`~opsrl.tasks.leo.basilisk.BasiliskLEOSim` simulates
 interval (``decision_dt_s`` = 180 s) at a time, for N spacecraft at once. Every function takes
 the array namespace ``xp`` (numpy or jax.numpy): no in-place mutation, mode branches are
 ``where`` selections, no randomness (deterministic given the initial condition). Within a
-decision the slew window (the first ``SLEW_WINDOW_S`` = 100 s, where slews and dumps happen:
-large slews against large wheel momentum outlast 60 s; 100 s meets the gap targets with the
-margin that 120 s gives, 80 s does not) is stepped at ``ODE_DT_S`` = 4 s; the settled tail
-(80 s) is sampled ``TAIL_SAMPLES`` = 1 time in closed form. Power, battery
+decision each spacecraft is stepped once per FSW period (``fsw_dt_s`` = 1 s, the command held
+over it as Basilisk's is) until it settles (error MRP < SETTLE_SIGMA, rate error <
+SETTLE_RATE_RAD_S, dump finished; a settled spacecraft's carry is held by ``where``), then the
+settled tail is sampled in closed form at TAIL_SAMPLES = 6 evenly spaced times (issue 10: 4 s
+steps over a fixed 100 s window missed slews against 7-9 N m s of wheel momentum). Power, battery
 and failure checks use every sample.
 
 * **Orbit.** Kepler propagation of the elements, with the secular J2 drift of RAAN, argument
@@ -1100,6 +1101,7 @@ def _slew_substep(
     h_bn = _cv(c_new, h_new)
     iw = _cv(ii, w_new)
     spd = tuple(xp.abs((h_bn[i] - iw[i]) * ctx.inv_js - w_new[i]) for i in range(3))
+    spd_max = xp.maximum(spd[0], xp.maximum(spd[1], spd[2]))
     cos_now, q, q_min, energy = _power_battery(xp, carry, c_new, so, lit_k, dt, ctx)
 
     def sel(new: Any, old: Any) -> Any:
@@ -1114,8 +1116,7 @@ def _slew_substep(
         h_total_n=sel3(h_new, h_n),
         charge_wh=sel(q, carry.charge_wh),
         min_charge_wh=sel(q_min, carry.min_charge_wh),
-        max_wheel=sel(xp.maximum(carry.max_wheel, xp.maximum(spd[0], xp.maximum(spd[1], spd[2]))),
-                      carry.max_wheel),  # fmt: skip
+        max_wheel=sel(xp.maximum(carry.max_wheel, spd_max), carry.max_wheel),
         peak_rate2=sel(xp.maximum(carry.peak_rate2, wn2), carry.peak_rate2),
         energy_j=sel(energy, carry.energy_j),
         cos_prev=sel(cos_now, carry.cos_prev),
