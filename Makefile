@@ -13,8 +13,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[leo,shields,ray,dev]'
 	touch $(STAMP)
 
+# The main job: the LEO comparison of paper Table 4 at the quick budget (an existing runs/demo
+# from an earlier `make demo` is reused part by part; delete it to start afresh).
 demo: $(STAMP)
-	$(VENV)/bin/opsrl demo --force
+	$(VENV)/bin/opsrl compare --task leo --preset quick --out runs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q

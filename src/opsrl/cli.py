@@ -733,19 +733,22 @@ def main(argv: list[str] | None = None) -> int:
         The exit status: the command's, 2 for a :class:`ConfigError` (printed as one line),
         130 (or the command's code) when interrupted by Ctrl-C or SIGTERM.
     """
-    with _sigterm_as_interrupt():
-        try:
-            args = build_parser().parse_args(argv)
-            return int(args.func(args))
-        except ConfigError as e:
-            print(f"opsrl: error: {e}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt as e:
-            print(
-                f"opsrl: interrupted{' by SIGTERM' if isinstance(e, _Terminated) else ''}",
-                file=sys.stderr,
-            )
-            return int(getattr(e, "exit_code", 130))
+    # The interrupt handler encloses the SIGTERM handler's installation too: a Ctrl-C that
+    # arrives while it is being installed (the first instant of a run) is a message as well.
+    try:
+        with _sigterm_as_interrupt():
+            try:
+                args = build_parser().parse_args(argv)
+                return int(args.func(args))
+            except ConfigError as e:
+                print(f"opsrl: error: {e}", file=sys.stderr)
+                return 2
+    except KeyboardInterrupt as e:
+        print(
+            f"opsrl: interrupted{' by SIGTERM' if isinstance(e, _Terminated) else ''}",
+            file=sys.stderr,
+        )
+        return int(getattr(e, "exit_code", 130))
 
 
 if __name__ == "__main__":
