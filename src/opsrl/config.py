@@ -69,6 +69,8 @@ class TrainConfig:
     """Subtracted from the reward of every decision in which the shield replaced the mode."""
     action_masking: bool = False
     """Preemptive shield: sb3-contrib MaskablePPO never samples disallowed modes."""
+    trainer: str = "sb3"
+    """``sb3`` (stable-baselines3) or ``jax`` (the jitted trainer of opsrl.agents.jax_ppo)."""
 
     def __post_init__(self) -> None:
         get_task(self.task).check_obs_model(self.obs_model)  # ConfigError names unknown tasks
@@ -115,6 +117,10 @@ class TrainConfig:
             raise ConfigError("shield_lambda", self.shield_lambda, "must be in [0, 1]")
         if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0):
             raise ConfigError("intervention_penalty", self.intervention_penalty, "must be >= 0")
+        if self.trainer not in ("sb3", "jax"):
+            raise ConfigError("trainer", self.trainer, "must be 'sb3' or 'jax'")
+        if self.trainer == "jax" and self.action_masking:
+            raise ConfigError("action_masking", True, "is not supported by trainer: jax")
         if self.action_masking and not self.shield:
             raise ConfigError("action_masking", True, "needs shield: true")
         if not isinstance(self.task_params, dict):

@@ -1,0 +1,524 @@
+"""PPO in one jitted JAX program: rollouts in ``lax.scan``, batched environments, jitted update.
+
+The same algorithm as :mod:`opsrl.agents.ppo` (stable-baselines3's PPO, the PPO2 update the
+paper used, Sec. II.A and Table 3) with the same :class:`~opsrl.config.TrainConfig`, but no
+Python runs per environment step or per minibatch (PureJaxRL's ``make_train(config) ->
+train(rng)`` shape, :func:`make_train`). Reproduced from stable-baselines3 2.9:
+
+* networks: separate policy and value MLPs (``net_arch`` hidden layers each, tanh), float32,
+  orthogonal initialisation with gain sqrt(2) on hidden layers, 0.01 on the policy head and
+  1 on the value head, zero biases (``ActorCriticPolicy(ortho_init=True)``);
+* rollouts of ``n_steps`` x ``n_envs`` with same-step auto-reset; on truncation (episode
+  length ``n_decisions``) the reward is bootstrapped with gamma V(final observation);
+* GAE(gamma, lambda); per minibatch normalised advantages (unbiased std + 1e-8), clipped
+  surrogate (Eq. 3), unclipped value loss (MSE, coefficient ``vf_coef``), entropy bonus
+  ``ent_coef`` (Eq. 4); ``n_epochs`` epochs over a fresh permutation split into
+  ``n_minibatches``; global gradient-norm clipping to ``max_grad_norm`` (torch's
+  ``clip_grad_norm_``: coef = max / (norm + 1e-6)); Adam (torch's: betas 0.9/0.999, eps 1e-5,
+  bias-corrected) at ``learning_rate``; deterministic evaluation takes the arg-max mode.
+
+Library choice: the issue suggests rejax / flax / optax; none is installed in the pinned
+environment, and helpers may not install packages. The network (two small MLPs) and Adam with
+global-norm clipping are a few lines of jax.numpy each, written here and tested against
+hand-computed values; ``optax==0.2.8`` (``optax.chain(optax.clip_by_global_norm(0.5),
+optax.adam(2.5e-4, eps=1e-5))``) would replace :func:`adam_update` once it is pinned.
+
+Many seeds train as one program: :func:`make_train`'s ``train`` is ``vmap``-ed over the seeds'
+keys. Environment randomness comes from ``jax.random`` (:mod:`.jax_envs`): the episodes of a
+jax-trained seed differ from those of the SB3 trainer with the same seed.
+
+A run directory (:func:`train`) holds ``config.yaml`` (``trainer: jax``), ``status.json``,
+``results.json`` (per seed and overall) and, per seed, ``policy.safetensors`` (plain float32
+arrays, never pickled) and ``metrics.csv``; with several seeds each one is in ``seed_<s>/``
+(a run directory of its own). :class:`JaxMLPPolicy` loads it as a Policy for
+:mod:`opsrl.agents.evaluate` (``opsrl evaluate --run DIR``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from opsrl.agents.jax_envs import JaxEnv, JaxShield, make_jax_env
+from opsrl.config import TrainConfig, from_dict, load_yaml
+from opsrl.envs.core import resolve_params
+from opsrl.tasks.base import ConfigError, get_task
+from opsrl.xp import jax_numpy
+
+Params = dict[str, Any]  # "pi/0/w", "pi/0/b", ..., "pi/out/w", "vf/out/b" -> arrays
+POLICY_FILE = "policy.safetensors"
+
+
+def _jax() -> tuple[Any, Any]:
+    jnp = jax_numpy()
+    if jnp is None:  # pragma: no cover
+        raise ConfigError("trainer", "jax", "needs jax installed")
+    import jax
+
+    return jax, jnp
+
+
+# -- networks ---------------------------------------------------------------------------------
+def init_params(key: Any, obs_dim: int, n_modes: int, net_arch: Sequence[int]) -> Params:
+    """Orthogonal init as SB3's ActorCriticPolicy: sqrt(2) hidden, 0.01 pi head, 1 vf head."""
+    jax, jnp = _jax()
+    params: Params = {}
+    for net, out, head_gain in (("pi", n_modes, 0.01), ("vf", 1, 1.0)):
+        sizes = [obs_dim, *net_arch]
+        for k, (i, o) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            key, sub = jax.random.split(key)
+            init = jax.nn.initializers.orthogonal(math.sqrt(2.0))
+            params[f"{net}/{k}/w"] = init(sub, (i, o), jnp.float32)
+            params[f"{net}/{k}/b"] = jnp.zeros(o, jnp.float32)
+        key, sub = jax.random.split(key)
+        params[f"{net}/out/w"] = jax.nn.initializers.orthogonal(head_gain)(
+            sub, (sizes[-1], out), jnp.float32
+        )
+        params[f"{net}/out/b"] = jnp.zeros(out, jnp.float32)
+    return params
+
+
+def _mlp(params: Params, net: str, x: Any, xp: Any) -> Any:
+    k = 0
+    while f"{net}/{k}/w" in params:
+        x = xp.tanh(x @ params[f"{net}/{k}/w"] + params[f"{net}/{k}/b"])
+        k += 1
+    return x @ params[f"{net}/out/w"] + params[f"{net}/out/b"]
+
+
+def policy_logits(params: Params, obs: Any, xp: Any = None) -> Any:
+    """Mode logits (N, A) of observations (N, dim) (float32)."""
+    return _mlp(params, "pi", obs, xp if xp is not None else _jax()[1])
+
+
+def value(params: Params, obs: Any) -> Any:
+    """State values (N,)."""
+    return _mlp(params, "vf", obs, _jax()[1])[..., 0]
+
+
+# -- Adam with global-norm clipping (torch semantics) --------------------------------------------
+class AdamState(NamedTuple):
+    count: Any
+    mu: Params
+    nu: Params
+
+
+def adam_init(params: Params) -> AdamState:
+    _, jnp = _jax()
+    zeros = {k: jnp.zeros_like(v) for k, v in params.items()}
+    return AdamState(jnp.zeros((), jnp.int32), zeros, dict(zeros))
+
+
+def adam_update(
+    grads: Params, state: AdamState, params: Params, lr: float, max_grad_norm: float
+) -> tuple[Params, AdamState, Any]:
+    """clip_grad_norm_(max_grad_norm) then torch.optim.Adam(lr, betas (0.9, 0.999), eps 1e-5).
+
+    Returns (new params, new state, gradient norm before clipping)."""
+    _, jnp = _jax()
+    b1, b2, eps = 0.9, 0.999, 1e-5
+    norm = jnp.sqrt(sum(jnp.sum(g * g) for g in grads.values()))
+    coef = jnp.minimum(1.0, max_grad_norm / (norm + 1e-6))
+    t = state.count + 1
+    bc1 = 1.0 - b1 ** t.astype(jnp.float32)
+    bc2 = 1.0 - b2 ** t.astype(jnp.float32)
+    mu, nu, new = {}, {}, {}
+    for k, g in grads.items():
+        g = g * coef
+        mu[k] = b1 * state.mu[k] + (1.0 - b1) * g
+        nu[k] = b2 * state.nu[k] + (1.0 - b2) * g * g
+        denom = jnp.sqrt(nu[k]) / jnp.sqrt(bc2) + eps
+        new[k] = params[k] - (lr / bc1) * mu[k] / denom
+    return new, AdamState(t, mu, nu), norm
+
+
+# -- the training program ---------------------------------------------------------------------------
+class EnvCarry(NamedTuple):
+    state: Any
+    obs: Any
+    t: Any
+    ep_return: Any
+
+
+class Runner(NamedTuple):
+    params: Params
+    opt: AdamState
+    env: EnvCarry
+    key: Any
+
+
+def make_parts(
+    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None
+) -> tuple[Callable[[Any], Runner], Callable[[Runner], tuple[Runner, dict[str, Any]]]]:
+    """(init(key) -> Runner, update(Runner) -> (Runner, metrics)): one rollout plus one PPO
+    update of ``n_epochs`` x ``n_minibatches`` gradient steps, all traceable (no Python)."""
+    jax, jnp = _jax()
+    n, t_len = cfg.n_envs, cfg.n_steps
+    batch = n * t_len
+    mb = batch // cfg.n_minibatches
+    penalty = float(cfg.intervention_penalty) if shield is not None else 0.0
+
+    def init(key: Any) -> Runner:
+        k_net, k_env, key = jax.random.split(key, 3)
+        params = init_params(k_net, env.obs_dim, env.n_modes, cfg.net_arch)
+        state, obs = env.sample(k_env, n)
+        carry = EnvCarry(state, obs, jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.float32))
+        return Runner(params, adam_init(params), carry, key)
+
+    def env_step(params: Params, c: EnvCarry, key: Any) -> tuple[EnvCarry, tuple[Any, ...]]:
+        k_act, k_noise, k_reset = jax.random.split(key, 3)
+        logits = policy_logits(params, c.obs)
+        logp_all = jax.nn.log_softmax(logits)
+        action = jax.random.categorical(k_act, logits)
+        logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
+        v = value(params, c.obs)
+        modes = action
+        intervened = jnp.zeros(n, bool)
+        if shield is not None:  # post-posed shield on the current state (paper Fig. 2)
+            modes, intervened = shield.filter(env.summary(c.state), action)
+        new, obs, reward, failure = env.step(c.state, modes, env.noise(k_noise, n))
+        reward = reward.astype(jnp.float32) - penalty * intervened
+        t = c.t + 1
+        term = failure > 0
+        trunc = (t >= env.max_steps) & ~term
+        done = term | trunc
+        ep_return = c.ep_return + reward
+        fresh, fresh_obs = env.sample(k_reset, n)
+        state = jax.tree_util.tree_map(
+            lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, new
+        )
+        carry = EnvCarry(
+            state,
+            jnp.where(done[:, None], fresh_obs, obs),
+            jnp.where(done, 0, t),
+            jnp.where(done, 0.0, ep_return),
+        )
+        out = (c.obs, action, logp, v, reward, done, trunc, obs, jnp.where(done, ep_return, 0.0))
+        return carry, out
+
+    def loss_fn(params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[Any, ...]]:
+        obs, action, old_logp, adv, ret = b
+        logp_all = jax.nn.log_softmax(policy_logits(params, obs))
+        logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
+        entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1)
+        adv = (adv - adv.mean()) / (jnp.std(adv, ddof=1) + 1e-8)
+        ratio = jnp.exp(logp - old_logp)
+        clipped = jnp.clip(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range)
+        pg = -jnp.mean(jnp.minimum(adv * ratio, adv * clipped))
+        v_loss = jnp.mean((ret - value(params, obs)) ** 2)
+        ent = jnp.mean(entropy)
+        loss = pg - cfg.ent_coef * ent + cfg.vf_coef * v_loss
+        clip_frac = jnp.mean((jnp.abs(ratio - 1.0) > cfg.clip_range).astype(jnp.float32))
+        approx_kl = jnp.mean((ratio - 1.0) - (logp - old_logp))
+        return loss, (pg, v_loss, ent, clip_frac, approx_kl)
+
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+    def update(r: Runner) -> tuple[Runner, dict[str, Any]]:
+        key, k_roll, k_perm = jax.random.split(r.key, 3)
+        env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret) = jax.lax.scan(
+            partial(env_step, r.params), r.env, jax.random.split(k_roll, t_len)
+        )
+        # SB3 bootstraps truncated episodes: r += gamma V(final observation)
+        v_final = value(r.params, final_obs.reshape(batch, -1)).reshape(t_len, n)
+        rew = rew + cfg.gamma * jax.lax.stop_gradient(v_final) * trunc
+        last_v = value(r.params, env_c.obs)
+
+        def gae_step(carry: tuple[Any, Any], x: tuple[Any, ...]) -> tuple[Any, Any]:
+            gae, next_v = carry
+            v_t, r_t, d_t = x
+            nnt = 1.0 - d_t.astype(jnp.float32)
+            delta = r_t + cfg.gamma * next_v * nnt - v_t
+            gae = delta + cfg.gamma * cfg.gae_lambda * nnt * gae
+            return (gae, v_t), gae
+
+        _, adv = jax.lax.scan(gae_step, (jnp.zeros(n), last_v), (v, rew, done), reverse=True)
+        ret = adv + v
+        flat = tuple(
+            x.reshape(batch, *x.shape[2:]) for x in (obs, action, logp, adv, ret)
+        )
+
+        def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
+            perm = jax.random.permutation(k, batch)
+            mbs = tuple(x[perm].reshape(cfg.n_minibatches, mb, *x.shape[1:]) for x in flat)
+
+            def sgd(c2: tuple[Params, AdamState], b: tuple[Any, ...]) -> tuple[Any, Any]:
+                (_, aux), grads = grad_fn(c2[0], b)
+                params, opt, _ = adam_update(
+                    grads, c2[1], c2[0], cfg.learning_rate, cfg.max_grad_norm
+                )
+                return (params, opt), aux
+
+            return jax.lax.scan(sgd, c, mbs)
+
+        (params, opt), aux = jax.lax.scan(
+            epoch, (r.params, r.opt), jax.random.split(k_perm, cfg.n_epochs)
+        )
+        n_ep = jnp.sum(done)
+        metrics = {
+            "episodes": n_ep,
+            "ep_return_mean": jnp.where(n_ep > 0, jnp.sum(ep_ret) / jnp.maximum(n_ep, 1), jnp.nan),
+            "reward_mean": jnp.mean(rew),
+            **{
+                name: jnp.mean(a)
+                for name, a in zip(
+                    ("pg_loss", "value_loss", "entropy", "clip_fraction", "approx_kl"),
+                    aux,
+                    strict=True,
+                )
+            },
+        }
+        return Runner(params, opt, env_c, key), metrics
+
+    return init, update
+
+
+def n_updates(cfg: TrainConfig) -> int:
+    """Rollouts SB3 runs for ``cfg.timesteps`` (it stops at the first multiple of a rollout)."""
+    return -(-cfg.timesteps // (cfg.n_envs * cfg.n_steps))
+
+
+def make_train(
+    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None
+) -> Callable[[Any], tuple[Runner, dict[str, Any]]]:
+    """PureJaxRL's shape: ``train(key) -> (final Runner, per-update metrics)``, traceable,
+    so ``jax.jit(jax.vmap(train))(keys)`` trains one seed per key in one program."""
+    jax, _ = _jax()
+    init, update = make_parts(cfg, env, shield)
+    total = n_updates(cfg)
+
+    def train(key: Any) -> tuple[Runner, dict[str, Any]]:
+        return jax.lax.scan(lambda r, _: update(r), init(key), None, length=total)
+
+    return train
+
+
+def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]:
+    """The jitted environment and shield of a config (``task_params`` applied)."""
+    task = get_task(cfg.task)
+    params = resolve_params(task, None, None, cfg.task_params)
+    env = make_jax_env(cfg.task, params, cfg.obs_model, cfg.backend, seed=seed)
+    shield = None
+    if cfg.shield:
+        from opsrl.shields.runtime import default_shield
+
+        shield = JaxShield.from_shield(default_shield(cfg.task, cfg.shield_lambda))
+    return env, shield
+
+
+# -- run directory ----------------------------------------------------------------------------------
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(path)
+
+
+def save_policy(params: Params, path: Path, meta: dict[str, str] | None = None) -> None:
+    """Network weights as plain float32 arrays (safetensors; never pickled)."""
+    from safetensors.numpy import save_file
+
+    tmp = path.with_suffix(".tmp")
+    save_file({k: np.asarray(v, np.float32) for k, v in params.items()}, str(tmp), meta)
+    tmp.replace(path)
+
+
+def load_policy_params(path: Path) -> dict[str, NDArray[np.float32]]:
+    """The arrays of a ``policy.safetensors`` (ConfigError naming the file if malformed)."""
+    from safetensors.numpy import load_file
+
+    try:
+        params = load_file(str(path))
+    except Exception as e:  # safetensors raises its own error types for bad headers
+        raise ConfigError("run", str(path), f"not a readable safetensors file: {e}") from e
+    for net in ("pi", "vf"):
+        for part in ("w", "b"):
+            if f"{net}/out/{part}" not in params:
+                raise ConfigError("run", str(path), f"holds no array {net}/out/{part}")
+    return params
+
+
+class JaxMLPPolicy:
+    """A jax-trained policy as a Policy: arg-max of the policy network (deterministic).
+
+    Evaluates with the same jitted forward pass the trainer samples from, so the actions on
+    an observation batch equal the trainer's greedy actions exactly."""
+
+    def __init__(self, params: dict[str, Any], name: str = "ppo (jax)") -> None:
+        jax, jnp = _jax()
+        self.name = name
+        self.params = {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
+        self._act = jax.jit(lambda p, o: jnp.argmax(policy_logits(p, o), axis=-1))
+
+    @classmethod
+    def load(cls, path: Path, name: str = "ppo (jax)") -> JaxMLPPolicy:
+        return cls(load_policy_params(Path(path)), name)
+
+    def act(self, obs: NDArray[np.float32], step: NDArray[np.int64]) -> NDArray[np.int64]:
+        _, jnp = _jax()
+        a = self._act(self.params, jnp.asarray(np.asarray(obs, np.float32)))
+        return np.asarray(a, dtype=np.int64).reshape(-1)
+
+
+def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> None:
+    import pandas as pd
+
+    df = pd.DataFrame({k: np.asarray(v) for k, v in metrics.items()})
+    df.insert(0, "num_timesteps", (np.arange(len(df)) + 1) * rollout)
+    df.insert(0, "update", np.arange(len(df)) + 1)
+    tmp = path.with_suffix(".tmp")
+    df.to_csv(tmp, index=False)
+    tmp.replace(path)
+
+
+def is_jax_run(run_dir: Path) -> bool:
+    """Whether ``run_dir`` (or the config it holds) was trained with ``trainer: jax``."""
+    cfg_path = Path(run_dir) / "config.yaml"
+    return cfg_path.exists() and load_yaml(cfg_path).get("trainer") == "jax"
+
+
+def load_run(run_dir: Path) -> tuple[TrainConfig, JaxMLPPolicy]:
+    """Config and policy of a jax run directory (or one seed's ``seed_<s>/`` of it)."""
+    run_dir = Path(run_dir)
+    cfg = from_dict(load_yaml(run_dir / "config.yaml"), source=str(run_dir / "config.yaml"))
+    path = run_dir / POLICY_FILE
+    if not path.exists():
+        seeds = sorted(run_dir.glob(f"seed_*/{POLICY_FILE}"))
+        if len(seeds) != 1:
+            raise ConfigError(
+                "run",
+                str(run_dir),
+                f"holds {len(seeds)} seeds' policies; pass --run {run_dir}/seed_<s>"
+                if seeds
+                else f"holds no {POLICY_FILE}",
+            )
+        path = seeds[0]
+    return cfg, JaxMLPPolicy.load(path, name=f"{'shielded ' if cfg.shield else ''}ppo-jax")
+
+
+def train(
+    cfg: TrainConfig,
+    out: Path,
+    *,
+    seeds: Sequence[int] | None = None,
+    force: bool = False,
+    progress: bool = True,
+    chunk: int = 32,
+) -> dict[str, Any]:
+    """Train one policy per seed (``seeds``, default ``[cfg.seed]``) as one vectorised
+    program into run directory ``out`` (layout: module docstring); returns the results.
+
+    The program runs in chunks of ``chunk`` updates (one compiled function, the last chunk
+    masked) so that progress is printed and Ctrl-C saves the policies reached so far."""
+    jax, jnp = _jax()
+    out = Path(out)
+    seeds = list(seeds) if seeds else [cfg.seed]
+    if len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
+        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ConfigError("out", str(out), "run directory exists; pass --force to replace")
+    cfg = cfg.replace(seed=seeds[0], trainer="jax")
+    env, shield = make_env(cfg, seed=seeds[0])  # validates before any write
+    init, update = make_parts(cfg, env, shield)
+    total = n_updates(cfg)
+    chunk = max(1, min(chunk, total))
+
+    def run_chunk(r: Runner, n_active: Any) -> tuple[Runner, dict[str, Any]]:
+        def body(rr: Runner, i: Any) -> tuple[Runner, dict[str, Any]]:
+            return jax.lax.cond(i < n_active, update, _skip(update, rr), rr)
+
+        return jax.lax.scan(body, r, jnp.arange(chunk))
+
+    v_init = jax.jit(jax.vmap(init))
+    v_chunk = jax.jit(jax.vmap(run_chunk, in_axes=(0, None)))
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    cfg.save(out / "config.yaml")
+    _write_json(out / "status.json", {"status": "running", "trainer": "jax"})
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    t0 = time.perf_counter()
+    runner = v_init(keys)
+    jax.block_until_ready(runner)
+    runner_c, _ = v_chunk(runner, 0)  # compile (a masked chunk: no update runs)
+    jax.block_until_ready(runner_c)
+    compile_s = time.perf_counter() - t0
+    parts: list[dict[str, Any]] = []
+    done_updates, status = 0, "done"
+    t1 = time.perf_counter()
+    try:
+        while done_updates < total:
+            k = min(chunk, total - done_updates)
+            runner, m = v_chunk(runner, k)
+            parts.append({name: np.asarray(a)[:, :k] for name, a in m.items()})
+            done_updates += k
+            if progress:
+                ret = np.nanmean(parts[-1]["ep_return_mean"][:, -1])
+                print(f"update {done_updates}/{total}  ep_return {ret:.4f}", flush=True)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    wall = time.perf_counter() - t1
+    rollout = cfg.n_envs * cfg.n_steps
+    steps = done_updates * rollout
+    metrics = {
+        name: np.concatenate([p[name] for p in parts], axis=1) if parts else np.zeros((1, 0))
+        for name in (parts[0] if parts else {})
+    }
+    per_seed = []
+    for i, s in enumerate(seeds):
+        d = out if len(seeds) == 1 else out / f"seed_{s}"
+        d.mkdir(exist_ok=True)
+        if d != out:
+            cfg.replace(seed=s).save(d / "config.yaml")
+        params = {k: np.asarray(v[i]) for k, v in runner.params.items()}
+        save_policy(params, d / POLICY_FILE, {"task": cfg.task, "obs_model": cfg.obs_model})
+        seed_m = {k: v[i] for k, v in metrics.items()}
+        if parts:
+            _metrics_csv(d / "metrics.csv", seed_m, rollout)
+        tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
+        res = {
+            "seed": s,
+            "status": status,
+            "num_timesteps": steps,
+            "train_ep_return_last10": float(np.nanmean(tail)) if tail.size else float("nan"),
+        }
+        if d != out:
+            _write_json(d / "results.json", res)
+        per_seed.append(res)
+    results = {
+        "status": status,
+        "trainer": "jax",
+        "seeds": seeds,
+        "num_timesteps": steps,
+        "wall_s": wall,
+        "compile_s": compile_s,
+        "env_steps_per_s": steps * len(seeds) / wall if wall > 0 else float("nan"),
+        "per_seed": per_seed,
+    }
+    _write_json(out / "results.json", results)
+    _write_json(out / "status.json", {"status": status, "trainer": "jax", "num_timesteps": steps})
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return results
+
+
+def _skip(update: Callable[[Runner], tuple[Runner, Any]], r: Runner) -> Callable[[Runner], Any]:
+    """The no-op branch of a masked update: same output structure, zero metrics."""
+    jax, jnp = _jax()
+    shapes = jax.eval_shape(update, r)[1]
+
+    def skip(rr: Runner) -> tuple[Runner, dict[str, Any]]:
+        return rr, {
+            k: jnp.full(s.shape, jnp.nan if jnp.issubdtype(s.dtype, jnp.floating) else 0, s.dtype)
+            for k, s in shapes.items()
+        }
+
+    return skip
