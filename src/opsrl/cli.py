@@ -38,14 +38,52 @@ def _train_config(args: argparse.Namespace) -> Any:
         "shield_lambda": args.shield_lambda,
         "intervention_penalty": args.intervention_penalty,
         "action_masking": True if args.action_masking else None,
+        "trainer": args.trainer,
     }
     merged = {**base, **{k: v for k, v in cli.items() if v is not None}}
     return from_dict(merged, source=args.config or "command line") if merged else TrainConfig()
 
 
+def _seeds(text: str | None) -> list[int] | None:
+    """``--seeds 0-4`` / ``0,2,5`` -> [0, 1, 2, 3, 4] / [0, 2, 5]."""
+    if text is None:
+        return None
+    try:
+        out: list[int] = []
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            out.extend(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise ConfigError("seeds", text, "expected a range such as 0-4 or a list 0,2,5") from None
+    if not out:
+        raise ConfigError("seeds", text, "names no seed")
+    return out
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from opsrl.agents.ppo import load_run, train
 
+    seeds = _seeds(args.seeds)
+    if not args.resume:
+        cfg = _train_config(args)
+        if cfg.trainer == "jax":
+            from opsrl.agents import jax_ppo
+
+            if not args.out:
+                raise ConfigError("out", None, "--out DIR is required")
+            res = jax_ppo.train(
+                cfg, Path(args.out), seeds=seeds, force=args.force, progress=not args.no_progress
+            )
+            console.print(
+                f"trained {len(res['seeds'])} seed(s) x {res['num_timesteps']} steps in "
+                f"{res['wall_s']:.1f} s + {res['compile_s']:.1f} s compile "
+                f"({res['env_steps_per_s']:.0f} env steps/s) -> {args.out}"
+            )
+            return 0
+        if seeds is not None and len(seeds) > 1:
+            raise ConfigError("seeds", args.seeds, "several seeds need --trainer jax")
+        if seeds:
+            args.seed = seeds[0]
     if args.resume:
         cfg, _ = load_run(Path(args.resume))
         if args.timesteps is not None:
@@ -80,6 +118,18 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
     from opsrl.tasks.base import get_task
 
     if args.run:
+        from opsrl.agents import jax_ppo
+
+        if jax_ppo.is_jax_run(Path(args.run)):
+            cfg, jax_policy = jax_ppo.load_run(Path(args.run))
+            return {
+                "policy": jax_policy,
+                "task": cfg.task,
+                "obs_model": cfg.obs_model,
+                "backend": args.backend or cfg.backend,
+                "task_params": dict(cfg.task_params),
+                "lam": cfg.shield_lambda if (cfg.shield or args.shield) else None,
+            }
         from opsrl.agents.ppo import load_run
 
         cfg, model = load_run(Path(args.run))
@@ -228,6 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="preemptive shield via sb3-contrib MaskablePPO (needs --shield)",
     )
+    t.add_argument("--trainer", help="sb3 (stable-baselines3, default) | jax (jitted PPO)")
+    t.add_argument("--seeds", help="jax trainer: seeds trained as one program, e.g. 0-4")
     t.add_argument("--config", help="YAML file of TrainConfig fields")
     t.add_argument("--out")
     t.add_argument("--resume", metavar="DIR")

@@ -115,7 +115,14 @@ def elements_to_rv(mu: float, a: Any, e: Any, i: Any, om: Any, w: Any, f: Any) -
     r_pf = jnp.stack([r * jnp.cos(f), r * jnp.sin(f), zero], axis=-1)
     h = jnp.sqrt(mu / p)
     v_pf = jnp.stack([-h * jnp.sin(f), h * (e + jnp.cos(f)), zero], axis=-1)
-    co, so, ci, si, cw, sw = jnp.cos(om), jnp.sin(om), jnp.cos(i), jnp.sin(i), jnp.cos(w), jnp.sin(w)
+    co, so, ci, si, cw, sw = (
+        jnp.cos(om),
+        jnp.sin(om),
+        jnp.cos(i),
+        jnp.sin(i),
+        jnp.cos(w),
+        jnp.sin(w),
+    )
     rot = jnp.stack(
         [
             jnp.stack([co * cw - so * sw * ci, -co * sw - so * cw * ci, so * si], axis=-1),
@@ -147,7 +154,10 @@ def _stationkeep_env(params: Any, obs_model: str) -> JaxEnv:
 
     def sample(key: Any, n: int) -> tuple[Any, Any]:
         if params.ic == "demo":
-            x, xr, xe = (jnp.broadcast_to(jnp.asarray(v), (n, 6)) for v in (demo.x_true, demo.x_ref, demo.x_est))
+            x, xr, xe = (
+                jnp.broadcast_to(jnp.asarray(v), (n, 6))
+                for v in (demo.x_true, demo.x_ref, demo.x_est)
+            )
         else:  # StationkeepParams.sample, drawn with jax.random
             ku, kz = jax.random.split(key)
             lo = jnp.array([7050.0, 0.0, 0.0, 0.0, 0.0, 0.0, -10.0, -0.01])

@@ -36,6 +36,7 @@ arrays, never pickled) and ``metrics.csv``; with several seeds each one is in ``
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import shutil
@@ -74,7 +75,7 @@ def init_params(key: Any, obs_dim: int, n_modes: int, net_arch: Sequence[int]) -
     params: Params = {}
     for net, out, head_gain in (("pi", n_modes, 0.01), ("vf", 1, 1.0)):
         sizes = [obs_dim, *net_arch]
-        for k, (i, o) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for k, (i, o) in enumerate(itertools.pairwise(sizes)):
             key, sub = jax.random.split(key)
             init = jax.nn.initializers.orthogonal(math.sqrt(2.0))
             params[f"{net}/{k}/w"] = init(sub, (i, o), jnp.float32)
@@ -141,7 +142,24 @@ def adam_update(
     return new, AdamState(t, mu, nu), norm
 
 
-# -- the training program ---------------------------------------------------------------------------
+# -- the training program ---------------------------------------------------------------
+def gae(values: Any, rewards: Any, dones: Any, last_value: Any, gamma: float, lam: float) -> Any:
+    """GAE(gamma, lambda) advantages (T, N) as SB3's RolloutBuffer: ``dones[t]`` ends the
+    episode after step t (no bootstrap through it); ``last_value`` is V of the next obs."""
+    jax, jnp = _jax()
+
+    def step(carry: tuple[Any, Any], x: tuple[Any, ...]) -> tuple[Any, Any]:
+        adv, next_v = carry
+        v_t, r_t, d_t = x
+        nnt = 1.0 - d_t.astype(values.dtype)
+        delta = r_t + gamma * next_v * nnt - v_t
+        adv = delta + gamma * lam * nnt * adv
+        return (adv, v_t), adv
+
+    init = (jnp.zeros_like(last_value), last_value)
+    return jax.lax.scan(step, init, (values, rewards, dones), reverse=True)[1]
+
+
 class EnvCarry(NamedTuple):
     state: Any
     obs: Any
@@ -183,8 +201,12 @@ def make_parts(
         v = value(params, c.obs)
         modes = action
         intervened = jnp.zeros(n, bool)
+        disallowed = jnp.zeros(n, bool)
         if shield is not None:  # post-posed shield on the current state (paper Fig. 2)
-            modes, intervened = shield.filter(env.summary(c.state), action)
+            summ = env.summary(c.state)
+            modes, intervened = shield.filter(summ, action)
+            q = shield.classify(summ)  # a mode the shield disallows, run where it allows one:
+            disallowed = ~shield.allowed[q, modes] & shield.allowed[q].any(axis=-1)
         new, obs, reward, failure = env.step(c.state, modes, env.noise(k_noise, n))
         reward = reward.astype(jnp.float32) - penalty * intervened
         t = c.t + 1
@@ -202,7 +224,8 @@ def make_parts(
             jnp.where(done, 0, t),
             jnp.where(done, 0.0, ep_return),
         )
-        out = (c.obs, action, logp, v, reward, done, trunc, obs, jnp.where(done, ep_return, 0.0))
+        ep_ret = jnp.where(done, ep_return, 0.0)
+        out = (c.obs, action, logp, v, reward, done, trunc, obs, ep_ret, intervened, disallowed)
         return carry, out
 
     def loss_fn(params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[Any, ...]]:
@@ -225,7 +248,7 @@ def make_parts(
 
     def update(r: Runner) -> tuple[Runner, dict[str, Any]]:
         key, k_roll, k_perm = jax.random.split(r.key, 3)
-        env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret) = jax.lax.scan(
+        env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret, hit, bad) = jax.lax.scan(
             partial(env_step, r.params), r.env, jax.random.split(k_roll, t_len)
         )
         # SB3 bootstraps truncated episodes: r += gamma V(final observation)
@@ -233,19 +256,9 @@ def make_parts(
         rew = rew + cfg.gamma * jax.lax.stop_gradient(v_final) * trunc
         last_v = value(r.params, env_c.obs)
 
-        def gae_step(carry: tuple[Any, Any], x: tuple[Any, ...]) -> tuple[Any, Any]:
-            gae, next_v = carry
-            v_t, r_t, d_t = x
-            nnt = 1.0 - d_t.astype(jnp.float32)
-            delta = r_t + cfg.gamma * next_v * nnt - v_t
-            gae = delta + cfg.gamma * cfg.gae_lambda * nnt * gae
-            return (gae, v_t), gae
-
-        _, adv = jax.lax.scan(gae_step, (jnp.zeros(n), last_v), (v, rew, done), reverse=True)
+        adv = gae(v, rew, done, last_v, cfg.gamma, cfg.gae_lambda)
         ret = adv + v
-        flat = tuple(
-            x.reshape(batch, *x.shape[2:]) for x in (obs, action, logp, adv, ret)
-        )
+        flat = tuple(x.reshape(batch, *x.shape[2:]) for x in (obs, action, logp, adv, ret))
 
         def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
             perm = jax.random.permutation(k, batch)
@@ -268,6 +281,8 @@ def make_parts(
             "episodes": n_ep,
             "ep_return_mean": jnp.where(n_ep > 0, jnp.sum(ep_ret) / jnp.maximum(n_ep, 1), jnp.nan),
             "reward_mean": jnp.mean(rew),
+            "interventions": jnp.sum(hit),
+            "disallowed_modes_run": jnp.sum(bad),
             **{
                 name: jnp.mean(a)
                 for name, a in zip(
@@ -315,7 +330,7 @@ def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]
     return env, shield
 
 
-# -- run directory ----------------------------------------------------------------------------------
+# -- run directory ---------------------------------------------------------------------
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=2))
@@ -484,11 +499,12 @@ def train(
         if parts:
             _metrics_csv(d / "metrics.csv", seed_m, rollout)
         tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
+        tail = tail[np.isfinite(tail)]
         res = {
             "seed": s,
             "status": status,
             "num_timesteps": steps,
-            "train_ep_return_last10": float(np.nanmean(tail)) if tail.size else float("nan"),
+            "train_ep_return_last10": float(tail.mean()) if tail.size else None,
         }
         if d != out:
             _write_json(d / "results.json", res)

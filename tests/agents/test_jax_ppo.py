@@ -1,0 +1,222 @@
+"""The jitted JAX PPO trainer: its parts against independent references, and a CLI run.
+
+References: numpy dynamics and ``astro.elements_to_rv`` (environment), torch's Adam and
+``clip_grad_norm_`` (optimiser), stable-baselines3's RolloutBuffer (GAE), the numpy
+``Shield.filter`` (shield), a float64 numpy forward pass (saved policy). No timings here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.buffers import RolloutBuffer
+
+from opsrl import astro
+from opsrl.agents import jax_envs, jax_ppo
+from opsrl.cli import main
+from opsrl.config import TrainConfig
+from opsrl.shields.runtime import default_shield
+from opsrl.tasks.stationkeep import dynamics
+from opsrl.tasks.stationkeep.params import StationkeepParams
+from opsrl.tasks.stationkeep.task import StationkeepBackend
+from opsrl.xp import jax_numpy
+
+jnp = jax_numpy()
+import jax  # noqa: E402  (after jax_numpy() enabled float64)
+
+
+def test_elements_to_rv_equals_numpy():
+    rng = np.random.default_rng(3)
+    el = [rng.uniform(7000, 7200, 5), rng.uniform(0, 0.1, 5), *rng.uniform(0, 6.2, (4, 5))]
+    want = astro.elements_to_rv(42828.314, *el)
+    got = np.asarray(jax_envs.elements_to_rv(42828.314, *(jnp.asarray(x) for x in el)))
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-9)
+
+
+def test_stationkeep_jax_env_equals_numpy_backend():
+    """Same ICs, modes and noise: the jitted JAX step equals the numpy backend (5 steps)."""
+    p = StationkeepParams()
+    env = jax_envs.make_jax_env("stationkeep", p, "ldr")
+    n = 12
+    state, obs = jax.jit(env.sample, static_argnums=1)(jax.random.PRNGKey(0), n)
+    ref = StationkeepBackend(p, n, array="numpy")
+    np_state = dynamics.StationkeepState(*(np.asarray(a) for a in state))
+    np.testing.assert_allclose(np.asarray(obs), ref.observe(np_state, "ldr"), rtol=1e-6)
+    step = jax.jit(env.step)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        modes = rng.integers(0, 3, n)
+        noise = rng.standard_normal((n, 6))
+        state, obs, reward, failure = step(state, jnp.asarray(modes), jnp.asarray(noise))
+        np_state, out = ref.step(np_state, modes, noise, "ldr")
+        for a, b in zip(state, np_state, strict=True):
+            np.testing.assert_allclose(np.asarray(a), b, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(reward), out.reward, rtol=1e-10, atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(failure), out.failure)
+        np.testing.assert_allclose(np.asarray(obs), out.obs, rtol=1e-5, atol=1e-6)
+
+
+def test_stationkeep_jax_ics_follow_the_sampling_rule():
+    """StationkeepParams.sample's distributions: truth a in [7050, 7150] km, e <= 0.02,
+    i <= 60 deg, reference within 10 km in a, estimate error ~ N(0, P0) (10 km 1-sigma)."""
+    p = StationkeepParams()
+    env = jax_envs.make_jax_env("stationkeep", p, "ldr")
+    s, _ = jax.jit(env.sample, static_argnums=1)(jax.random.PRNGKey(5), 4000)
+    x, xr, xe = (np.asarray(a) for a in (s.x_true, s.x_ref, s.x_est))
+    r, v = np.linalg.norm(x[:, :3], axis=1), np.linalg.norm(x[:, 3:], axis=1)
+    a = 1.0 / (2.0 / r - v**2 / p.mu_km3_s2)
+    assert a.min() >= 7050 - 1e-6 and a.max() <= 7150 + 1e-6
+    h = np.cross(x[:, :3], x[:, 3:])
+    inc = np.degrees(np.arccos(h[:, 2] / np.linalg.norm(h, axis=1)))
+    assert inc.max() <= 60 + 1e-9 and inc.min() >= 0
+    rr, vr = np.linalg.norm(xr[:, :3], axis=1), np.linalg.norm(xr[:, 3:], axis=1)
+    ar = 1.0 / (2.0 / rr - vr**2 / p.mu_km3_s2)
+    assert np.abs(ar - a).max() <= 10 + 1e-6
+    err = (xe - x)[:, :3]
+    assert abs(err.std() - 10.0) < 0.3 and abs(err.mean()) < 0.5
+
+
+def test_jax_shield_equals_numpy_shield():
+    rng = np.random.default_rng(0)
+    for task, ranges in (
+        ("stationkeep", {"control_error_km": 120, "sigma_pos_km": 8}),
+        ("leo", {"omega_BN_norm_rad_s": 0.1, "wheel_speed_max_rpm": 3200, "stored_charge_wh": 25}),
+    ):
+        sh = default_shield(task)
+        js = jax_envs.JaxShield.from_shield(sh)
+        summ = {k: rng.uniform(-0.1 * hi, hi, 5000) for k, hi in ranges.items()}
+        for k in summ:  # values exactly on thresholds belong to the lower interval
+            v = next(v for v in sh.abstraction.variables if v.key == k)
+            summ[k][: len(v.thresholds)] = v.thresholds
+        actions = rng.integers(0, 3, 5000)
+        want_modes, want_hit = sh.filter(summ, actions)
+        got_modes, got_hit = js.filter({k: jnp.asarray(v) for k, v in summ.items()}, actions)
+        np.testing.assert_array_equal(np.asarray(got_modes), want_modes)
+        np.testing.assert_array_equal(np.asarray(got_hit), want_hit)
+        assert 0 < want_hit.sum() < 5000
+
+
+def test_adam_with_clipping_equals_torch():
+    rng = np.random.default_rng(2)
+    shapes = {"a": (3, 4), "b": (4,)}
+    p0 = {k: rng.standard_normal(s).astype(np.float32) for k, s in shapes.items()}
+    grads = [{k: 3 * rng.standard_normal(s).astype(np.float32) for k, s in shapes.items()}]
+    grads += [{k: 0.01 * g for k, g in grads[0].items()}]  # second step: below the clip
+    tp = {k: torch.tensor(v, requires_grad=True) for k, v in p0.items()}
+    opt = torch.optim.Adam(list(tp.values()), lr=2.5e-4, eps=1e-5)
+    jp = {k: jnp.asarray(v) for k, v in p0.items()}
+    st = jax_ppo.adam_init(jp)
+    upd = jax.jit(jax_ppo.adam_update, static_argnums=(3, 4))
+    for g in grads * 2:
+        opt.zero_grad()
+        for k in tp:
+            tp[k].grad = torch.tensor(g[k])
+        torch.nn.utils.clip_grad_norm_(list(tp.values()), 0.5)
+        opt.step()
+        jp, st, _ = upd({k: jnp.asarray(v) for k, v in g.items()}, st, jp, 2.5e-4, 0.5)
+        for k in tp:  # float32: the same arithmetic up to an ulp or two
+            np.testing.assert_allclose(np.asarray(jp[k]), tp[k].detach().numpy(), rtol=1e-6)
+
+
+def test_gae_equals_sb3_rollout_buffer():
+    t, n, gamma, lam = 7, 3, 0.99, 0.95
+    rng = np.random.default_rng(4)
+    values = rng.standard_normal((t, n)).astype(np.float32)
+    rewards = rng.standard_normal((t, n)).astype(np.float32)
+    dones = rng.random((t, n)) < 0.3
+    last_v = rng.standard_normal(n).astype(np.float32)
+    buf = RolloutBuffer(t, spaces.Box(-1, 1, (1,)), spaces.Discrete(3), "cpu", lam, gamma, n)
+    starts = np.vstack([np.zeros((1, n), bool), dones[:-1]])
+    for k in range(t):
+        buf.add(
+            np.zeros((n, 1)), np.zeros((n, 1)), rewards[k], starts[k],
+            torch.tensor(values[k]), torch.zeros(n),
+        )  # fmt: skip
+    buf.compute_returns_and_advantage(torch.tensor(last_v), dones[-1])
+    got = jax_ppo.gae(*(jnp.asarray(x) for x in (values, rewards, dones, last_v)), gamma, lam)
+    np.testing.assert_allclose(np.asarray(got), buf.advantages, rtol=1e-5, atol=1e-6)
+
+
+def test_init_is_orthogonal_with_sb3_gains():
+    p = jax_ppo.init_params(jax.random.PRNGKey(0), 4, 3, (64, 64))
+    assert sorted(p) == sorted(
+        f"{net}/{k}/{w}" for net in ("pi", "vf") for k in ("0", "1", "out") for w in "wb"
+    )
+    for name, gain in (("pi/0/w", math.sqrt(2)), ("vf/1/w", math.sqrt(2)), ("pi/out/w", 0.01)):
+        sv = np.linalg.svd(np.asarray(p[name]), compute_uv=False)
+        np.testing.assert_allclose(sv, gain, rtol=1e-5)
+    assert p["vf/out/w"].shape == (64, 1) and not np.any(np.asarray(p["pi/0/b"]))
+
+
+TASK_PARAMS = "task_params: {integrator_dt_s: 300.0}"
+SMALL = {"n_envs": 8, "n_steps": 16, "n_minibatches": 2, "n_epochs": 2, "timesteps": 384}
+
+
+@pytest.fixture(scope="module")
+def shielded_run(tmp_path_factory):
+    """``opsrl train --trainer jax --seeds 0-1 --shield`` on stationkeeping (3 updates)."""
+    out = tmp_path_factory.mktemp("jaxrun") / "run"
+    cfg = tmp_path_factory.mktemp("cfg") / "small.yaml"
+    # one RK4 step per decision keeps the compiled program (and the test) small
+    cfg.write_text("\n".join([*(f"{k}: {v}" for k, v in SMALL.items()), TASK_PARAMS]))
+    argv = ["train", "--trainer", "jax", "--seeds", "0-1", "--shield", "--no-progress"]
+    assert main([*argv, "--config", str(cfg), "--out", str(out)]) == 0
+    return out
+
+
+def test_run_directory_holds_per_seed_arrays_and_results(shielded_run):
+    res = json.loads((shielded_run / "results.json").read_text())
+    assert res["trainer"] == "jax" and res["seeds"] == [0, 1] and res["num_timesteps"] == 384
+    assert json.loads((shielded_run / "status.json").read_text())["status"] == "done"
+    import pandas as pd
+    from safetensors.numpy import load_file
+
+    weights = []
+    for s in (0, 1):
+        d = shielded_run / f"seed_{s}"
+        assert json.loads((d / "results.json").read_text())["seed"] == s
+        assert "trainer: jax" in (d / "config.yaml").read_text()
+        m = pd.read_csv(d / "metrics.csv")
+        assert list(m["num_timesteps"]) == [128, 256, 384]
+        # the shield ran inside the scan: it replaced modes, and never let a disallowed one
+        # run in a state where it allows some (the fail state allows none, as in Shield)
+        assert m["interventions"].sum() > 0 and m["disallowed_modes_run"].sum() == 0
+        assert (d / "policy.safetensors").read_bytes()[:8] != b"\x80\x04"  # not a pickle
+        weights.append(load_file(str(d / "policy.safetensors"))["pi/0/w"])
+    assert not np.array_equal(*weights)  # seeds are distinct programs' lanes
+    assert main(["evaluate", "--run", str(shielded_run), "--episodes", "2"]) == 2  # 2 seeds
+
+
+def test_saved_policy_acts_as_the_jitted_policy(shielded_run, tmp_path):
+    cfg, policy = jax_ppo.load_run(shielded_run / "seed_1")
+    assert cfg.trainer == "jax" and cfg.seed == 1 and cfg.shield
+    obs = np.random.default_rng(0).uniform(-3, 3, (10_000, 4)).astype(np.float32)
+    params = jax_ppo.load_policy_params(shielded_run / "seed_1" / "policy.safetensors")
+    jitted = jax.jit(lambda p, o: jnp.argmax(jax_ppo.policy_logits(p, o), axis=-1))
+    want = np.asarray(jitted({k: jnp.asarray(v) for k, v in params.items()}, jnp.asarray(obs)))
+    got = policy.act(obs, np.zeros(10_000, np.int64))
+    np.testing.assert_array_equal(got, want)
+    # an independent float64 numpy forward pass agrees wherever the top two logits differ
+    logits = jax_ppo.policy_logits({k: v.astype(np.float64) for k, v in params.items()}, obs, np)
+    top2 = np.sort(logits, axis=1)[:, -2:]
+    clear = top2[:, 1] - top2[:, 0] > 1e-5
+    assert clear.mean() > 0.99
+    np.testing.assert_array_equal(got[clear], np.argmax(logits, axis=1)[clear])
+    out = tmp_path / "eval.json"
+    argv = ["evaluate", "--run", str(shielded_run / "seed_1"), "--episodes", "3"]
+    assert main([*argv, "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert len(r["returns"]) == 3 and r["policy"] == "shielded ppo-jax"
+
+
+def test_bad_trainer_and_seeds_are_config_errors(tmp_path):
+    with pytest.raises(Exception, match="trainer"):
+        TrainConfig(trainer="torch")
+    assert main(["train", "--seeds", "0-2", "--out", str(tmp_path / "x")]) == 2
+    assert main(["train", "--trainer", "jax", "--seeds", "a-b", "--out", str(tmp_path / "y")]) == 2
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
