@@ -220,3 +220,32 @@ def test_bad_trainer_and_seeds_are_config_errors(tmp_path):
     assert main(["train", "--seeds", "0-2", "--out", str(tmp_path / "x")]) == 2
     assert main(["train", "--trainer", "jax", "--seeds", "a-b", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_leo_kernel_callback_env_equals_the_numba_backend():
+    """The LEO surrogate kernel driven through jax.pure_callback (also under vmap, as for
+    several seeds) gives the numba backend's states, rewards, failures and observations."""
+    from opsrl.tasks.leo import surrogate
+    from opsrl.tasks.leo.params import LEOParams
+    from opsrl.tasks.leo.task import SurrogateBackend
+
+    p = LEOParams()
+    env = jax_envs.make_jax_env("leo", p, "ldr", "numba", ic_pool=64)
+    state, obs = env.sample(jax.random.PRNGKey(0), 6)
+    ref = SurrogateBackend(p, 6, array="numba")
+    np_state = surrogate.SurrogateState(*(np.asarray(a) for a in state))
+    np.testing.assert_allclose(np.asarray(obs), ref.observe(np_state, "ldr"), rtol=1e-6)
+    step = jax.jit(env.step)
+    vstep = jax.jit(jax.vmap(env.step))
+    for modes in ([0, 1, 2, 0, 1, 2], [2, 2, 0, 0, 1, 1]):
+        m = np.array(modes)
+        twice = jax.tree_util.tree_map(lambda a: jnp.stack([a, a]), state)
+        v_out = vstep(twice, jnp.stack([jnp.asarray(m)] * 2), jnp.zeros((2, 6, 0)))
+        state, obs, reward, failure = step(state, jnp.asarray(m), jnp.zeros((6, 0)))
+        np_state, out = ref.step(np_state, m, np.zeros((6, 0)), "ldr")
+        for a, b in zip(state, np_state, strict=True):
+            np.testing.assert_allclose(np.asarray(a), b, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(reward), out.reward, rtol=1e-12)
+        np.testing.assert_array_equal(np.asarray(failure), out.failure)
+        np.testing.assert_allclose(np.asarray(obs), out.obs, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(np.asarray(v_out[2][1]), out.reward, rtol=1e-12)

@@ -174,11 +174,10 @@ class Runner(NamedTuple):
     key: Any
 
 
-def make_parts(
-    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None
-) -> tuple[Callable[[Any], Runner], Callable[[Runner], tuple[Runner, dict[str, Any]]]]:
-    """(init(key) -> Runner, update(Runner) -> (Runner, metrics)): one rollout plus one PPO
-    update of ``n_epochs`` x ``n_minibatches`` gradient steps, all traceable (no Python)."""
+def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -> Parts:
+    """``init(key) -> Runner``; ``update(Runner) -> (Runner, metrics)``: one rollout plus one
+    PPO update of ``n_epochs`` x ``n_minibatches`` gradient steps; ``update_seeds``: the same
+    for a Runner stacked over seeds. All traceable (no Python per step or minibatch)."""
     jax, jnp = _jax()
     n, t_len = cfg.n_envs, cfg.n_steps
     batch = n * t_len
@@ -246,7 +245,9 @@ def make_parts(
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
-    def update(r: Runner) -> tuple[Runner, dict[str, Any]]:
+    def rollout(r: Runner) -> tuple[Runner, tuple[Any, ...]]:
+        """n_steps batched environment steps, then GAE: (Runner with the new env carry and
+        key, (minibatch source arrays, per-step statistics))."""
         key, k_roll, k_perm = jax.random.split(r.key, 3)
         env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret, hit, bad) = jax.lax.scan(
             partial(env_step, r.params), r.env, jax.random.split(k_roll, t_len)
@@ -259,6 +260,11 @@ def make_parts(
         adv = gae(v, rew, done, last_v, cfg.gamma, cfg.gae_lambda)
         ret = adv + v
         flat = tuple(x.reshape(batch, *x.shape[2:]) for x in (obs, action, logp, adv, ret))
+        return r._replace(env=env_c, key=key), (flat, k_perm, (rew, done, ep_ret, hit, bad))
+
+    def learn(r: Runner, data: tuple[Any, ...]) -> tuple[Runner, dict[str, Any]]:
+        """The PPO2 update: n_epochs x n_minibatches clipped-surrogate Adam steps."""
+        flat, k_perm, (rew, done, ep_ret, hit, bad) = data
 
         def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
             perm = jax.random.permutation(k, batch)
@@ -292,9 +298,27 @@ def make_parts(
                 )
             },
         }
-        return Runner(params, opt, env_c, key), metrics
+        return r._replace(params=params, opt=opt), metrics
 
-    return init, update
+    def update(r: Runner) -> tuple[Runner, dict[str, Any]]:
+        return learn(*rollout(r))
+
+    def update_seeds(rs: Runner) -> tuple[Runner, dict[str, Any]]:
+        # Environments are vmapped over seeds (one batched step for all), the gradient steps
+        # run seed after seed (lax.map): XLA:CPU's batched matmuls of vmapped 64x64 MLPs
+        # were measured 2x slower than the same matmuls one seed at a time.
+        rs, data = jax.vmap(rollout)(rs)
+        return jax.lax.map(lambda x: learn(*x), (rs, data))
+
+    return Parts(init, update, update_seeds)
+
+
+class Parts(NamedTuple):
+    """The traceable pieces of the trainer (:func:`make_parts`)."""
+
+    init: Callable[[Any], Runner]
+    update: Callable[[Runner], tuple[Runner, dict[str, Any]]]
+    update_seeds: Callable[[Runner], tuple[Runner, dict[str, Any]]]
 
 
 def n_updates(cfg: TrainConfig) -> int:
@@ -308,7 +332,7 @@ def make_train(
     """PureJaxRL's shape: ``train(key) -> (final Runner, per-update metrics)``, traceable,
     so ``jax.jit(jax.vmap(train))(keys)`` trains one seed per key in one program."""
     jax, _ = _jax()
-    init, update = make_parts(cfg, env, shield)
+    init, update, _ = make_parts(cfg, env, shield)
     total = n_updates(cfg)
 
     def train(key: Any) -> tuple[Runner, dict[str, Any]]:
@@ -442,24 +466,26 @@ def train(
         raise ConfigError("out", str(out), "run directory exists; pass --force to replace")
     cfg = cfg.replace(seed=seeds[0], trainer="jax")
     env, shield = make_env(cfg, seed=seeds[0])  # validates before any write
-    init, update = make_parts(cfg, env, shield)
+    init, _, update_seeds = make_parts(cfg, env, shield)
     total = n_updates(cfg)
     chunk = max(1, min(chunk, total))
 
     def run_chunk(r: Runner, n_active: Any) -> tuple[Runner, dict[str, Any]]:
         def body(rr: Runner, i: Any) -> tuple[Runner, dict[str, Any]]:
-            return jax.lax.cond(i < n_active, update, _skip(update, rr), rr)
+            return jax.lax.cond(i < n_active, update_seeds, _skip(update_seeds, rr), rr)
 
-        return jax.lax.scan(body, r, jnp.arange(chunk))
+        rs, m = jax.lax.scan(body, r, jnp.arange(chunk))
+        return rs, {k: v.T for k, v in m.items()}  # (seeds, updates)
 
     v_init = jax.jit(jax.vmap(init))
-    v_chunk = jax.jit(jax.vmap(run_chunk, in_axes=(0, None)))
+    v_chunk = jax.jit(run_chunk)
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
     cfg.save(out / "config.yaml")
     _write_json(out / "status.json", {"status": "running", "trainer": "jax"})
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    # XLA's RngBitGenerator keys ("rbg"): ~20 % faster training than threefry on CPU
+    keys = jnp.stack([jax.random.key(s, impl="rbg") for s in seeds])
     t0 = time.perf_counter()
     runner = v_init(keys)
     jax.block_until_ready(runner)
