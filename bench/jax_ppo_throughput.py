@@ -20,11 +20,15 @@ seed, mean and sigma across seeds, and wall times (jax: compile + training).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +40,7 @@ from opsrl.config import TrainConfig
 
 
 def _load() -> str:
-    return "load %.1f/%.1f/%.1f" % os.getloadavg()
+    return "load {:.1f}/{:.1f}/{:.1f}".format(*os.getloadavg())
 
 
 def _cfg(args: argparse.Namespace, timesteps: int, trainer: str, seed: int = 0) -> TrainConfig:
@@ -68,14 +72,28 @@ def jax_rate(args: argparse.Namespace, timesteps: int, seeds: list[int]) -> tupl
     return float(res["env_steps_per_s"]), float(res["compile_s"])
 
 
+def _subprocess(argv: list[str]) -> dict[str, Any]:
+    """One measurement in a fresh process (a trainer never shares a process with the other:
+    torch and XLA thread pools in one process slowed the jax trainer by up to 40 % here)."""
+    out = subprocess.run(
+        [sys.executable, __file__, *argv], check=True, capture_output=True, text=True
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def throughput(args: argparse.Namespace) -> None:
-    seeds = list(range(args.seeds))
-    sb3_rate(args, 3072, 0)  # warm-up: numba / JAX caches, torch init
+    common = ["--task", args.task, *(["--backend", args.backend] if args.backend else [])]
+    common += ["--shield"] if args.shield else []
     for r in range(args.repeats):
-        jr, comp = jax_rate(args, args.timesteps, seeds)
-        sr = sb3_rate(args, args.sb3_timesteps, r)
+        j = _subprocess(
+            ["_jax", *common, "--timesteps", str(args.timesteps), "--seeds", str(args.seeds)]
+        )
+        sr = _subprocess(
+            ["_sb3", *common, "--timesteps", str(args.sb3_timesteps), "--seed", str(r)]
+        )["rate"]
+        jr, comp = j["rate"], j["compile_s"]
         print(
-            f"[{_load()}] {args.task} ({args.backend or 'default'}) seeds={len(seeds)}: "
+            f"[{_load()}] {args.task} ({args.backend or 'default'}) seeds={args.seeds}: "
             f"jax {jr:,.0f} env steps/s (compile {comp:.1f} s), sb3 {sr:,.0f}: "
             f"ratio {jr / sr:.2f}",
             flush=True,
@@ -100,50 +118,64 @@ def _eval(policy: object, args: argparse.Namespace, cfg: TrainConfig) -> float:
     return res.mean
 
 
-def parity(args: argparse.Namespace) -> None:
+def jax_parity(args: argparse.Namespace) -> dict[str, object]:
     seeds = list(range(args.seeds))
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         res = jax_ppo.train(
             _cfg(args, args.timesteps, "jax"), Path(d) / "jax", seeds=seeds, progress=False
         )
-        jax_wall = time.perf_counter() - t0
-        jax_scores = []
+        wall = time.perf_counter() - t0
+        scores = []
         for s in seeds:
-            run = Path(d) / "jax" / (f"seed_{s}" if len(seeds) > 1 else "")
-            cfg, pol = jax_ppo.load_run(run)
-            jax_scores.append(_eval(pol, args, cfg))
-        print(
-            f"[{_load()}] jax {len(seeds)} seeds x {args.timesteps}: {jax_wall:.1f} s "
-            f"(compile {res['compile_s']:.1f} s, {res['env_steps_per_s']:,.0f} steps/s); "
-            f"rewards {np.round(jax_scores, 4).tolist()} mean {np.mean(jax_scores):.4f} "
-            f"sigma {np.std(jax_scores):.4f}",
-            flush=True,
-        )
-        sb3_scores, sb3_walls = [], []
-        for s in seeds:
-            t0 = time.perf_counter()
-            cfg = _cfg(args, args.timesteps, "sb3", s)
-            sb3_ppo.train(cfg, Path(d) / f"sb3_{s}", progress=False)
-            sb3_walls.append(time.perf_counter() - t0)
-            _, model = sb3_ppo.load_run(Path(d) / f"sb3_{s}")
-            sb3_scores.append(_eval(SB3Policy(model), args, cfg))
-            print(
-                f"[{_load()}] sb3 seed {s}: {sb3_walls[-1]:.1f} s, reward {sb3_scores[-1]:.4f}",
-                flush=True,
-            )
+            cfg, pol = jax_ppo.load_run(Path(d) / "jax" / (f"seed_{s}" if len(seeds) > 1 else ""))
+            scores.append(_eval(pol, args, cfg))
+    return {"wall": wall, "compile_s": res["compile_s"], "rate": res["env_steps_per_s"],
+            "scores": scores}  # fmt: skip
+
+
+def sb3_parity(args: argparse.Namespace) -> dict[str, object]:
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        cfg = _cfg(args, args.timesteps, "sb3", args.seed)
+        sb3_ppo.train(cfg, Path(d) / "sb3", progress=False)
+        wall = time.perf_counter() - t0
+        _, model = sb3_ppo.load_run(Path(d) / "sb3")
+        return {"wall": wall, "scores": [_eval(SB3Policy(model), args, cfg)]}
+
+
+def parity(args: argparse.Namespace) -> None:
+    common = ["--task", args.task, *(["--backend", args.backend] if args.backend else [])]
+    common += [*(["--shield"] if args.shield else []), "--timesteps", str(args.timesteps)]
+    j = _subprocess(["_jaxparity", *common, "--seeds", str(args.seeds)])
+    js = np.asarray(j["scores"])
     print(
-        f"sb3 {len(seeds)} sequential runs: {sum(sb3_walls):.1f} s, rewards mean "
-        f"{np.mean(sb3_scores):.4f} sigma {np.std(sb3_scores):.4f}; jax/sb3 wall ratio "
-        f"{sum(sb3_walls) / jax_wall:.2f}x (seed 0 alone: "
-        f"{statistics.median(sb3_walls):.1f} s sb3); "
-        f"|mean diff| {abs(np.mean(jax_scores) - np.mean(sb3_scores)):.4f}"
+        f"[{_load()}] jax {args.seeds} seeds x {args.timesteps}: {j['wall']:.1f} s "
+        f"(compile {j['compile_s']:.1f} s, {j['rate']:,.0f} steps/s); rewards "
+        f"{np.round(js, 4).tolist()} mean {js.mean():.4f} sigma {js.std():.4f}",
+        flush=True,
+    )
+    walls, scores = [], []
+    for s in range(args.seeds):
+        r = _subprocess(["_sb3parity", *common, "--seed", str(s)])
+        walls.append(r["wall"])
+        scores.append(r["scores"][0])
+        print(f"[{_load()}] sb3 seed {s}: {walls[-1]:.1f} s, reward {scores[-1]:.4f}", flush=True)
+    ss = np.asarray(scores)
+    print(
+        f"sb3 {args.seeds} sequential runs: {sum(walls):.1f} s "
+        f"(median {statistics.median(walls):.1f} s each), rewards mean {ss.mean():.4f} "
+        f"sigma {ss.std():.4f}; wall ratio sb3/jax "
+        f"{sum(walls) / j['wall']:.2f}x; |mean diff| {abs(js.mean() - ss.mean()):.4f}"
     )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=("throughput", "parity"))
+    ap.add_argument(
+        "what", choices=("throughput", "parity", "_jax", "_sb3", "_jaxparity", "_sb3parity")
+    )
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--task", default="stationkeep")
     ap.add_argument("--backend", default=None, help="leo: numba (callback) | jax")
     ap.add_argument("--timesteps", type=int, default=150_000)
@@ -152,7 +184,18 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--shield", action="store_true")
     args = ap.parse_args()
-    throughput(args) if args.what == "throughput" else parity(args)
+    if args.what == "_jax":
+        rate, comp = jax_rate(args, args.timesteps, list(range(args.seeds)))
+        print(json.dumps({"rate": rate, "compile_s": comp}))
+    elif args.what == "_sb3":
+        sb3_rate(args, 3072, args.seed)  # warm-up: numba / JAX caches, torch init
+        print(json.dumps({"rate": sb3_rate(args, args.timesteps, args.seed)}))
+    elif args.what == "_jaxparity":
+        print(json.dumps(jax_parity(args)))
+    elif args.what == "_sb3parity":
+        print(json.dumps(sb3_parity(args)))
+    else:
+        throughput(args) if args.what == "throughput" else parity(args)
 
 
 if __name__ == "__main__":

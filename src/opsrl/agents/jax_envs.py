@@ -215,6 +215,7 @@ def _leo_env(params: Any, obs_model: str, array: str, seed: int, ic_pool: int) -
     def noise(key: Any, n: int) -> Any:
         return jnp.zeros((n, 0))
 
+    advance: Callable[[Any, Any], tuple[Any, Any, Any]]
     if array == "jax":
 
         def advance(s: Any, modes: Any) -> tuple[Any, Any, Any]:
@@ -261,9 +262,9 @@ def _kernel_callback(params: Any, consts: Any) -> Callable[[Any, Any], tuple[Any
         new, reward, failure, _ = surrogate_kernel.step(
             flat, np.asarray(modes).reshape(-1), params, consts
         )
-        new = tuple(np.asarray(a, np.float64).reshape(*lead, *np.shape(a)[1:]) for a in new)
+        out = (np.asarray(a, np.float64).reshape(*lead, *np.shape(a)[1:]) for a in new)
         return (
-            surrogate.SurrogateState(*new),
+            surrogate.SurrogateState(*out),
             np.asarray(reward, np.float64).reshape(lead),
             np.asarray(failure, np.int64).reshape(lead),
         )
