@@ -102,9 +102,7 @@ def throughput(args: argparse.Namespace) -> None:
 
 def _eval(policy: object, args: argparse.Namespace, cfg: TrainConfig) -> float:
     lam = cfg.shield_lambda if cfg.shield else None
-    from opsrl.shields.runtime import default_shield
-
-    shield = default_shield(cfg.task, lam) if lam is not None else None
+    shield = jax_ppo.default_shield(cfg.task, lam) if lam is not None else None
     res = evaluate(
         policy,  # type: ignore[arg-type]
         cfg.task,

@@ -64,7 +64,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     from opsrl.agents.ppo import load_run, train
 
     seeds = _seeds(args.seeds)
-    if not args.resume:
+    if args.resume:
+        from opsrl.agents.jax_ppo import is_jax_run
+
+        if is_jax_run(Path(args.resume)):
+            raise ConfigError("resume", args.resume, "a --trainer jax run cannot be resumed")
+    else:
         cfg = _train_config(args)
         if cfg.trainer == "jax":
             from opsrl.agents import jax_ppo

@@ -20,7 +20,6 @@ from opsrl import astro
 from opsrl.agents import jax_envs, jax_ppo
 from opsrl.cli import main
 from opsrl.config import TrainConfig
-from opsrl.shields.runtime import default_shield
 from opsrl.tasks.stationkeep import dynamics
 from opsrl.tasks.stationkeep.params import StationkeepParams
 from opsrl.tasks.stationkeep.task import StationkeepBackend
@@ -87,7 +86,7 @@ def test_jax_shield_equals_numpy_shield():
         ("stationkeep", {"control_error_km": 120, "sigma_pos_km": 8}),
         ("leo", {"omega_BN_norm_rad_s": 0.1, "wheel_speed_max_rpm": 3200, "stored_charge_wh": 25}),
     ):
-        sh = default_shield(task)
+        sh = jax_ppo.default_shield(task, 1.0)
         js = jax_envs.JaxShield.from_shield(sh)
         summ = {k: rng.uniform(-0.1 * hi, hi, 5000) for k, hi in ranges.items()}
         for k in summ:  # values exactly on thresholds belong to the lower interval

@@ -318,6 +318,15 @@ def make_train(
     return train
 
 
+def default_shield(task: str, lam: float) -> Any:
+    """The task's default lambda-shield (the one the SB3 trainer's BatchCore applies)."""
+    try:  # the shields' integration layer moves to opsrl.envs.shielding on main
+        from opsrl.envs.shielding import default_shield as synth
+    except ImportError:
+        from opsrl.shields.runtime import default_shield as synth
+    return synth(task, lam)
+
+
 def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]:
     """The jitted environment and shield of a config (``task_params`` applied)."""
     task = get_task(cfg.task)
@@ -325,8 +334,6 @@ def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]
     env = make_jax_env(cfg.task, params, cfg.obs_model, cfg.backend, seed=seed)
     shield = None
     if cfg.shield:
-        from opsrl.shields.runtime import default_shield
-
         shield = JaxShield.from_shield(default_shield(cfg.task, cfg.shield_lambda))
     return env, shield
 
