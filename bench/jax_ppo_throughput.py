@@ -8,7 +8,7 @@ Load (``os.getloadavg``) is printed with every figure.
     python bench/jax_ppo_throughput.py throughput [--task stationkeep|leo] [--backend numba|jax]
         [--timesteps 150000] [--seeds 1] [--repeats 3]
     python bench/jax_ppo_throughput.py parity [--task stationkeep] [--timesteps 300000]
-        [--seeds 5] [--shield]
+        [--seeds 5] [--shield] [--sb3-parity-timesteps 1000000]
 
 ``throughput``: env steps/s including learning (all seeds together) and compile time,
 medians of ``--repeats``; SB3 over ``--sb3-timesteps`` after a warm-up. ``parity``: trains
@@ -154,6 +154,8 @@ def parity(args: argparse.Namespace) -> None:
         flush=True,
     )
     walls, scores = [], []
+    if args.sb3_parity_timesteps:  # e.g. SB3 at 1M decisions against jax at 300k
+        common[common.index("--timesteps") + 1] = str(args.sb3_parity_timesteps)
     for s in range(args.seeds):
         r = _subprocess(["_sb3parity", *common, "--seed", str(s)])
         walls.append(r["wall"])
@@ -178,6 +180,7 @@ def main() -> None:
     ap.add_argument("--backend", default=None, help="leo: numba (callback) | jax")
     ap.add_argument("--timesteps", type=int, default=150_000)
     ap.add_argument("--sb3-timesteps", type=int, default=30_720)
+    ap.add_argument("--sb3-parity-timesteps", type=int, default=None)
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--shield", action="store_true")

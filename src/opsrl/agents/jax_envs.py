@@ -19,7 +19,8 @@ run sees different (identically distributed) episodes than an SB3 run of the sam
   N(0, P0)); OD noise is drawn for every spacecraft each step (only OD uses it).
 * LEO surrogate: initial conditions are drawn uniformly from a pool of ``ic_pool`` states
   sampled once with :meth:`LEOParams.sample` and :func:`surrogate.initial_state` (numpy,
-  seeded by the training seed), an empirical approximation of the IC distribution. The step
+  seeded by the run's first seed; all seeds of a run share it), an empirical approximation
+  of the IC distribution. The step
   is either the jitted JAX surrogate (``array="jax"``) or the numba kernel called from the
   jitted program through ``jax.pure_callback`` (``array="numba"``, one call per batched
   step for all environments and all seeds).
