@@ -20,11 +20,7 @@ SRC = Path(opsrl.__file__).resolve().parent
 # Files exempt as a whole, relative to src/opsrl.
 EXEMPT_FILES = {"tasks/leo/surrogate_kernel.py"}
 # (file, qualified function name) still over the limit, each with the reason it is left.
-EXEMPT_FUNCTIONS = {
-    # argparse wiring of every subcommand; other branches add subcommands to it now, so it is
-    # split into one builder per subcommand once they are merged.
-    ("cli.py", "build_parser"),
-}
+EXEMPT_FUNCTIONS: set[tuple[str, str]] = set()
 
 
 def long_functions(source: str, limit: int = MAX_LINES) -> list[tuple[str, int, int]]:

@@ -46,6 +46,7 @@ def _cli_fields(args: argparse.Namespace) -> dict[str, Any]:
         "intervention_penalty": args.intervention_penalty,
         "action_masking": True if args.action_masking else None,
         "task_params": _task_params(args) or None,
+        "trainer": args.trainer,
     }
 
 
@@ -87,6 +88,39 @@ def _train_config(args: argparse.Namespace) -> Any:
     cli = _cli_fields(args)
     merged = {**base, **{k: v for k, v in cli.items() if v is not None}}
     return from_dict(merged, source=args.config or "command line") if merged else TrainConfig()
+
+
+def _seeds(text: str | None) -> list[int] | None:
+    """``--seeds 0-4`` / ``0,2,5`` -> [0, 1, 2, 3, 4] / [0, 2, 5]."""
+    if text is None:
+        return None
+    try:
+        out: list[int] = []
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            out.extend(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise ConfigError("seeds", text, "expected a range such as 0-4 or a list 0,2,5") from None
+    if not out:
+        raise ConfigError("seeds", text, "names no seed")
+    return out
+
+
+def _train_jax(cfg: Any, args: argparse.Namespace, seeds: list[int] | None) -> int:
+    """``opsrl train --trainer jax``: :func:`opsrl.agents.jax_ppo.train` (all seeds at once)."""
+    from opsrl.agents import jax_ppo
+
+    if not args.out:
+        raise ConfigError("out", None, "--out DIR is required")
+    res = jax_ppo.train(
+        cfg, Path(args.out), seeds=seeds, force=args.force, progress=not args.no_progress
+    )
+    _say(
+        f"trained {len(res['seeds'])} seed(s) x {res['num_timesteps']} steps in "
+        f"{res['wall_s']:.1f} s + {res['compile_s']:.1f} s compile "
+        f"({res['env_steps_per_s']:.0f} env steps/s) -> {args.out}"
+    )
+    return 0
 
 
 def _resume_config(args: argparse.Namespace) -> Any:
@@ -166,6 +200,20 @@ def _train(cfg: Any, out: Path, args: argparse.Namespace, *, resume: bool = Fals
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``opsrl train``: train PPO into a run directory (new, ``--force`` or ``--resume``)."""
+    seeds = _seeds(args.seeds)
+    if args.resume:
+        from opsrl.agents.jax_ppo import is_jax_run
+
+        if is_jax_run(Path(args.resume)):
+            raise ConfigError("resume", args.resume, "a --trainer jax run cannot be resumed")
+    else:
+        cfg = _train_config(args)
+        if cfg.trainer == "jax":
+            return _train_jax(cfg, args, seeds)
+        if seeds is not None and len(seeds) > 1:
+            raise ConfigError("seeds", args.seeds, "several seeds need --trainer jax")
+        if seeds:
+            args.seed = seeds[0]
     if args.resume:
         cfg = _resume_config(args)
         out = Path(args.resume)
@@ -198,6 +246,18 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
     from opsrl.tasks.base import get_task
 
     if args.run:
+        from opsrl.agents import jax_ppo
+
+        if jax_ppo.is_jax_run(Path(args.run)):
+            cfg, jax_policy = jax_ppo.load_run(Path(args.run))
+            return {
+                "policy": jax_policy,
+                "task": cfg.task,
+                "obs_model": cfg.obs_model,
+                "backend": args.backend or cfg.backend,
+                "task_params": dict(cfg.task_params),
+                "lam": cfg.shield_lambda if (cfg.shield or args.shield) else None,
+            }
         from opsrl.agents.ppo import load_run
 
         if args.policy:
@@ -360,14 +420,51 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``opsrl`` argument parser: one subcommand per command and task tool."""
     p = argparse.ArgumentParser(prog="opsrl", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
+    _add_train_parser(sub)
+    _add_evaluate_parser(sub)
+    _add_demo_parser(sub)
+    from opsrl.shield_cli import add_parser as add_shield_parser
 
-    from opsrl.agents.evaluate import MAX_EPISODES
-    from opsrl.config import MAX_TIMESTEPS, TrainConfig
+    add_shield_parser(sub)
 
-    d0 = TrainConfig()
+    _add_task_tools(sub)
+    cmp = sub.add_parser(
+        "compare", help="paper Table 4 and Fig. 9: heuristic, GA, PPO, shielded PPO, random"
+    )
+    cmp.add_argument("--task", required=True, help=_task_help())
+    cmp.add_argument(
+        "--preset",
+        default="quick",
+        help="budget: quick | paper (default: %(default)s)",
+    )
+    cmp.add_argument("--out", required=True, help="directory; an interrupted compare resumes")
+    cmp.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
+    cmp.add_argument("--workers", type=int, help="processes for Basilisk episodes")
+    cmp.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (default: show it)"
+    )
+    cmp.set_defaults(func=cmd_compare)
+    _add_study_parser(sub)
+    rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
+    rep.add_argument("dir", help="a directory written by `opsrl compare`")
+    rep.set_defaults(func=cmd_report)
 
-    def dflt(name: str) -> str:
-        return f"(default: {getattr(d0, name)!r}, or the value in --config)"
+    from opsrl.procedures.cli import add_parsers as add_procedure_parsers
+
+    add_procedure_parsers(sub)
+    return p
+
+
+def _dflt(name: str) -> str:
+    """The help text of a TrainConfig field's default."""
+    from opsrl.config import TrainConfig
+
+    return f"(default: {getattr(TrainConfig(), name)!r}, or the value in --config)"
+
+
+def _add_train_parser(sub: Any) -> None:
+    """``opsrl train``: every TrainConfig field the command line sets, and the run options."""
+    from opsrl.config import MAX_TIMESTEPS
 
     t = sub.add_parser(
         "train",
@@ -375,21 +472,21 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train PPO into a run directory. Options override --config; unset ones "
         "take opsrl.config.TrainConfig's defaults (paper Table 3).",
     )
-    t.add_argument("--task", help=f"{_task_help()} {dflt('task')}")
+    t.add_argument("--task", help=f"{_task_help()} {_dflt('task')}")
     t.add_argument(
         "--timesteps",
         type=int,
         help=f"environment decisions to train, all environments together, at most "
-        f"{MAX_TIMESTEPS:,}; rounded up to whole rollouts of n_envs x n_steps {dflt('timesteps')}",
+        f"{MAX_TIMESTEPS:,}; rounded up to whole rollouts of n_envs x n_steps {_dflt('timesteps')}",
     )
-    t.add_argument("--seed", type=int, help=f"seed of torch and the environments {dflt('seed')}")
+    t.add_argument("--seed", type=int, help=f"seed of torch and the environments {_dflt('seed')}")
     t.add_argument(
         "--obs-model",
         dest="obs_model",
-        help=f"observation model: full | error_vector | ldr (per task) {dflt('obs_model')}",
+        help=f"observation model: full | error_vector | ldr (per task) {_dflt('obs_model')}",
     )
     t.add_argument(
-        "--n-envs", dest="n_envs", type=int, help=f"parallel environments {dflt('n_envs')}"
+        "--n-envs", dest="n_envs", type=int, help=f"parallel environments {_dflt('n_envs')}"
     )
     t.add_argument(
         "--backend",
@@ -404,13 +501,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--shield-lambda",
         dest="shield_lambda",
         type=float,
-        help=f"lambda of the lambda-shield, in [0, 1] {dflt('shield_lambda')}",
+        help=f"lambda of the lambda-shield, in [0, 1] {_dflt('shield_lambda')}",
     )
     t.add_argument(
         "--intervention-penalty",
         dest="intervention_penalty",
         type=float,
-        help=f"reward subtracted per shield intervention, >= 0 {dflt('intervention_penalty')}",
+        help=f"reward subtracted per shield intervention, >= 0 {_dflt('intervention_penalty')}",
     )
     t.add_argument(
         "--shield-file",
@@ -462,7 +559,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="override a task parameter, e.g. j2_scale=10 (repeatable) (default: none)",
     )
+    t.add_argument(
+        "--trainer",
+        help="sb3 (stable-baselines3) | jax (rollouts and updates jitted) (default: 'sb3', "
+        "or the value in --config)",
+    )
+    t.add_argument(
+        "--seeds",
+        help="jax trainer: seeds trained as one program, e.g. 0-4 or 0,2,5 (default: --seed)",
+    )
     t.set_defaults(func=cmd_train)
+
+
+def _add_evaluate_parser(sub: Any) -> None:
+    """``opsrl evaluate``: a run or a baseline, on either IC set."""
+    from opsrl.agents.evaluate import MAX_EPISODES
 
     e = sub.add_parser(
         "evaluate",
@@ -531,6 +642,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.set_defaults(func=cmd_evaluate)
 
+
+def _add_demo_parser(sub: Any) -> None:
+    """``opsrl demo``: stationkeeping PPO and the baselines (paper Table 4's first columns)."""
     d = sub.add_parser(
         "demo",
         help="train and evaluate PPO on stationkeeping, print the table",
@@ -555,10 +669,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
     d.set_defaults(func=cmd_demo)
 
-    from opsrl.shield_cli import add_parser as add_shield_parser
 
-    add_shield_parser(sub)
-
+def _add_task_tools(sub: Any) -> None:
+    """One subcommand per tool a registered task declares (``Task.tools``)."""
     tools: dict[str, list[Any]] = {}
     for task in loaded_tasks():
         for name, tool in task.tools.items():
@@ -571,32 +684,6 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("task", help=" | ".join(t for t, _ in offers))
         c.add_argument("rest", nargs=argparse.REMAINDER, help="options of the tool (--help)")
         c.set_defaults(func=_task_tool(name))
-
-    cmp = sub.add_parser(
-        "compare", help="paper Table 4 and Fig. 9: heuristic, GA, PPO, shielded PPO, random"
-    )
-    cmp.add_argument("--task", required=True, help=_task_help())
-    cmp.add_argument(
-        "--preset",
-        default="quick",
-        help="budget: quick | paper (default: %(default)s)",
-    )
-    cmp.add_argument("--out", required=True, help="directory; an interrupted compare resumes")
-    cmp.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
-    cmp.add_argument("--workers", type=int, help="processes for Basilisk episodes")
-    cmp.add_argument(
-        "--no-progress", action="store_true", help="no progress bar (default: show it)"
-    )
-    cmp.set_defaults(func=cmd_compare)
-    _add_study_parser(sub)
-    rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
-    rep.add_argument("dir", help="a directory written by `opsrl compare`")
-    rep.set_defaults(func=cmd_report)
-
-    from opsrl.procedures.cli import add_parsers as add_procedure_parsers
-
-    add_procedure_parsers(sub)
-    return p
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

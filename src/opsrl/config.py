@@ -78,8 +78,19 @@ class TrainConfig:
     """Subtracted from the reward of every decision in which the shield replaced the mode."""
     action_masking: bool = False
     """Preemptive shield: sb3-contrib MaskablePPO never samples disallowed modes."""
+    trainer: str = "sb3"
+    """``sb3`` (stable-baselines3) or ``jax`` (the jitted trainer of opsrl.agents.jax_ppo)."""
 
-    def __post_init__(self) -> None:  # noqa: C901  flat field checks, split after merges
+    def __post_init__(self) -> None:
+        """Validate every field; a bad one raises :class:`ConfigError` naming it."""
+        self._check_types()
+        self._check_numbers()
+        self._check_shapes()
+        self._check_shield_and_trainer()
+        self._check_task_params()
+
+    def _check_types(self) -> None:
+        """Strings and booleans are what they claim; the task and observation model exist."""
         for name in ("task", "obs_model"):
             if not isinstance(getattr(self, name), str):
                 raise ConfigError(name, getattr(self, name), "must be a string")
@@ -89,6 +100,9 @@ class TrainConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, getattr(self, name), "must be true or false")
         get_task(self.task).check_obs_model(self.obs_model)  # ConfigError names unknown tasks
+
+    def _check_numbers(self) -> None:
+        """Integer and real hyperparameters are numbers in their ranges (Table 3's ranges)."""
         ints = {
             "timesteps": 1,
             "n_envs": 1,
@@ -127,6 +141,9 @@ class TrainConfig:
                 raise ConfigError(name, x, "must be a finite number")
             if not low <= x <= high:
                 raise ConfigError(name, x, f"must be in [{low}, {high}]")
+
+    def _check_shapes(self) -> None:
+        """The network is a list of widths; minibatches divide the rollout."""
         if (
             not isinstance(self.net_arch, tuple)
             or not self.net_arch
@@ -141,6 +158,9 @@ class TrainConfig:
                 self.n_minibatches,
                 f"must divide n_envs * n_steps = {self.n_envs * self.n_steps}",
             )
+
+    def _check_shield_and_trainer(self) -> None:
+        """Shield options agree with each other and with the trainer."""
         for name in ("shield_lambda", "intervention_penalty"):
             x = getattr(self, name)
             if isinstance(x, bool) or not isinstance(x, int | float):
@@ -149,6 +169,10 @@ class TrainConfig:
             raise ConfigError("shield_lambda", self.shield_lambda, "must be in [0, 1]")
         if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0):
             raise ConfigError("intervention_penalty", self.intervention_penalty, "must be >= 0")
+        if self.trainer not in ("sb3", "jax"):
+            raise ConfigError("trainer", self.trainer, "must be 'sb3' or 'jax'")
+        if self.trainer == "jax" and self.action_masking:
+            raise ConfigError("action_masking", True, "is not supported by trainer: jax")
         if self.shield_file is not None:
             if not isinstance(self.shield_file, str) or not self.shield_file:
                 raise ConfigError("shield_file", self.shield_file, "must be a file path")
@@ -159,9 +183,11 @@ class TrainConfig:
                 )  # fmt: skip
         if self.action_masking and not (self.shield or self.shield_file):
             raise ConfigError("action_masking", True, "needs shield: true (or shield_file)")
+
+    def _check_task_params(self) -> None:
+        """Task parameter overrides are valid now, not halfway through a run."""
         if not isinstance(self.task_params, dict):
             raise ConfigError("task_params", self.task_params, "must be a mapping")
-        # Validate task parameters now, not halfway through a run.
         params = get_task(self.task).params_type.nominal()
         params.replace(**self.task_params)
 

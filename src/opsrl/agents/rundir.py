@@ -53,12 +53,17 @@ OPSRL_ENTRIES = frozenset(
     {STATUS, CONFIG, CHECKPOINT, METRICS, RESULTS, TENSORBOARD, SB3_EXPORT, LOCK}
     | {"demo_results.json"}
     | {"procedure.json", "procedure.csv", "timeline.png", "summary.txt"}  # opsrl plan
+    | {"policy.safetensors"}  # the jax trainer (opsrl.agents.jax_policy)
 )
 """Entries opsrl writes into a run directory: the only ones ``--force`` deletes."""
 
 
 def _is_opsrl_entry(name: str) -> bool:
-    return name in OPSRL_ENTRIES or (name.startswith(".") and name.endswith(".tmp"))
+    return (
+        name in OPSRL_ENTRIES
+        or (name.startswith(".") and name.endswith(".tmp"))
+        or (name.startswith("seed_") and name[5:].isdigit())  # jax trainer: one per seed
+    )
 
 
 def atomic_write(path: Path, data: str | bytes) -> None:

@@ -1,0 +1,518 @@
+"""PPO in one jitted JAX program: rollouts in ``lax.scan``, batched environments, jitted update.
+
+The same algorithm as :mod:`opsrl.agents.ppo` (stable-baselines3's PPO, the PPO2 update the
+paper used, Sec. II.A and Table 3) with the same :class:`~opsrl.config.TrainConfig`, but no
+Python runs per environment step or per minibatch (PureJaxRL's ``make_train(config) ->
+train(rng)`` shape, :func:`make_train`). Reproduced from stable-baselines3 2.9:
+
+* networks: separate policy and value MLPs (``net_arch`` hidden layers each, tanh), float32,
+  orthogonal initialisation with gain sqrt(2) on hidden layers, 0.01 on the policy head and
+  1 on the value head, zero biases (``ActorCriticPolicy(ortho_init=True)``);
+* rollouts of ``n_steps`` x ``n_envs`` with same-step auto-reset; on truncation (episode
+  length ``n_decisions``) the reward is bootstrapped with gamma V(final observation);
+* GAE(gamma, lambda); per minibatch normalised advantages (unbiased std + 1e-8), clipped
+  surrogate (Eq. 3), unclipped value loss (MSE, coefficient ``vf_coef``), entropy bonus
+  ``ent_coef`` (Eq. 4); ``n_epochs`` epochs over a fresh permutation split into
+  ``n_minibatches``; global gradient-norm clipping to ``max_grad_norm`` (torch's
+  ``clip_grad_norm_``: coef = max / (norm + 1e-6)); Adam (torch's: betas 0.9/0.999, eps 1e-5,
+  bias-corrected) at ``learning_rate``; deterministic evaluation takes the arg-max mode.
+
+Library choice: the issue suggests rejax / flax / optax; none is installed in the pinned
+environment, and helpers may not install packages. The network (two small MLPs) and Adam with
+global-norm clipping are a few lines of jax.numpy each, written here and tested against
+hand-computed values; ``optax==0.2.8`` (``optax.chain(optax.clip_by_global_norm(0.5),
+optax.adam(2.5e-4, eps=1e-5))``) would replace :func:`adam_update` once it is pinned.
+
+Many seeds train as one program (:func:`train`, ``--seeds 0-4``): the environments of all
+seeds step as one batch (``vmap``), the gradient steps run seed after seed inside the same
+program (``lax.map``; vmapped 64x64 MLPs were 2x slower on XLA:CPU). Environment randomness
+comes from ``jax.random`` (:mod:`.jax_envs`, XLA's ``rbg`` generator, seed s -> key(s)): the
+episodes of a jax-trained seed differ from those of the SB3 trainer with the same seed.
+
+A run directory (:func:`train`) holds ``config.yaml`` (``trainer: jax``), ``status.json``,
+``results.json`` (per seed and overall) and, per seed, ``policy.safetensors`` (plain float32
+arrays, never pickled) and ``metrics.csv``; with several seeds each one is in ``seed_<s>/``
+(a run directory of its own). :class:`JaxMLPPolicy` loads it as a Policy for
+:mod:`opsrl.agents.evaluate` (``opsrl evaluate --run DIR``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from opsrl.agents import rundir
+from opsrl.agents.jax_envs import JaxEnv, JaxShield, make_jax_env
+from opsrl.agents.jax_policy import (
+    POLICY_FILE,
+    JaxMLPPolicy,
+    Params,
+    _jax,
+    init_params,
+    is_jax_run,
+    load_policy_params,
+    load_run,
+    policy_logits,
+    save_policy,
+    value,
+)
+from opsrl.config import TrainConfig
+from opsrl.envs.core import resolve_params
+from opsrl.tasks.base import ConfigError, get_task
+
+__all__ = [
+    "POLICY_FILE",
+    "JaxMLPPolicy",
+    "init_params",
+    "is_jax_run",
+    "load_policy_params",
+    "load_run",
+    "make_parts",
+    "make_train",
+    "policy_logits",
+    "save_policy",
+    "train",
+    "value",
+]
+
+
+# -- Adam with global-norm clipping (torch semantics) --------------------------------------------
+class AdamState(NamedTuple):
+    count: Any
+    mu: Params
+    nu: Params
+
+
+def adam_init(params: Params) -> AdamState:
+    _, jnp = _jax()
+    zeros = {k: jnp.zeros_like(v) for k, v in params.items()}
+    return AdamState(jnp.zeros((), jnp.int32), zeros, dict(zeros))
+
+
+def adam_update(
+    grads: Params, state: AdamState, params: Params, lr: float, max_grad_norm: float
+) -> tuple[Params, AdamState, Any]:
+    """clip_grad_norm_(max_grad_norm) then torch.optim.Adam(lr, betas (0.9, 0.999), eps 1e-5).
+
+    Returns (new params, new state, gradient norm before clipping).
+    """
+    _, jnp = _jax()
+    b1, b2, eps = 0.9, 0.999, 1e-5
+    norm = jnp.sqrt(sum(jnp.sum(g * g) for g in grads.values()))
+    coef = jnp.minimum(1.0, max_grad_norm / (norm + 1e-6))
+    t = state.count + 1
+    bc1 = 1.0 - b1 ** t.astype(jnp.float32)
+    bc2 = 1.0 - b2 ** t.astype(jnp.float32)
+    mu, nu, new = {}, {}, {}
+    for k, g in grads.items():
+        g = g * coef
+        mu[k] = b1 * state.mu[k] + (1.0 - b1) * g
+        nu[k] = b2 * state.nu[k] + (1.0 - b2) * g * g
+        denom = jnp.sqrt(nu[k]) / jnp.sqrt(bc2) + eps
+        new[k] = params[k] - (lr / bc1) * mu[k] / denom
+    return new, AdamState(t, mu, nu), norm
+
+
+# -- the training program ---------------------------------------------------------------
+def gae(values: Any, rewards: Any, dones: Any, last_value: Any, gamma: float, lam: float) -> Any:
+    """GAE(gamma, lambda) advantages (T, N), as SB3's RolloutBuffer computes them.
+
+    ``dones[t]`` ends the episode after step t (no bootstrap through it); ``last_value`` is V
+    of the next observation.
+    """
+    jax, jnp = _jax()
+
+    def step(carry: tuple[Any, Any], x: tuple[Any, ...]) -> tuple[Any, Any]:
+        adv, next_v = carry
+        v_t, r_t, d_t = x
+        nnt = 1.0 - d_t.astype(values.dtype)
+        delta = r_t + gamma * next_v * nnt - v_t
+        adv = delta + gamma * lam * nnt * adv
+        return (adv, v_t), adv
+
+    init = (jnp.zeros_like(last_value), last_value)
+    return jax.lax.scan(step, init, (values, rewards, dones), reverse=True)[1]
+
+
+class EnvCarry(NamedTuple):
+    state: Any
+    obs: Any
+    t: Any
+    ep_return: Any
+
+
+class Runner(NamedTuple):
+    params: Params
+    opt: AdamState
+    env: EnvCarry
+    key: Any
+
+
+def _make_env_step(
+    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None
+) -> Callable[[Params, EnvCarry, Any], tuple[EnvCarry, tuple[Any, ...]]]:
+    """One batched environment step of the policy behind the optional shield, with reset."""
+    jax, jnp = _jax()
+    n = cfg.n_envs
+    penalty = float(cfg.intervention_penalty) if shield is not None else 0.0
+
+    def env_step(params: Params, c: EnvCarry, key: Any) -> tuple[EnvCarry, tuple[Any, ...]]:
+        k_act, k_noise, k_reset = jax.random.split(key, 3)
+        logits = policy_logits(params, c.obs)
+        logp_all = jax.nn.log_softmax(logits)
+        action = jax.random.categorical(k_act, logits)
+        logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
+        v = value(params, c.obs)
+        modes = action
+        intervened = jnp.zeros(n, bool)
+        disallowed = jnp.zeros(n, bool)
+        if shield is not None:  # post-posed shield on the current state (paper Fig. 2)
+            summ = env.summary(c.state)
+            modes, intervened = shield.filter(summ, action)
+            q = shield.classify(summ)  # a mode the shield disallows, run where it allows one:
+            disallowed = ~shield.allowed[q, modes] & shield.allowed[q].any(axis=-1)
+        new, obs, reward, failure = env.step(c.state, modes, env.noise(k_noise, n))
+        reward = reward.astype(jnp.float32) - penalty * intervened
+        t = c.t + 1
+        term = failure > 0
+        trunc = (t >= env.max_steps) & ~term
+        done = term | trunc
+        ep_return = c.ep_return + reward
+        fresh, fresh_obs = env.sample(k_reset, n)
+        state = jax.tree_util.tree_map(
+            lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, new
+        )
+        carry = EnvCarry(
+            state,
+            jnp.where(done[:, None], fresh_obs, obs),
+            jnp.where(done, 0, t),
+            jnp.where(done, 0.0, ep_return),
+        )
+        ep_ret = jnp.where(done, ep_return, 0.0)
+        out = (c.obs, action, logp, v, reward, done, trunc, obs, ep_ret, intervened, disallowed)
+        return carry, out
+
+    return env_step
+
+
+def _ppo_loss(cfg: TrainConfig, params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[Any, ...]]:
+    """PPO2's loss on one minibatch (paper Eq. 4): clipped surrogate, value, entropy."""
+    jax, jnp = _jax()
+    obs, action, old_logp, adv, ret = b
+    logp_all = jax.nn.log_softmax(policy_logits(params, obs))
+    logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
+    entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1)
+    adv = (adv - adv.mean()) / (jnp.std(adv, ddof=1) + 1e-8)
+    ratio = jnp.exp(logp - old_logp)
+    clipped = jnp.clip(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range)
+    pg = -jnp.mean(jnp.minimum(adv * ratio, adv * clipped))
+    v_loss = jnp.mean((ret - value(params, obs)) ** 2)
+    ent = jnp.mean(entropy)
+    loss = pg - cfg.ent_coef * ent + cfg.vf_coef * v_loss
+    clip_frac = jnp.mean((jnp.abs(ratio - 1.0) > cfg.clip_range).astype(jnp.float32))
+    approx_kl = jnp.mean((ratio - 1.0) - (logp - old_logp))
+    return loss, (pg, v_loss, ent, clip_frac, approx_kl)
+
+
+def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -> Parts:
+    """The traceable pieces of training: ``init``, ``update`` and ``update_seeds``.
+
+    ``init(key) -> Runner``; ``update(Runner) -> (Runner, metrics)``: one rollout plus one
+    PPO update of ``n_epochs`` x ``n_minibatches`` gradient steps; ``update_seeds``: the same
+    for a Runner stacked over seeds. No Python runs per step or minibatch.
+    """
+    jax, jnp = _jax()
+    n, t_len = cfg.n_envs, cfg.n_steps
+    batch = n * t_len
+    mb = batch // cfg.n_minibatches
+
+    def init(key: Any) -> Runner:
+        k_net, k_env, key = jax.random.split(key, 3)
+        params = init_params(k_net, env.obs_dim, env.n_modes, cfg.net_arch)
+        state, obs = env.sample(k_env, n)
+        carry = EnvCarry(state, obs, jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.float32))
+        return Runner(params, adam_init(params), carry, key)
+
+    env_step = _make_env_step(cfg, env, shield)
+    grad_fn = jax.value_and_grad(partial(_ppo_loss, cfg), has_aux=True)
+
+    def rollout(r: Runner) -> tuple[Runner, tuple[Any, ...]]:
+        """``n_steps`` batched environment steps, then GAE.
+
+        Returns (Runner with the new env carry and key, (minibatch source arrays, per-step
+        statistics)).
+        """
+        key, k_roll, k_perm = jax.random.split(r.key, 3)
+        env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret, hit, bad) = jax.lax.scan(
+            partial(env_step, r.params), r.env, jax.random.split(k_roll, t_len)
+        )
+        # SB3 bootstraps truncated episodes: r += gamma V(final observation)
+        v_final = value(r.params, final_obs.reshape(batch, -1)).reshape(t_len, n)
+        rew = rew + cfg.gamma * jax.lax.stop_gradient(v_final) * trunc
+        last_v = value(r.params, env_c.obs)
+
+        adv = gae(v, rew, done, last_v, cfg.gamma, cfg.gae_lambda)
+        ret = adv + v
+        flat = tuple(x.reshape(batch, *x.shape[2:]) for x in (obs, action, logp, adv, ret))
+        return r._replace(env=env_c, key=key), (flat, k_perm, (rew, done, ep_ret, hit, bad))
+
+    def learn(r: Runner, data: tuple[Any, ...]) -> tuple[Runner, dict[str, Any]]:
+        """The PPO2 update: n_epochs x n_minibatches clipped-surrogate Adam steps."""
+        flat, k_perm, (rew, done, ep_ret, hit, bad) = data
+
+        def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
+            perm = jax.random.permutation(k, batch)
+            mbs = tuple(x[perm].reshape(cfg.n_minibatches, mb, *x.shape[1:]) for x in flat)
+
+            def sgd(c2: tuple[Params, AdamState], b: tuple[Any, ...]) -> tuple[Any, Any]:
+                (_, aux), grads = grad_fn(c2[0], b)
+                params, opt, _ = adam_update(
+                    grads, c2[1], c2[0], cfg.learning_rate, cfg.max_grad_norm
+                )
+                return (params, opt), aux
+
+            return jax.lax.scan(sgd, c, mbs)
+
+        (params, opt), aux = jax.lax.scan(
+            epoch, (r.params, r.opt), jax.random.split(k_perm, cfg.n_epochs)
+        )
+        n_ep = jnp.sum(done)
+        metrics = {
+            "episodes": n_ep,
+            "ep_return_mean": jnp.where(n_ep > 0, jnp.sum(ep_ret) / jnp.maximum(n_ep, 1), jnp.nan),
+            "reward_mean": jnp.mean(rew),
+            "interventions": jnp.sum(hit),
+            "disallowed_modes_run": jnp.sum(bad),
+            **{
+                name: jnp.mean(a)
+                for name, a in zip(
+                    ("pg_loss", "value_loss", "entropy", "clip_fraction", "approx_kl"),
+                    aux,
+                    strict=True,
+                )
+            },
+        }
+        return r._replace(params=params, opt=opt), metrics
+
+    def update(r: Runner) -> tuple[Runner, dict[str, Any]]:
+        return learn(*rollout(r))
+
+    def update_seeds(rs: Runner) -> tuple[Runner, dict[str, Any]]:
+        # Environments are vmapped over seeds (one batched step for all), the gradient steps
+        # run seed after seed (lax.map): XLA:CPU's batched matmuls of vmapped 64x64 MLPs
+        # were measured 2x slower than the same matmuls one seed at a time.
+        rs, data = jax.vmap(rollout)(rs)
+        return jax.lax.map(lambda x: learn(*x), (rs, data))
+
+    return Parts(init, update, update_seeds)
+
+
+class Parts(NamedTuple):
+    """The traceable pieces of the trainer (:func:`make_parts`)."""
+
+    init: Callable[[Any], Runner]
+    update: Callable[[Runner], tuple[Runner, dict[str, Any]]]
+    update_seeds: Callable[[Runner], tuple[Runner, dict[str, Any]]]
+
+
+def n_updates(cfg: TrainConfig) -> int:
+    """Rollouts SB3 runs for ``cfg.timesteps`` (it stops at the first multiple of a rollout)."""
+    return -(-cfg.timesteps // (cfg.n_envs * cfg.n_steps))
+
+
+def make_train(
+    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None
+) -> Callable[[Any], tuple[Runner, dict[str, Any]]]:
+    """PureJaxRL's shape: ``train(key) -> (final Runner, per-update metrics)`` for one seed.
+
+    Traceable (``jax.jit(train)``); :func:`train` below runs many seeds with ``update_seeds``.
+    """
+    jax, _ = _jax()
+    init, update, _ = make_parts(cfg, env, shield)
+    total = n_updates(cfg)
+
+    def train(key: Any) -> tuple[Runner, dict[str, Any]]:
+        return jax.lax.scan(lambda r, _: update(r), init(key), None, length=total)
+
+    return train
+
+
+def default_shield(task: str, lam: float) -> Any:
+    """The task's default lambda-shield (the one the SB3 trainer's BatchCore applies)."""
+    from opsrl.envs.shielding import default_shield as synth
+
+    return synth(task, lam)
+
+
+def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]:
+    """The jitted environment and shield of a config (``task_params`` applied)."""
+    task = get_task(cfg.task)
+    params = resolve_params(task, None, None, cfg.task_params)
+    env = make_jax_env(cfg.task, params, cfg.obs_model, cfg.backend, seed=seed)
+    shield = None
+    if cfg.shield:
+        shield = JaxShield.from_shield(default_shield(cfg.task, cfg.shield_lambda))
+    return env, shield
+
+
+# -- run directory ---------------------------------------------------------------------
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(path)
+
+
+def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> None:
+    import pandas as pd
+
+    df = pd.DataFrame({k: np.asarray(v) for k, v in metrics.items()})
+    df.insert(0, "num_timesteps", (np.arange(len(df)) + 1) * rollout)
+    df.insert(0, "update", np.arange(len(df)) + 1)
+    tmp = path.with_suffix(".tmp")
+    df.to_csv(tmp, index=False)
+    tmp.replace(path)
+
+
+def train(
+    cfg: TrainConfig,
+    out: Path,
+    *,
+    seeds: Sequence[int] | None = None,
+    force: bool = False,
+    progress: bool = True,
+    chunk: int = 32,
+) -> dict[str, Any]:
+    """Train one policy per seed (``seeds``, default ``[cfg.seed]``) as one program.
+
+    Writes run directory ``out`` (layout: module docstring; the marker and lock of
+    :mod:`opsrl.agents.rundir`) and returns the results.
+
+    The program runs in chunks of ``chunk`` updates (one compiled function, the last chunk
+    masked) so that progress is printed and Ctrl-C saves the policies reached so far.
+    """
+    jax, jnp = _jax()
+    out = Path(out)
+    seeds = list(seeds) if seeds else [cfg.seed]
+    if len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
+        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
+    rundir.check_out(out, force=force)  # opsrl's own run directories only; nothing written
+    cfg = cfg.replace(seed=seeds[0], trainer="jax")
+    env, shield = make_env(cfg, seed=seeds[0])  # validates before any write
+    init, _, update_seeds = make_parts(cfg, env, shield)
+    total = n_updates(cfg)
+    chunk = max(1, min(chunk, total))
+
+    def run_chunk(r: Runner, n_active: Any) -> tuple[Runner, dict[str, Any]]:
+        def body(rr: Runner, i: Any) -> tuple[Runner, dict[str, Any]]:
+            return jax.lax.cond(i < n_active, update_seeds, _skip(update_seeds, rr), rr)
+
+        rs, m = jax.lax.scan(body, r, jnp.arange(chunk))
+        return rs, {k: v.T for k, v in m.items()}  # (seeds, updates)
+
+    v_init = jax.jit(jax.vmap(init))
+    v_chunk = jax.jit(run_chunk)
+    with rundir.claim(out, force=force):  # the marker, the lock; deletes only opsrl's files
+        cfg.save(out / rundir.CONFIG)
+        rundir.write_status(out, "running", 0, trainer="jax")
+        return _run(cfg, out, seeds, v_init, v_chunk, total, chunk, progress)
+
+
+def _run(
+    cfg: TrainConfig,
+    out: Path,
+    seeds: list[int],
+    v_init: Any,
+    v_chunk: Any,
+    total: int,
+    chunk: int,
+    progress: bool,
+) -> dict[str, Any]:
+    """Compile, run the chunks, and write the policies, metrics and results of every seed."""
+    jax, jnp = _jax()
+    # XLA's RngBitGenerator keys ("rbg"): ~20 % faster training than threefry on CPU
+    keys = jnp.stack([jax.random.key(s, impl="rbg") for s in seeds])
+    t0 = time.perf_counter()
+    runner = v_init(keys)
+    jax.block_until_ready(runner)
+    runner_c, _ = v_chunk(runner, 0)  # compile (a masked chunk: no update runs)
+    jax.block_until_ready(runner_c)
+    compile_s = time.perf_counter() - t0
+    parts: list[dict[str, Any]] = []
+    done_updates, status = 0, "done"
+    t1 = time.perf_counter()
+    try:
+        while done_updates < total:
+            k = min(chunk, total - done_updates)
+            runner, m = v_chunk(runner, k)
+            parts.append({name: np.asarray(a)[:, :k] for name, a in m.items()})
+            done_updates += k
+            if progress:
+                ret = np.nanmean(parts[-1]["ep_return_mean"][:, -1])
+                print(f"update {done_updates}/{total}  ep_return {ret:.4f}", flush=True)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    wall = time.perf_counter() - t1
+    rollout = cfg.n_envs * cfg.n_steps
+    steps = done_updates * rollout
+    metrics = {
+        name: np.concatenate([p[name] for p in parts], axis=1) if parts else np.zeros((1, 0))
+        for name in (parts[0] if parts else {})
+    }
+    per_seed = []
+    for i, s in enumerate(seeds):
+        d = out if len(seeds) == 1 else out / f"seed_{s}"
+        d.mkdir(exist_ok=True)
+        if d != out:
+            cfg.replace(seed=s).save(d / "config.yaml")
+        params = {k: np.asarray(v[i]) for k, v in runner.params.items()}
+        save_policy(params, d / POLICY_FILE, {"task": cfg.task, "obs_model": cfg.obs_model})
+        seed_m = {k: v[i] for k, v in metrics.items()}
+        if parts:
+            _metrics_csv(d / "metrics.csv", seed_m, rollout)
+        tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
+        tail = tail[np.isfinite(tail)]
+        res = {
+            "seed": s,
+            "status": status,
+            "num_timesteps": steps,
+            "train_ep_return_last10": float(tail.mean()) if tail.size else None,
+        }
+        if d != out:
+            _write_json(d / "results.json", res)
+        per_seed.append(res)
+    results = {
+        "status": status,
+        "trainer": "jax",
+        "seeds": seeds,
+        "num_timesteps": steps,
+        "wall_s": wall,
+        "compile_s": compile_s,
+        "env_steps_per_s": steps * len(seeds) / wall if wall > 0 else float("nan"),
+        "per_seed": per_seed,
+    }
+    _write_json(out / "results.json", results)
+    rundir.write_status(out, status, steps, trainer="jax")
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return results
+
+
+def _skip(update: Callable[[Runner], tuple[Runner, Any]], r: Runner) -> Callable[[Runner], Any]:
+    """The no-op branch of a masked update: same output structure, zero metrics."""
+    jax, jnp = _jax()
+    shapes = jax.eval_shape(update, r)[1]
+
+    def skip(rr: Runner) -> tuple[Runner, dict[str, Any]]:
+        return rr, {
+            k: jnp.full(s.shape, jnp.nan if jnp.issubdtype(s.dtype, jnp.floating) else 0, s.dtype)
+            for k, s in shapes.items()
+        }
+
+    return skip
