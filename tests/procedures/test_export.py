@@ -62,6 +62,22 @@ def test_npz_and_onnx_act_as_the_trained_policy(shielded_run, tmp_path, capsys):
     np.testing.assert_array_equal(mode, expected)
 
 
+def test_a_jax_run_exports_the_same_actions(tmp_path):
+    """The second trainer's policy plugs into the same onboard format (issue 12)."""
+    from opsrl.agents import jax_policy, jax_ppo
+
+    run = tmp_path / "jax"
+    cfg = TrainConfig(**SMALL, trainer="jax")
+    jax_ppo.train(cfg, run, progress=False)
+    npz = tmp_path / "policy.npz"
+    assert main(["export", "--run", str(run), "--out", str(npz)]) == 0
+    _, pol = jax_policy.load_run(run)
+    obs = _observations(seed=1)
+    p = onboard.load(str(npz))
+    got = np.array([onboard.network_mode(p, o) for o in obs])
+    np.testing.assert_array_equal(got, pol.act(obs, np.zeros(len(obs), np.int64)))
+
+
 def test_npz_holds_plain_arrays_only(shielded_run, tmp_path):
     npz = tmp_path / "policy.npz"
     assert main(["export", "--run", str(shielded_run), "--out", str(npz)]) == 0

@@ -61,6 +61,20 @@ def mlp_from_sb3(model: Any) -> MLP:
     return MLP(layers, act)
 
 
+def mlp_from_jax(params: dict[str, Any]) -> MLP:
+    """The deterministic policy of a ``--trainer jax`` run (:mod:`opsrl.agents.jax_policy`).
+
+    Its ``"pi/k/w"`` arrays are (in, out) (``x @ w``); the MLP stores (out, in).
+    """
+    layers = []
+    k = 0
+    while f"pi/{k}/w" in params:
+        layers.append((np.asarray(params[f"pi/{k}/w"]).T.copy(), np.asarray(params[f"pi/{k}/b"])))
+        k += 1
+    layers.append((np.asarray(params["pi/out/w"]).T.copy(), np.asarray(params["pi/out/b"])))
+    return MLP([(w.astype(np.float32), b.astype(np.float32)) for w, b in layers], "tanh")
+
+
 def shield_arrays(shield: Any, task: Task, obs_model: str, params: Params) -> dict[str, Any]:
     """The shield as arrays (module docstring of :mod:`.onboard`)."""
     ab = shield.abstraction
@@ -142,17 +156,22 @@ def export_run(run: Path, out: Path, onnx_path: Path | None = None) -> dict[str,
     Returns:
         What was written: paths, task, observation model, whether shielded.
     """
+    from opsrl.agents import jax_policy
     from opsrl.agents.ppo import load_run
     from opsrl.procedures.plan import shield_for
     from opsrl.tasks.base import get_task
 
-    cfg, model = load_run(Path(run))
+    if jax_policy.is_jax_run(Path(run)):
+        cfg, jax_pol = jax_policy.load_run(Path(run))
+        mlp, trainer = mlp_from_jax(jax_pol.params), "jax-ppo"
+    else:
+        cfg, model = load_run(Path(run))
+        mlp, trainer = mlp_from_sb3(model), "sb3-ppo"
     task = get_task(cfg.task)
     params = task.params_type.nominal().replace(**cfg.task_params)
     shield, _ = shield_for(cfg.task, cfg.shield_file, cfg.shield_lambda if cfg.shield else None)
-    mlp = mlp_from_sb3(model)
     arrays = shield_arrays(shield, task, cfg.obs_model, params) if shield is not None else None
-    meta = {"task": cfg.task, "obs_model": cfg.obs_model, "trainer": "sb3-ppo", "run": str(run)}
+    meta = {"task": cfg.task, "obs_model": cfg.obs_model, "trainer": trainer, "run": str(run)}
     for p in (out, onnx_path):
         if p is not None and Path(p).exists():
             raise ConfigError("out", str(p), "exists; opsrl export never overwrites a file")
