@@ -583,7 +583,6 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
         first = k == 0
         wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
         wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
-        n_act = 0.0
         for i in range(m):
             sci = w[R_SCI * C + i] > 0.5
             was = w[R_ACT * C + i] > 0.5
@@ -626,12 +625,13 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             q0 = wv[0] - (wr0 if sci else 0.0)
             q1 = wv[1] - (wr1 if sci else 0.0)
             q2 = wv[2] - (wr2 if sci else 0.0)
+            # non-short-circuit & (an `and` is a branch that stops vectorisation)
             settled = (
                 (e0 * e0 + e1 * e1 + e2 * e2 < tsig2)
-                and (q0 * q0 + q1 * q1 + q2 * q2 < trate2)
-                and (fa >= w[R_ROLL * C + i])
+                & (q0 * q0 + q1 * q1 + q2 * q2 < trate2)
+                & (fa >= w[R_ROLL * C + i])
             )
-            act = was and not settled
+            act = was & (not settled)
             hb0 = c[0] * hn[0] + c[1] * hn[1] + c[2] * hn[2]
             hb1 = c[3] * hn[0] + c[4] * hn[1] + c[5] * hn[2]
             hb2 = c[6] * hn[0] + c[7] * hn[1] + c[8] * hn[2]
@@ -659,9 +659,12 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             u0 = -kg * e0 - pg * br0 + y0 - (iq[0] * z0 + iq[1] * z1 + iq[2] * z2)
             u1 = -kg * e1 - pg * br1 + y1 - (iq[3] * z0 + iq[4] * z1 + iq[5] * z2)
             u2 = -kg * e2 - pg * br2 + y2 - (iq[6] * z0 + iq[7] * z1 + iq[8] * z2)
-            u0 = w[R_UL0 * C + i] if first else min(max(u0, -umax), umax)
-            u1 = w[R_UL1 * C + i] if first else min(max(u1, -umax), umax)
-            u2 = w[R_UL2 * C + i] if first else min(max(u2, -umax), umax)
+            # every row loaded unconditionally: a load under a condition is control flow that
+            # LLVM cannot turn into a select, which stops vectorisation of the loop
+            ul0, ul1, ul2 = w[R_UL0 * C + i], w[R_UL1 * C + i], w[R_UL2 * C + i]
+            u0 = ul0 if first else min(max(u0, -umax), umax)
+            u1 = ul1 if first else min(max(u1, -umax), umax)
+            u2 = ul2 if first else min(max(u2, -umax), umax)
             db0 = tb[0] * dt + ip[0]
             db1 = tb[1] * dt + ip[1]
             db2 = tb[2] * dt + ip[2]
@@ -704,9 +707,9 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             pk = max(w[R_PEAK2 * C + i], wn2)
             w[R_PEAK2 * C + i] = pk if act else w[R_PEAK2 * C + i]
             power_step(w, i, c, sn, pb, lit_k, t_b - t_a, load, cap, act)
-            w[R_TSET * C + i] = t_a if (was and settled) else w[R_TSET * C + i]
+            t_set = w[R_TSET * C + i]
+            w[R_TSET * C + i] = t_a if (was & settled) else t_set
             w[R_ACT * C + i] = 1.0 if act else 0.0
-            n_act += 1.0 if act else 0.0
             w[R_Q0 * C + i] = n0 if act else bq0
             w[R_Q1 * C + i] = n1 if act else bq1
             w[R_Q2 * C + i] = n2 if act else bq2
@@ -725,13 +728,18 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             w[R_ORY * C + i] = om1[1] if act else ory
             w[R_ORZ * C + i] = om1[2] if act else orz
             w[R_DIST * C + i] = dist1 if act else w[R_DIST * C + i]
-            w[R_UL0 * C + i] = u0 if act else w[R_UL0 * C + i]
-            w[R_UL1 * C + i] = u1 if act else w[R_UL1 * C + i]
-            w[R_UL2 * C + i] = u2 if act else w[R_UL2 * C + i]
+            w[R_UL0 * C + i] = u0 if act else ul0
+            w[R_UL1 * C + i] = u1 if act else ul1
+            w[R_UL2 * C + i] = u2 if act else ul2
             w[R_SO0 * C + i] = sg_s[0] if act else w[R_SO0 * C + i]
             w[R_SO1 * C + i] = sg_s[1] if act else w[R_SO1 * C + i]
             w[R_SO2 * C + i] = sg_s[2] if act else w[R_SO2 * C + i]
-        if n_act == 0.0:
+        # counted in a loop of its own: a float sum in the step loop is an ordered reduction,
+        # which LLVM does not vectorise (nor, then, the loop)
+        n_act = 0
+        for i in range(m):
+            n_act += 1 if w[R_ACT * C + i] > 0.5 else 0
+        if n_act == 0:
             break
 
 
