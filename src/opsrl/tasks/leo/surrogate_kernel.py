@@ -541,6 +541,43 @@ def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
 
 
 @_compiled
+def _swap_columns(w: Any, perm: Any, i: int, j: int) -> None:
+    """Exchange work columns i and j (every row) and their entries of ``perm``."""
+    for r in range(N_ROWS):
+        a = w[r * C + i]
+        w[r * C + i] = w[r * C + j]
+        w[r * C + j] = a
+    p = perm[i]
+    perm[i] = perm[j]
+    perm[j] = p
+
+
+@_compiled
+def _compact(w: Any, perm: Any, m_act: int) -> int:
+    """Partition columns [0, m_act) so the active ones (row R_ACT) come first; returns their
+    number. Each swap moves a settled spacecraft behind the active ones."""
+    lo, hi = 0, m_act - 1
+    while True:
+        while lo <= hi and w[R_ACT * C + lo] > 0.5:
+            lo += 1
+        while hi > lo and w[R_ACT * C + hi] <= 0.5:
+            hi -= 1
+        if lo >= hi:
+            return lo
+        _swap_columns(w, perm, lo, hi)
+        lo += 1
+        hi -= 1
+
+
+@_compiled
+def _restore(w: Any, perm: Any, m: int) -> None:
+    """Undo the compaction: spacecraft perm[i] back into column perm[i], by cycles."""
+    for i in range(m):
+        while perm[i] != i:
+            _swap_columns(w, perm, i, perm[i])
+
+
+@_compiled
 def slew(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 3 (ref.slew): the carry's accumulators reset, then one attitude step per FSW
     period (ref._slew_substep), each spacecraft held by selects once settled; the loop over
@@ -577,13 +614,18 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
         o0, o1 = w[R_ON0 * C + i], w[R_ON1 * C + i]
         o2, o3 = w[R_ON2 * C + i], w[R_ON3 * C + i]
         w[R_ROLL * C + i] = max(max(o0, o1), max(o2, o3))
+    # Compaction: the still-active spacecraft are kept in the chunk's first m_act columns
+    # (whole work columns swapped, perm[i] = the column spacecraft i came from), so each step
+    # runs over a dense range of active ones only; the order is restored after the loop.
+    perm = np.arange(C)
+    m_act = m
     for k in range(n_ode):
         t_a, t_b = times[k], times[k + 1]
         fa, fb = fired[k], fired[k + 1]
         first = k == 0
         wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
         wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
-        for i in range(m):
+        for i in range(m_act):
             sci = w[R_SCI * C + i] > 0.5
             was = w[R_ACT * C + i] > 0.5
             quat_k = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
@@ -734,13 +776,12 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             w[R_SO0 * C + i] = sg_s[0] if act else w[R_SO0 * C + i]
             w[R_SO1 * C + i] = sg_s[1] if act else w[R_SO1 * C + i]
             w[R_SO2 * C + i] = sg_s[2] if act else w[R_SO2 * C + i]
-        # counted in a loop of its own: a float sum in the step loop is an ordered reduction,
-        # which LLVM does not vectorise (nor, then, the loop)
-        n_act = 0
-        for i in range(m):
-            n_act += 1 if w[R_ACT * C + i] > 0.5 else 0
-        if n_act == 0:
+        # in a function of its own: a count in the step loop is a reduction with a branch,
+        # which stopped LLVM vectorising the loop
+        m_act = _compact(w, perm, m_act)
+        if m_act == 0:
             break
+    _restore(w, perm, m)
 
 
 @_compiled
