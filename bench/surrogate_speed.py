@@ -11,6 +11,12 @@ time is printed, compiled once then cached on disk). The Basilisk backend's deci
 measured in the same process for the ratio. Targets (issue): >= 1,000,000 decisions/s at
 N = 4096 and >= 1,000x Basilisk per decision.
 
+``--modes runs`` replaces the random modes by a policy-like sequence: each spacecraft holds its
+mode and switches to a uniformly drawn one with probability 1/20 per decision (runs of ~20
+decisions, as in long science or charge stretches), timed from the state after 20 decisions of
+the same kind of sequence (the reference program, numpy), so most spacecraft start a decision
+settled. The targets are stated for the default, random modes.
+
 ``--clock cpu`` times the decisions by the process's CPU time instead of the wall clock: on a
 machine shared with other jobs, the wall clock counts the time the pinned core ran someone
 else, so two implementations compared there differ by the load as much as by their speed.
@@ -49,6 +55,33 @@ def _ics(params: LEOParams, n: int) -> list:
     return [params.sample(rng) for _ in range(n)]
 
 
+MODES = "random"  # main: --modes
+RUN_SWITCH_P = 1.0 / 20.0  # --modes runs: probability per decision that a spacecraft switches
+RUN_WARMUP = 20  # --modes runs: decisions before the timed ones
+
+
+def _mode_sequence(rng: np.random.Generator, n: int, steps: int) -> list[np.ndarray]:
+    """``steps`` mode vectors: uniform (``random``) or held with switches (``runs``)."""
+    if MODES == "random":
+        return [rng.integers(0, 3, n) for _ in range(steps)]
+    cur, out = rng.integers(0, 3, n), []
+    for _ in range(steps):
+        cur = np.where(rng.random(n) < RUN_SWITCH_P, rng.integers(0, 3, n), cur)
+        out.append(cur)
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _start(params: LEOParams, consts: sur.SurrogateConstants, n: int) -> sur.SurrogateState:
+    """The timed loops' first state: the ICs, or for ``runs`` the state RUN_WARMUP decisions of
+    a runs sequence later (numpy reference)."""
+    state = sur.initial_state(_ics(params, n), params, consts)
+    if MODES == "runs":
+        for m in _mode_sequence(np.random.default_rng(3), n, RUN_WARMUP):
+            state, *_ = sur.step(state, m, params, consts, np)
+    return state
+
+
 CLOCK = time.perf_counter  # the timed loops' clock (main: --clock)
 
 
@@ -67,9 +100,8 @@ def _per_second(step, state, modes, repeats: int, wait=lambda s: None) -> float:
 
 
 def bench_numpy(params, consts, n: int, repeats: int, steps: int) -> float:
-    state = sur.initial_state(_ics(params, n), params, consts)
-    rng = np.random.default_rng(1)
-    modes = [rng.integers(0, 3, n) for _ in range(steps)]
+    state = _start(params, consts, n)
+    modes = _mode_sequence(np.random.default_rng(1), n, steps)
     step = functools.partial(sur.step, params=params, consts=consts, xp=np)
     step(state, modes[0])
     return _per_second(step, state, modes, repeats)
@@ -81,9 +113,8 @@ def bench_jax(params, consts, n: int, repeats: int, steps: int) -> tuple[float, 
     jnp = jax_numpy()
     assert jnp is not None
     f = jax.jit(functools.partial(sur.step, params=params, consts=consts, xp=jnp))
-    state = jax.tree_util.tree_map(jnp.asarray, sur.initial_state(_ics(params, n), params, consts))
-    rng = np.random.default_rng(1)
-    modes = [jnp.asarray(rng.integers(0, 3, n)) for _ in range(steps)]
+    state = jax.tree_util.tree_map(jnp.asarray, _start(params, consts, n))
+    modes = [jnp.asarray(m) for m in _mode_sequence(np.random.default_rng(1), n, steps)]
     t0 = time.perf_counter()
     jax.block_until_ready(f(state, modes[0]))
     compile_s = time.perf_counter() - t0
@@ -96,9 +127,8 @@ def bench_numba(params, consts, n: int, repeats: int, steps: int) -> tuple[float
         from opsrl.tasks.leo import surrogate_kernel as sk
     except ImportError:
         return None
-    state = sur.initial_state(_ics(params, n), params, consts)
-    rng = np.random.default_rng(1)
-    modes = [rng.integers(0, 3, n) for _ in range(steps)]
+    state = _start(params, consts, n)
+    modes = _mode_sequence(np.random.default_rng(1), n, steps)
     step = functools.partial(sk.step, params=params, consts=consts)
     step(state, modes[0])
     load_s = time.perf_counter() - t0
@@ -131,8 +161,11 @@ def main() -> None:
     ap.add_argument("--basilisk-steps", type=int, default=60)
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="time decisions by wall clock or by process CPU time")  # fmt: skip
+    ap.add_argument("--modes", choices=("random", "runs"), default="random",
+                    help="uniform random modes or policy-like runs (module docstring)")  # fmt: skip
     args = ap.parse_args()
-    global CLOCK
+    global CLOCK, MODES
+    MODES = args.modes
     CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     params, consts = LEOParams.nominal(), sur.SurrogateConstants.load()
     print(f"cores: {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}")

@@ -540,10 +540,18 @@ def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
         w[R_ON2 * C + i], w[R_ON3 * C + i] = (f2 - f_min) * inv_thr, (f3 - f_min) * inv_thr
 
 
+# Rows the slew's compaction moves with their spacecraft: all but those no stage reads from
+# the slew on (the elements, the initial wheel speeds) or writes before reading (the tail's
+# settling rows, DCM and wheel rows, scratch and outcome rows); fewer rows, cheaper swaps.
+_UNMOVED = {R_EL0, R_EL1, R_EL2, R_EL3, R_EL4, R_EL5, R_WH0, R_WH1, R_WH2,
+            *range(R_AX, R_RS3 + 1), *range(R_C0, R_C8 + 1), *range(R_WT0, R_X7 + 1)}  # fmt: skip
+MOVED_ROWS = np.array([r for r in range(N_ROWS) if r not in _UNMOVED], dtype=np.int64)
+
+
 @_compiled
 def _swap_columns(w: Any, perm: Any, i: int, j: int) -> None:
-    """Exchange work columns i and j (every row) and their entries of ``perm``."""
-    for r in range(N_ROWS):
+    """Exchange work columns i and j (the MOVED_ROWS) and their entries of ``perm``."""
+    for r in MOVED_ROWS:
         a = w[r * C + i]
         w[r * C + i] = w[r * C + j]
         w[r * C + j] = a
@@ -571,10 +579,22 @@ def _compact(w: Any, perm: Any, m_act: int) -> int:
 
 @_compiled
 def _restore(w: Any, perm: Any, m: int) -> None:
-    """Undo the compaction: spacecraft perm[i] back into column perm[i], by cycles."""
+    """Undo the compaction: spacecraft perm[i] back into column perm[i], row by row through a
+    buffer (contiguous rows: ~7x faster than restoring by swaps of strided columns)."""
+    moved = False
     for i in range(m):
-        while perm[i] != i:
-            _swap_columns(w, perm, i, perm[i])
+        moved = moved or perm[i] != i
+    if not moved:
+        return
+    tmp = np.empty(C)
+    for r in MOVED_ROWS:
+        base = r * C
+        for i in range(m):
+            tmp[perm[i]] = w[base + i]
+        for i in range(m):
+            w[base + i] = tmp[i]
+    for i in range(m):
+        perm[i] = i
 
 
 @_compiled
