@@ -6,9 +6,13 @@ pass their intermediates through memory. This module computes the same numbers, 
 sample, as loops over the spacecraft whose bodies are straight-line float64 code (selects
 instead of branches, polynomial trigonometry, no calls, one flat work array at constant row
 offsets), so LLVM keeps every intermediate in registers and vectorises across spacecraft
-(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. On one core:
-about 1.05M decisions/s at N = 4096, ~8x the jitted reference (README's benchmark table,
-bench/surrogate_speed.py).
+(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. The slew steps
+once per FSW period until each spacecraft settles; the still-active spacecraft of a chunk are
+kept in its first columns (compaction), so a step costs only the active ones (~36 ns each at
+N = 4096). On one core, CPU time (README's benchmark table, bench/surrogate_speed.py): ~0.3M
+decisions/s at N = 4096 with random modes (~60 slew steps per spacecraft and decision), ~1.2M
+with policy-like runs of one mode (most spacecraft start the decision settled), ~10x the
+jitted reference.
 
 Stages. :func:`kernel`'s chunk loop calls :func:`_load`, then one compiled function per stage
 of the reference, with the same names and in the same order (:func:`sun_orbit`,
@@ -25,7 +29,9 @@ library calls (math.exp, math.atan: kept in scalar loops), and calls into numba 
 that are themselves inlined functions calling inline helpers (so the loop bodies are written
 out in full below). The stages are plain compiled functions called from the chunk loop:
 compiled with ``inline="always"`` instead, the kernel ran 3.5x slower at N = 4096 (measured
-on one core, CPU time: 0.23-0.31M against 1.07M decisions/s).
+on one core, CPU time: 0.23-0.31M against 1.07M decisions/s). In the slew's step loop, a
+short-circuit ``and``, a float count of the active spacecraft and a load under a condition
+(``w[...] if first else ...``) each kept it scalar (3x slower, issue 10's first version).
 
 Same equations, same sample times, same Taylor polynomials and the same Hermite interpolation of
 Kepler's equation as the reference; the results agree to rounding (tests: per stage 1e-13 to
@@ -600,8 +606,10 @@ def _restore(w: Any, perm: Any, m: int) -> None:
 @_compiled
 def slew(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 3 (ref.slew): the carry's accumulators reset, then one attitude step per FSW
-    period (ref._slew_substep), each spacecraft held by selects once settled; the loop over
-    the steps ends when every spacecraft of the chunk has settled."""
+    period (ref._slew_substep), each spacecraft held by selects once settled. After each step
+    the settled ones are swapped behind the active ones (:func:`_compact`), the next step runs
+    over the active ones only, the loop ends when none is left and the columns' order is
+    restored (:func:`_restore`): same numbers per spacecraft, the work of the active ones."""
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     cpl, fired = kin.cpl, kin.fired
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
