@@ -11,7 +11,7 @@ once per FSW period until each spacecraft settles; the still-active spacecraft o
 kept in its first columns (compaction), so a step costs only the active ones (~36 ns each at
 N = 4096). On one core, CPU time (README's benchmark table, bench/surrogate_speed.py): ~0.3M
 decisions/s at N = 4096 with random modes (~60 slew steps per spacecraft and decision), ~1.2M
-with policy-like runs of one mode (most spacecraft start the decision settled), ~10x the
+with policy-like runs of one mode (most spacecraft start the decision settled), ~12x the
 jitted reference.
 
 Stages. :func:`kernel`'s chunk loop calls :func:`_load`, then one compiled function per stage
