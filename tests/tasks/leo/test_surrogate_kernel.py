@@ -100,3 +100,43 @@ def test_kernel_rejects_unsupported_parameters_and_auto_falls_back() -> None:
         SurrogateBackend(long, 1, array="numba")
     assert SurrogateBackend(long, 1).array in ("jax", "numpy")
     assert SurrogateBackend(LEOParams(), 1).array == "numba"
+
+
+def test_compaction_moves_active_columns_first_and_restores_the_order() -> None:
+    """The slew's compaction (sk._compact, sk._restore) on a work array whose moved rows hold
+    their column's index: the active columns come first, each column's moved rows travel
+    together, and the restore puts every column back; unmoved rows are never touched."""
+    w = np.zeros(sk.N_ROWS * sk.C)
+    rows = w.reshape(sk.N_ROWS, sk.C)
+    m = 10
+    rows[:, :m] = np.arange(m) + 100.0 * np.arange(sk.N_ROWS)[:, None]
+    active = np.array([0, 1, 1, 0, 0, 1, 0, 1, 1, 0], dtype=float)
+    rows[sk.R_ACT, :m] = active
+    before = rows.copy()
+    perm = np.arange(sk.C)
+    n_act = sk._compact(w, perm, m)
+    assert n_act == 5
+    assert set(perm[:n_act]) == {1, 2, 5, 7, 8}  # the active columns, in front
+    moved = sk.MOVED_ROWS[sk.MOVED_ROWS != sk.R_ACT]
+    np.testing.assert_array_equal(rows[moved, :m], before[moved][:, perm[:m]])
+    np.testing.assert_array_equal(rows[sk.R_ACT, :n_act], 1.0)
+    unmoved = np.setdiff1d(np.arange(sk.N_ROWS), sk.MOVED_ROWS)
+    np.testing.assert_array_equal(rows[unmoved], before[unmoved])
+    rows[sk.R_ACT, :n_act] = [1, 0, 0, 1, 0]  # two still active: a second compaction
+    assert sk._compact(w, perm, n_act) == 2
+    sk._restore(w, perm, m)
+    np.testing.assert_array_equal(perm[:m], np.arange(m))
+    np.testing.assert_array_equal(rows[moved], before[moved])
+
+
+def test_kernel_equals_reference_with_runs_of_one_mode() -> None:
+    """Policy-like modes (held, switching with probability 1/5): most spacecraft start a
+    decision settled, a few slew long, in one chunk and a partial one (the compaction's case)."""
+    p = LEOParams()
+    rng = np.random.default_rng(6)
+    ics = [p.sample(rng) for _ in range(sk.CHUNK + 5)]
+    cur, seq = rng.integers(0, 3, len(ics)), []
+    for _ in range(8):
+        cur = np.where(rng.random(len(ics)) < 0.2, rng.integers(0, 3, len(ics)), cur)
+        seq.append(cur)
+    _compare(p, ics, seq, atol=1e-8)
