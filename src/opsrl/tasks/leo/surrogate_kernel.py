@@ -6,9 +6,13 @@ pass their intermediates through memory. This module computes the same numbers, 
 sample, as loops over the spacecraft whose bodies are straight-line float64 code (selects
 instead of branches, polynomial trigonometry, no calls, one flat work array at constant row
 offsets), so LLVM keeps every intermediate in registers and vectorises across spacecraft
-(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. On one core:
-about 1.05M decisions/s at N = 4096, ~8x the jitted reference (README's benchmark table,
-bench/surrogate_speed.py).
+(AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. The slew steps
+once per FSW period until each spacecraft settles; the still-active spacecraft of a chunk are
+kept in its first columns (compaction), so a step costs only the active ones (~36 ns each at
+N = 4096). On one core, CPU time (README's benchmark table, bench/surrogate_speed.py): ~0.3M
+decisions/s at N = 4096 with random modes (~60 slew steps per spacecraft and decision), ~1.2M
+with policy-like runs of one mode (most spacecraft start the decision settled), ~12x the
+jitted reference.
 
 Stages. :func:`kernel`'s chunk loop calls :func:`_load`, then one compiled function per stage
 of the reference, with the same names and in the same order (:func:`sun_orbit`,
@@ -25,7 +29,9 @@ library calls (math.exp, math.atan: kept in scalar loops), and calls into numba 
 that are themselves inlined functions calling inline helpers (so the loop bodies are written
 out in full below). The stages are plain compiled functions called from the chunk loop:
 compiled with ``inline="always"`` instead, the kernel ran 3.5x slower at N = 4096 (measured
-on one core, CPU time: 0.23-0.31M against 1.07M decisions/s).
+on one core, CPU time: 0.23-0.31M against 1.07M decisions/s). In the slew's step loop, a
+short-circuit ``and``, a float count of the active spacecraft and a load under a condition
+(``w[...] if first else ...``) each kept it scalar (3x slower, issue 10's first version).
 
 Same equations, same sample times, same Taylor polynomials and the same Hermite interpolation of
 Kepler's equation as the reference; the results agree to rounding (tests: per stage 1e-13 to
@@ -540,11 +546,70 @@ def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
         w[R_ON2 * C + i], w[R_ON3 * C + i] = (f2 - f_min) * inv_thr, (f3 - f_min) * inv_thr
 
 
+# Rows the slew's compaction moves with their spacecraft: all but those no stage reads from
+# the slew on (the elements, the initial wheel speeds) or writes before reading (the tail's
+# settling rows, DCM and wheel rows, scratch and outcome rows); fewer rows, cheaper swaps.
+_UNMOVED = {R_EL0, R_EL1, R_EL2, R_EL3, R_EL4, R_EL5, R_WH0, R_WH1, R_WH2,
+            *range(R_AX, R_RS3 + 1), *range(R_C0, R_C8 + 1), *range(R_WT0, R_X7 + 1)}  # fmt: skip
+MOVED_ROWS = np.array([r for r in range(N_ROWS) if r not in _UNMOVED], dtype=np.int64)
+
+
+@_compiled
+def _swap_columns(w: Any, perm: Any, i: int, j: int) -> None:
+    """Exchange work columns i and j (the MOVED_ROWS) and their entries of ``perm``."""
+    for r in MOVED_ROWS:
+        a = w[r * C + i]
+        w[r * C + i] = w[r * C + j]
+        w[r * C + j] = a
+    p = perm[i]
+    perm[i] = perm[j]
+    perm[j] = p
+
+
+@_compiled
+def _compact(w: Any, perm: Any, m_act: int) -> int:
+    """Partition columns [0, m_act) so the active ones (row R_ACT) come first; returns their
+    number. Each swap moves a settled spacecraft behind the active ones."""
+    lo, hi = 0, m_act - 1
+    while True:
+        while lo <= hi and w[R_ACT * C + lo] > 0.5:
+            lo += 1
+        while hi > lo and w[R_ACT * C + hi] <= 0.5:
+            hi -= 1
+        if lo >= hi:
+            return lo
+        _swap_columns(w, perm, lo, hi)
+        lo += 1
+        hi -= 1
+
+
+@_compiled
+def _restore(w: Any, perm: Any, m: int) -> None:
+    """Undo the compaction: spacecraft perm[i] back into column perm[i], row by row through a
+    buffer (contiguous rows: ~7x faster than restoring by swaps of strided columns)."""
+    moved = False
+    for i in range(m):
+        moved = moved or perm[i] != i
+    if not moved:
+        return
+    tmp = np.empty(C)
+    for r in MOVED_ROWS:
+        base = r * C
+        for i in range(m):
+            tmp[perm[i]] = w[base + i]
+        for i in range(m):
+            w[base + i] = tmp[i]
+    for i in range(m):
+        perm[i] = i
+
+
 @_compiled
 def slew(w: Any, m: int, kin: KernelInputs) -> None:
     """Stage 3 (ref.slew): the carry's accumulators reset, then one attitude step per FSW
-    period (ref._slew_substep), each spacecraft held by selects once settled; the loop over
-    the steps ends when every spacecraft of the chunk has settled."""
+    period (ref._slew_substep), each spacecraft held by selects once settled. After each step
+    the settled ones are swapped behind the active ones (:func:`_compact`), the next step runs
+    over the active ones only, the loop ends when none is left and the columns' order is
+    restored (:func:`_restore`): same numbers per spacecraft, the work of the active ones."""
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     cpl, fired = kin.cpl, kin.fired
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
@@ -577,14 +642,18 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
         o0, o1 = w[R_ON0 * C + i], w[R_ON1 * C + i]
         o2, o3 = w[R_ON2 * C + i], w[R_ON3 * C + i]
         w[R_ROLL * C + i] = max(max(o0, o1), max(o2, o3))
+    # Compaction: the still-active spacecraft are kept in the chunk's first m_act columns
+    # (whole work columns swapped, perm[i] = the column spacecraft i came from), so each step
+    # runs over a dense range of active ones only; the order is restored after the loop.
+    perm = np.arange(C)
+    m_act = m
     for k in range(n_ode):
         t_a, t_b = times[k], times[k + 1]
         fa, fb = fired[k], fired[k + 1]
         first = k == 0
         wa = (alpha[k + 1, 0], alpha[k + 1, 1], alpha[k + 1, 2])
         wb = (beta[k + 1, 0], beta[k + 1, 1], beta[k + 1, 2])
-        n_act = 0.0
-        for i in range(m):
+        for i in range(m_act):
             sci = w[R_SCI * C + i] > 0.5
             was = w[R_ACT * C + i] > 0.5
             quat_k = (w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i])
@@ -626,12 +695,13 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             q0 = wv[0] - (wr0 if sci else 0.0)
             q1 = wv[1] - (wr1 if sci else 0.0)
             q2 = wv[2] - (wr2 if sci else 0.0)
+            # non-short-circuit & (an `and` is a branch that stops vectorisation)
             settled = (
                 (e0 * e0 + e1 * e1 + e2 * e2 < tsig2)
-                and (q0 * q0 + q1 * q1 + q2 * q2 < trate2)
-                and (fa >= w[R_ROLL * C + i])
+                & (q0 * q0 + q1 * q1 + q2 * q2 < trate2)
+                & (fa >= w[R_ROLL * C + i])
             )
-            act = was and not settled
+            act = was & (not settled)
             hb0 = c[0] * hn[0] + c[1] * hn[1] + c[2] * hn[2]
             hb1 = c[3] * hn[0] + c[4] * hn[1] + c[5] * hn[2]
             hb2 = c[6] * hn[0] + c[7] * hn[1] + c[8] * hn[2]
@@ -659,9 +729,12 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             u0 = -kg * e0 - pg * br0 + y0 - (iq[0] * z0 + iq[1] * z1 + iq[2] * z2)
             u1 = -kg * e1 - pg * br1 + y1 - (iq[3] * z0 + iq[4] * z1 + iq[5] * z2)
             u2 = -kg * e2 - pg * br2 + y2 - (iq[6] * z0 + iq[7] * z1 + iq[8] * z2)
-            u0 = w[R_UL0 * C + i] if first else min(max(u0, -umax), umax)
-            u1 = w[R_UL1 * C + i] if first else min(max(u1, -umax), umax)
-            u2 = w[R_UL2 * C + i] if first else min(max(u2, -umax), umax)
+            # every row loaded unconditionally: a load under a condition is control flow that
+            # LLVM cannot turn into a select, which stops vectorisation of the loop
+            ul0, ul1, ul2 = w[R_UL0 * C + i], w[R_UL1 * C + i], w[R_UL2 * C + i]
+            u0 = ul0 if first else min(max(u0, -umax), umax)
+            u1 = ul1 if first else min(max(u1, -umax), umax)
+            u2 = ul2 if first else min(max(u2, -umax), umax)
             db0 = tb[0] * dt + ip[0]
             db1 = tb[1] * dt + ip[1]
             db2 = tb[2] * dt + ip[2]
@@ -704,9 +777,9 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             pk = max(w[R_PEAK2 * C + i], wn2)
             w[R_PEAK2 * C + i] = pk if act else w[R_PEAK2 * C + i]
             power_step(w, i, c, sn, pb, lit_k, t_b - t_a, load, cap, act)
-            w[R_TSET * C + i] = t_a if (was and settled) else w[R_TSET * C + i]
+            t_set = w[R_TSET * C + i]
+            w[R_TSET * C + i] = t_a if (was & settled) else t_set
             w[R_ACT * C + i] = 1.0 if act else 0.0
-            n_act += 1.0 if act else 0.0
             w[R_Q0 * C + i] = n0 if act else bq0
             w[R_Q1 * C + i] = n1 if act else bq1
             w[R_Q2 * C + i] = n2 if act else bq2
@@ -725,14 +798,18 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
             w[R_ORY * C + i] = om1[1] if act else ory
             w[R_ORZ * C + i] = om1[2] if act else orz
             w[R_DIST * C + i] = dist1 if act else w[R_DIST * C + i]
-            w[R_UL0 * C + i] = u0 if act else w[R_UL0 * C + i]
-            w[R_UL1 * C + i] = u1 if act else w[R_UL1 * C + i]
-            w[R_UL2 * C + i] = u2 if act else w[R_UL2 * C + i]
+            w[R_UL0 * C + i] = u0 if act else ul0
+            w[R_UL1 * C + i] = u1 if act else ul1
+            w[R_UL2 * C + i] = u2 if act else ul2
             w[R_SO0 * C + i] = sg_s[0] if act else w[R_SO0 * C + i]
             w[R_SO1 * C + i] = sg_s[1] if act else w[R_SO1 * C + i]
             w[R_SO2 * C + i] = sg_s[2] if act else w[R_SO2 * C + i]
-        if n_act == 0.0:
+        # in a function of its own: a count in the step loop is a reduction with a branch,
+        # which stopped LLVM vectorising the loop
+        m_act = _compact(w, perm, m_act)
+        if m_act == 0:
             break
+    _restore(w, perm, m)
 
 
 @_compiled
