@@ -34,6 +34,8 @@ bench: $(STAMP)
 	$(PY) bench/surrogate_speed.py
 	$(PY) bench/shield_synthesis.py
 	$(PY) bench/shield_overhead.py
+	$(PY) bench/onboard_latency.py
+	$(PY) bench/jax_ppo_throughput.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
