@@ -41,6 +41,7 @@ from opsrl.agents.evaluate import evaluate
 from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
+from opsrl.studies.runner import _write_json
 from opsrl.tasks.base import ConfigError, Task, get_task
 
 SCHEMA = "opsrl-compare/1"
@@ -112,23 +113,6 @@ def preset_for(task: str, preset: str) -> Preset:
 
 
 # -- parts on disk -----------------------------------------------------------------------
-
-
-def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, default=_json_default))
-    tmp.replace(path)
-
-
-def _json_default(x: Any) -> Any:
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating):
-        return float(x)
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON-able: {type(x).__name__}")
 
 
 def slug(name: str) -> str:
