@@ -441,6 +441,13 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
     cmp.add_argument("--workers", type=int, help="processes for Basilisk episodes")
     cmp.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a task parameter for every agent, e.g. load_w=7 (repeatable) "
+        "(default: none)",
+    )
+    cmp.add_argument(
         "--no-progress", action="store_true", help="no progress bar (default: show it)"
     )
     cmp.set_defaults(func=cmd_compare)
@@ -701,6 +708,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             workers=args.workers,
             log=lambda m: _say(m),
+            task_params=_task_params(args),
         )
     except KeyboardInterrupt:
         _say(f"[yellow]interrupted: finished parts kept in {out}; rerun to resume")

@@ -188,3 +188,33 @@ def test_compare_on_basilisk_in_parallel_processes(tmp_path: Path) -> None:
             assert b["mean"] == pytest.approx(
                 row["evaluations"]["surrogate-demo"]["mean"], abs=0.02
             )
+
+
+def test_task_params_reach_every_agent(compare_dir: dict[str, Any], tmp_path: Path) -> None:
+    """A Table 5 variant (7 W load) is trained, optimised and evaluated as asked."""
+    from opsrl.agents.ppo import load_run
+    from opsrl.cli import main
+
+    res = cmp.compare(
+        "leo",
+        "quick",
+        tmp_path / "load7",
+        progress=False,
+        preset_override=TINY,
+        process_backends=False,
+        log=lambda _m: None,
+        task_params={"load_w": 7.0},
+    )
+    settings = json.loads((tmp_path / "load7" / "compare.json").read_text())
+    assert settings["task_params"] == {"load_w": 7.0}
+    cfg, _ = load_run(tmp_path / "load7" / "ppo")
+    assert cfg.task_params == {"load_w": 7.0}
+    ga = json.loads((tmp_path / "load7" / "parts" / "ga.json").read_text())
+    assert ga["config"]["task_params"] == {"load_w": 7.0}
+    # a 2 W larger load drains the battery faster: the heuristic's demonstration score drops
+    nominal = compare_dir["results"]["agents"]["heuristic"]
+    loaded = res["agents"]["heuristic"]
+    demo = "surrogate-demo"
+    assert loaded["evaluations"][demo]["mean"] < nominal["evaluations"][demo]["mean"]
+    argv = ["compare", "--task", "leo", "--param", "load_w=-1", "--out", str(tmp_path / "bad")]
+    assert main(argv) == 2 and not (tmp_path / "bad").exists()

@@ -226,6 +226,7 @@ def evaluate_agent(
         obs_model=obs_model,
         seed=EVAL_SEED,
         backend=backend,
+        task_params=spec.get("task_params") or {},
         shield=counting,
     )
     d = res.to_dict()
@@ -258,7 +259,15 @@ def trace_episode(
 
     policy, obs_model, shield = make_policy(spec, task)
     t = get_task(task)
-    core = BatchCore(t, 1, obs_model=obs_model, ic="demo", autoreset=False, shield=shield)
+    core = BatchCore(
+        t,
+        1,
+        obs_model=obs_model,
+        ic="demo",
+        autoreset=False,
+        shield=shield,
+        **(spec.get("task_params") or {}),
+    )
     core.seed([seed])
     obs = core.reset()
     summ = {k: [float(np.asarray(v)[0])] for k, v in core.summary().items()}
@@ -414,28 +423,40 @@ def compare(
     log: Callable[[str], None] = print,
     preset_override: Preset | None = None,
     process_backends: bool = True,
+    task_params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) the comparison into ``out``; returns the results dict (results.json)."""
+    """Run (or resume) the comparison into ``out``; returns the results dict (results.json).
+
+    ``task_params`` overrides the task's nominal parameters for every agent (training, GA,
+    evaluation on every backend), e.g. Table 5's ``{"load_w": 7.0}``.
+    """
     from opsrl.config import TrainConfig
 
     t = get_task(task)
     pr = preset_override or preset_for(t.name, preset)
     out = Path(out)
+    tp = dict(task_params or {})
+    t.params_type.nominal().replace(**tp)  # ConfigError names a bad override before any work
     settings = {
         "schema": SCHEMA,
         "task": t.name,
         "preset": preset,
         "values": asdict(pr),
         "seed": seed,
+        **({"task_params": tp} if tp else {}),
     }
     _claim_out(out, settings)
     t_start = time.perf_counter()
     specs = agent_specs(out, t.name)
+    for spec in specs.values():
+        spec["task_params"] = tp
     trained: dict[str, dict[str, Any]] = {}
     for name, shield in (("ppo", False), ("shielded_ppo", True)):
-        cfg = TrainConfig(task=t.name, timesteps=pr.ppo_timesteps, seed=seed, shield=shield)
+        cfg = TrainConfig(
+            task=t.name, timesteps=pr.ppo_timesteps, seed=seed, shield=shield, task_params=tp
+        )
         trained[name] = _train_part(out, name, cfg, progress, log)
-    ga = _ga_part(out, t.name, pr, seed, log)
+    ga = _ga_part(out, t.name, pr, seed, log, tp)
     evals = _evaluations(out, t, specs, pr, process_backends, workers, log)
     trace_wall = 0.0
     for name, spec in specs.items():  # demonstration traces, on disk for the report
@@ -467,11 +488,20 @@ def _claim_out(out: Path, settings: dict[str, Any]) -> None:
 
 
 def _ga_part(
-    out: Path, task: str, pr: Preset, seed: int, log: Callable[[str], None]
+    out: Path,
+    task: str,
+    pr: Preset,
+    seed: int,
+    log: Callable[[str], None],
+    task_params: dict[str, Any],
 ) -> dict[str, Any]:
     """The timeline GA search (paper Table 2), resumed from its state file if there is one."""
     ga_cfg = GAConfig(
-        task=task, generations=pr.ga_generations, noise_seeds=pr.ga_noise_seeds, seed=seed
+        task=task,
+        generations=pr.ga_generations,
+        noise_seeds=pr.ga_noise_seeds,
+        seed=seed,
+        task_params=dict(task_params),
     )
 
     def run_ga_part() -> dict[str, Any]:
