@@ -179,6 +179,12 @@ class LEOParams(Params):
     battery_capacity_wh: float = 20.0
     charge_init_min_wh: float = 8.0
     charge_init_max_wh: float = 20.0
+    # The load stays at the authors' 5 W (parameters.md; the middle of Table 5's 3-7 W). At
+    # 5 W science in sunlight is nearly power-neutral (-0.015 Wh per decision, measured), so
+    # a greedy-safe mode choice loses little and foresight adds ~0 over the heuristic (README,
+    # Results). At 7 W (`--param load_w=7`, Table 5's upper end) it drains 0.12 Wh per
+    # decision and planning ahead pays; that is a documented variant, not the default, so
+    # that the nominal task stays the paper's and nothing is tuned to reproduce its numbers.
     load_w: float = 5.0
     panel_area_m2: float = 0.06
     panel_efficiency: float = 0.20
