@@ -202,25 +202,22 @@ def cmd_train(args: argparse.Namespace) -> int:
     """``opsrl train``: train PPO into a run directory (new, ``--force`` or ``--resume``)."""
     seeds = _seeds(args.seeds)
     if args.resume:
-        from opsrl.agents.jax_ppo import is_jax_run
+        from opsrl.agents.jax_policy import is_jax_run
 
         if is_jax_run(Path(args.resume)):
             raise ConfigError("resume", args.resume, "a --trainer jax run cannot be resumed")
+        cfg = _resume_config(args)
+        out = Path(args.resume)
     else:
+        if seeds:
+            args.seed = seeds[0]  # the first seed is the config's seed
         cfg = _train_config(args)
         if cfg.trainer == "jax":
             return _train_jax(cfg, args, seeds)
         if seeds is not None and len(seeds) > 1:
             raise ConfigError("seeds", args.seeds, "several seeds need --trainer jax")
-        if seeds:
-            args.seed = seeds[0]
-    if args.resume:
-        cfg = _resume_config(args)
-        out = Path(args.resume)
-    else:
         if not args.out:
             raise ConfigError("out", None, "--out DIR is required (or --resume DIR)")
-        cfg = _train_config(args)
         out = Path(args.out)
     res = _train(cfg, out, args, resume=bool(args.resume))
     if res is None:
