@@ -12,6 +12,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from opsrl.shields.shieldfile import json_path
 from opsrl.tasks.base import ConfigError
 
 MAX_JSON_BYTES = 64 * 1024 * 1024
@@ -57,14 +58,6 @@ def load_schema(resource: str) -> dict[str, Any]:
     package, _, name = resource.partition(":")
     schema: dict[str, Any] = json.loads(resources.files(package).joinpath(name).read_text())
     return schema
-
-
-def json_path(parts: Any) -> str:
-    """``["decisions", 3, "mode"]`` -> ``decisions[3].mode`` (``$`` for the root)."""
-    out = ""
-    for p in parts:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
-    return out or "$"
 
 
 def validate(doc: Any, resource: str, where: str, prefix: str = "") -> None:

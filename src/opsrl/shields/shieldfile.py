@@ -302,11 +302,12 @@ def _offset(text: str, path: JsonPath) -> int:
     return pos
 
 
-def _path_text(path: JsonPath) -> str:
+def json_path(path: Any, root: str = "$") -> str:
+    """``["decisions", 3, "mode"]`` -> ``decisions[3].mode`` (``root`` for the empty path)."""
     out = ""
     for key in path:
         out += f"[{key}]" if isinstance(key, int) else (f".{key}" if out else str(key))
-    return out or "shield"
+    return out or root
 
 
 _REPR = reprlib.Repr()  # Python 3.11: attributes, not keyword arguments
@@ -344,7 +345,9 @@ class _Doc:
     def error(self, path: JsonPath, why: str, value: Any = None) -> NoReturn:
         """Raise a :class:`ConfigError` naming the JSON path, its value and the line."""
         shown = _short(_get(self.root, path) if value is None else value)
-        raise ConfigError(_path_text(path), shown, f"{self.path}:{self.line_of(path)}: {why}")
+        raise ConfigError(
+            json_path(path, "shield"), shown, f"{self.path}:{self.line_of(path)}: {why}"
+        )
 
 
 # ---------------------------------------------------------------------- reading
