@@ -364,9 +364,7 @@ def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]
 
 # -- run directory ---------------------------------------------------------------------
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
+    rundir.atomic_write(path, json.dumps(data, indent=2))  # a temp name --force recognises
 
 
 def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> None:
@@ -375,9 +373,7 @@ def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> 
     df = pd.DataFrame({k: np.asarray(v) for k, v in metrics.items()})
     df.insert(0, "num_timesteps", (np.arange(len(df)) + 1) * rollout)
     df.insert(0, "update", np.arange(len(df)) + 1)
-    tmp = path.with_suffix(".tmp")
-    df.to_csv(tmp, index=False)
-    tmp.replace(path)
+    rundir.atomic_write(path, df.to_csv(index=False))
 
 
 def train(

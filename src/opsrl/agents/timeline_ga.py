@@ -59,6 +59,7 @@ import numpy as np
 from deap import algorithms, base, tools
 from numpy.typing import NDArray
 
+from opsrl.agents import rundir
 from opsrl.envs.core import BatchCore
 from opsrl.tasks.base import ConfigError, Task, get_task
 
@@ -362,9 +363,7 @@ def noise_seeds_for(cfg: GAConfig) -> list[int]:
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data))
-    tmp.replace(path)
+    rundir.atomic_write(path, json.dumps(data))
 
 
 def _load_state(path: Path, cfg: GAConfig) -> dict[str, Any]:
