@@ -22,8 +22,11 @@ run sees different (identically distributed) episodes than an SB3 run of the sam
   seeded by the run's first seed; all seeds of a run share it), an empirical approximation
   of the IC distribution. The step
   is either the jitted JAX surrogate (``array="jax"``) or the numba kernel called from the
-  jitted program through ``jax.pure_callback`` (``array="numba"``, one call per batched
-  step for all environments and all seeds).
+  jitted program (``array="numba"``, one call per batched step for all environments and all
+  seeds): on XLA:CPU as a foreign function (:mod:`.leo_ffi`, no Python or GIL in the call),
+  elsewhere (or with :data:`LEO_KERNEL_CALL` = ``"callback"``) through ``jax.pure_callback``,
+  which cost ~0.3-0.4 ms a call on this machine class, ~10x the kernel's work for 24
+  environments.
 
 The shield (:class:`JaxShield`) is the synthesised lambda-shield as arrays: thresholds per
 abstraction variable -> level index (``searchsorted``, side left, as
@@ -44,6 +47,9 @@ from opsrl.tasks.base import ConfigError, Params, get_task
 from opsrl.xp import jax_numpy
 
 JAX_TASKS = ("stationkeep", "leo")
+# How a jitted program calls the LEO kernel on XLA:CPU: "ffi" (an XLA custom call, default) or
+# "callback" (jax.pure_callback; always on other backends). For A/B timings (bench/).
+LEO_KERNEL_CALL = "ffi"
 
 
 @dataclass(frozen=True)
@@ -228,7 +234,12 @@ def _leo_env(params: Any, obs_model: str, array: str, seed: int, ic_pool: int) -
         from opsrl.tasks.leo import surrogate_kernel
 
         surrogate_kernel.check_supported(params)
-        advance = _kernel_callback(params, consts)
+        if jax.default_backend() == "cpu" and LEO_KERNEL_CALL == "ffi":  # XLA calls it itself
+            from opsrl.agents import leo_ffi
+
+            advance = leo_ffi.make_advance(params, consts)
+        else:  # an accelerator (or the A/B switch): the kernel runs on the host by callback
+            advance = _kernel_callback(params, consts)
     else:
         raise ConfigError("backend", array, "the jax trainer runs the LEO surrogate as jax|numba")
 
@@ -251,7 +262,7 @@ def _kernel_callback(params: Any, consts: Any) -> Callable[[Any, Any], tuple[Any
     """The numba surrogate kernel as a JAX function (``jax.pure_callback``).
 
     Every batch dimension (environments, and seeds under ``vmap``) is flattened into one
-    kernel call.
+    kernel call. Used where XLA cannot call the kernel itself (:mod:`.leo_ffi`: XLA:CPU only).
     """
     import jax
 
@@ -295,8 +306,8 @@ def make_jax_env(
 ) -> JaxEnv:
     """The task's :class:`JaxEnv` (stationkeeping, LEO surrogate); ConfigError otherwise.
 
-    ``backend`` for LEO: ``jax`` or ``numba``/``surrogate``/None (the kernel by callback,
-    measured faster end to end, see bench/jax_ppo_throughput.py).
+    ``backend`` for LEO: ``jax`` or ``numba``/``surrogate``/None (the compiled kernel called
+    by XLA, measured faster end to end, see bench/jax_ppo_throughput.py).
     """
     get_task(task).check_obs_model(obs_model)
     if task == "stationkeep":
