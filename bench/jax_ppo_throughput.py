@@ -6,12 +6,15 @@ invocation, so the ratio is meaningful on a shared machine even where absolute r
 Load (``os.getloadavg``) is printed with every figure.
 
     python bench/jax_ppo_throughput.py throughput [--task stationkeep|leo] [--backend numba|jax]
-        [--timesteps 150000] [--seeds 1] [--repeats 3]
+        [--timesteps 150000] [--seeds 1] [--repeats 3] [--kernel-call ffi|callback]
     python bench/jax_ppo_throughput.py parity [--task stationkeep] [--timesteps 300000]
         [--seeds 5] [--shield] [--sb3-parity-timesteps 1000000]
 
 ``throughput``: env steps/s including learning (all seeds together) and compile time,
-medians of ``--repeats``; SB3 over ``--sb3-timesteps`` after a warm-up. ``parity``: trains
+medians of ``--repeats``; SB3 over ``--sb3-timesteps`` after a warm-up. LEO with the numba
+kernel: ``--kernel-call callback`` runs it through ``jax.pure_callback`` instead of the XLA
+custom call (``opsrl.agents.leo_ffi``), and ``--kernel-call both`` runs the two alternately
+(the A/B of README's LEO row). ``parity``: trains
 ``--seeds`` SB3 runs one after another and one vectorised jax run of the same seeds, then
 evaluates every policy deterministically on 100 random ICs (seeds 1000-1099): mean reward per
 seed, mean and sigma across seeds, and wall times (jax: compile + training).
@@ -65,6 +68,9 @@ def sb3_rate(args: argparse.Namespace, timesteps: int, seed: int) -> float:
 
 
 def jax_rate(args: argparse.Namespace, timesteps: int, seeds: list[int]) -> tuple[float, float]:
+    from opsrl.agents import jax_envs
+
+    jax_envs.LEO_KERNEL_CALL = args.kernel_call
     with tempfile.TemporaryDirectory() as d:
         res = jax_ppo.train(
             _cfg(args, timesteps, "jax"), Path(d) / "run", seeds=seeds, progress=False
@@ -84,20 +90,26 @@ def _subprocess(argv: list[str]) -> dict[str, Any]:
 def throughput(args: argparse.Namespace) -> None:
     common = ["--task", args.task, *(["--backend", args.backend] if args.backend else [])]
     common += ["--shield"] if args.shield else []
+    calls = ("ffi", "callback") if args.kernel_call == "both" else (args.kernel_call,)
     for r in range(args.repeats):
-        j = _subprocess(
-            ["_jax", *common, "--timesteps", str(args.timesteps), "--seeds", str(args.seeds)]
-        )
+        rates = {}
+        for call in calls:
+            j = _subprocess(
+                ["_jax", *common, "--timesteps", str(args.timesteps), "--seeds", str(args.seeds),
+                 "--kernel-call", call]
+            )  # fmt: skip
+            rates[call] = (j["rate"], j["compile_s"], _load())
         sr = _subprocess(
             ["_sb3", *common, "--timesteps", str(args.sb3_timesteps), "--seed", str(r)]
         )["rate"]
-        jr, comp = j["rate"], j["compile_s"]
-        print(
-            f"[{_load()}] {args.task} ({args.backend or 'default'}) seeds={args.seeds}: "
-            f"jax {jr:,.0f} env steps/s (compile {comp:.1f} s), sb3 {sr:,.0f}: "
-            f"ratio {jr / sr:.2f}",
-            flush=True,
-        )
+        for call, (jr, comp, load) in rates.items():
+            kind = f", kernel by {call}" if args.task == "leo" and args.backend != "jax" else ""
+            print(
+                f"[{load}] {args.task} ({args.backend or 'default'}{kind}) seeds={args.seeds}: "
+                f"jax {jr:,.0f} env steps/s (compile {comp:.1f} s), sb3 {sr:,.0f}: "
+                f"ratio {jr / sr:.2f}",
+                flush=True,
+            )
 
 
 def _eval(policy: object, args: argparse.Namespace, cfg: TrainConfig) -> float:
@@ -184,6 +196,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--shield", action="store_true")
+    ap.add_argument(
+        "--kernel-call",
+        default="ffi",
+        choices=("ffi", "callback", "both"),
+        help="leo, numba kernel: XLA custom call | jax.pure_callback | both alternately",
+    )
     args = ap.parse_args()
     if args.what == "_jax":
         rate, comp = jax_rate(args, args.timesteps, list(range(args.seeds)))

@@ -222,8 +222,9 @@ def test_bad_trainer_and_seeds_are_config_errors(tmp_path):
 
 
 def test_leo_kernel_callback_env_equals_the_numba_backend():
-    """The LEO surrogate kernel driven through jax.pure_callback (also under vmap, as for
-    several seeds) gives the numba backend's states, rewards, failures and observations."""
+    """The LEO surrogate kernel as the jitted env calls it (an XLA custom call; also under
+    vmap, as for several seeds) gives the numba backend's states, rewards, failures and
+    observations (tests/agents/test_leo_ffi.py: either call path, bit for bit)."""
     from opsrl.tasks.leo import surrogate
     from opsrl.tasks.leo.params import LEOParams
     from opsrl.tasks.leo.task import SurrogateBackend
