@@ -107,3 +107,30 @@ def test_trainer_is_identical_through_either_kernel_call(monkeypatch):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-6, atol=1e-7, err_msg=k)
     ra, rb = ([r["train_ep_return_last10"] for r in results[c]["per_seed"]] for c in results)
     assert ra == rb and results["ffi"]["num_timesteps"] == 2 * 24 * 8
+
+
+def test_call_frame_layout_is_the_pinned_jaxlibs():
+    """leo_ffi reads XLA's call frame at fixed offsets (XLA FFI API 0.3): the jaxlib headers
+    must still declare that version and those structs (a jaxlib bump must re-check them)."""
+    import re
+
+    import jaxlib
+
+    header = Path(jaxlib.__file__).parent / "include" / "xla" / "ffi" / "api" / "c_api.h"
+    if not header.exists():
+        pytest.skip("this jaxlib ships no FFI headers")
+    text = header.read_text()
+    major = int(re.search(r"#define XLA_FFI_API_MAJOR (\d+)", text).group(1))
+    minor = int(re.search(r"#define XLA_FFI_API_MINOR (\d+)", text).group(1))
+    assert (major, minor) == leo_ffi.FFI_API
+    frame = re.search(r"struct XLA_FFI_CallFrame \{(.*?)\};", text, re.S).group(1)
+    fields = re.findall(r"^\s*[\w* ]+?\b(\w+);", frame, re.M)
+    assert fields == ["struct_size", "extension_start", "api", "ctx", "stage", "args", "rets",
+                      "attrs", "future"]  # fmt: skip
+    for name, last in (("Args", "args"), ("Rets", "rets")):
+        body = re.search(rf"struct XLA_FFI_{name} \{{(.*?)\}};", text, re.S).group(1)
+        assert re.findall(r"^\s*[\w* ]+?\b(\w+);", body, re.M) == [
+            "struct_size", "extension_start", "size", "types", last]  # fmt: skip
+    buf = re.search(r"struct XLA_FFI_Buffer \{(.*?)\};", text, re.S).group(1)
+    assert re.findall(r"^\s*[\w* ]+?\b(\w+);", buf, re.M) == [
+        "struct_size", "extension_start", "dtype", "data", "rank", "dims"]  # fmt: skip
