@@ -22,13 +22,15 @@ first copy. ``elements`` never change during a decision: they pass through in JA
 The call-frame layout is that of ``xla/ffi/api/c_api.h`` (XLA FFI API 0.3, shipped with the
 pinned jaxlib, on a 64-bit target): byte offsets in :data:`_CF_*` and :data:`_BUF_*`. XLA
 queries a handler's metadata (API version) through the same entry point with a metadata
-extension in the call frame; :func:`_handler` answers it as ``ffi::Ffi`` does.
+extension in the call frame; :func:`_handle` answers it as ``ffi::Ffi`` does.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numba
@@ -109,9 +111,33 @@ def _answer_metadata(ext: int) -> None:
     md[5] = 0  # state_type_id: XLA_FFI_UNKNOWN_TYPE_ID
 
 
-@numba.cfunc(nt.voidptr(nt.voidptr), cache=True)
-def _handler(frame: Any) -> Any:  # pragma: no cover - runs inside XLA (tested through JAX)
-    """XLA_FFI_Handler: the kernel on the call frame's buffers (module docstring)."""
+def _kernel_stamp() -> str:
+    """SHA-256 of the kernel's sources (surrogate_kernel.py, surrogate.py).
+
+    numba's disk cache of a function is invalidated by changes to its own file only, not to
+    the functions it calls, so a cached handler would keep running an edited kernel's old
+    code. Its cache key does hash a function's closure variables: :func:`_make_handler`
+    closes over this stamp.
+    """
+    h = hashlib.sha256()
+    for mod in (surrogate_kernel, surrogate):
+        h.update(Path(str(mod.__file__)).read_bytes())
+    return h.hexdigest()
+
+
+def _make_handler(stamp: str) -> Any:
+    """The compiled ``XLA_FFI_Handler`` (cached on disk per kernel source, see above)."""
+
+    def handler(frame: Any) -> Any:  # pragma: no cover - runs inside XLA (tested via JAX)
+        """XLA_FFI_Handler: the kernel on the call frame's buffers (module docstring)."""
+        _ = stamp  # a closure variable: part of numba's cache key
+        return _handle(frame)
+
+    return numba.cfunc(nt.voidptr(nt.voidptr), cache=True)(handler)
+
+
+@numba.njit(cache=True, inline="always")
+def _handle(frame: Any) -> Any:  # pragma: no cover - runs inside XLA (tested through JAX)
     cf = numba.carray(frame, (_CF_WORDS,), dtype=np.int64)
     if cf[_CF_EXT] != 0:
         ext_type = numba.carray(_ptr(cf[_CF_EXT] + 8), (1,), dtype=np.int32)[0]
@@ -144,12 +170,17 @@ def _handler(frame: Any) -> Any:  # pragma: no cover - runs inside XLA (tested t
     return _ptr(0)
 
 
+_HANDLERS: list[Any] = []
+
+
 @functools.cache
 def register() -> str:
-    """Register :func:`_handler` with XLA:CPU once per process; returns the target name."""
+    """Register the compiled (or disk-cached) handler with XLA:CPU once; the target name."""
     import jax
 
-    jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(_handler.ctypes), platform="cpu")
+    handler = _make_handler(_kernel_stamp())
+    _HANDLERS.append(handler)  # the machine code must outlive every program that calls it
+    jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(handler.ctypes), platform="cpu")
     return TARGET
 
 
@@ -165,7 +196,7 @@ def make_advance(params: Any, consts: Any) -> Callable[[Any, Any], tuple[Any, An
     surrogate_kernel.check_supported(params)
     kin = surrogate_kernel._constants(params, consts)
     target = register()
-    # The constants as float64 arrays, then n_ode (args 9-20 of _handler).
+    # The constants as float64 arrays, then n_ode (args 9-20 of _handle).
     const = [np.asarray(v, np.float64) for v in kin[:-1]] + [np.array([kin.n_ode], np.int64)]
 
     def advance(s: Any, modes: Any) -> tuple[Any, Any, Any]:
