@@ -25,8 +25,8 @@ run sees different (identically distributed) episodes than an SB3 run of the sam
   jitted program (``array="numba"``, one call per batched step for all environments and all
   seeds): on XLA:CPU as a foreign function (:mod:`.leo_ffi`, no Python or GIL in the call),
   elsewhere (or with :data:`LEO_KERNEL_CALL` = ``"callback"``) through ``jax.pure_callback``,
-  which cost ~0.3-0.4 ms a call on this machine class, ~10x the kernel's work for 24
-  environments.
+  which cost ~0.4 ms a call on this machine class under load, even for a no-op: up to 10x
+  the kernel's work for 24 environments (0.04-0.4 ms, settled to random modes).
 
 The shield (:class:`JaxShield`) is the synthesised lambda-shield as arrays: thresholds per
 abstraction variable -> level index (``searchsorted``, side left, as
