@@ -204,8 +204,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--abstraction",
-        help="a named variant of the task's abstraction (stationkeep: od_timer) (default: the "
-        "task's)",
+        help="a named variant of the task's abstraction (stationkeep: od_timer, od_clock) "
+        "(default: the task's)",
     )
     s.add_argument("--out", help="shield JSON to write")
     s.add_argument(

@@ -32,10 +32,10 @@ def _sk_states(seed: int) -> StationkeepState:
     core = BatchCore("stationkeep", 64, backend="numpy")
     core.seed(list(range(seed, seed + 64)))
     core.reset()
-    rows = [core.state]
+    rows = [StationkeepState(*core.state[:4])]  # the dynamics' part (not the backend's clock)
     for _ in range(6):
         core.step(rng.integers(3, size=64))
-        rows.append(core.state)
+        rows.append(StationkeepState(*core.state[:4]))
     x = rng.normal(0.0, 7000.0, (N, 6)) * np.array([1, 1, 1, 1e-3, 1e-3, 1e-3])
     raw = StationkeepState(
         x,

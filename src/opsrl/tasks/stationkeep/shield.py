@@ -81,8 +81,6 @@ COV_TIMER = Variable(
 orbit determination: 0.39 km right after it (od0), 1.0-1.4 km 1-2 decisions later (od1),
 1.7-2.4 km at 3-6 (od2), 2.6-3.9 km at 7-16 (od3), >= 4 km from 17 on (high)."""
 ABSTRACTION_TIMER = Abstraction((CTRL, COV_TIMER))
-ABSTRACTIONS = {"default": ABSTRACTION, "od_timer": ABSTRACTION_TIMER}
-"""Abstractions a stationkeeping shield may use (``opsrl shield synth --abstraction``)."""
 
 
 def next_labels_timer(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
@@ -100,6 +98,76 @@ def next_labels_timer(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
     return next_labels(var, {"ctrl": cur["ctrl"], "cov": "high" if p == "high" else "low"}, mode)
 
 
+CTRL_CLOCK = Variable(
+    "ctrl",
+    "control_error_km",
+    (10.0, 40.0, 80.0),
+    ("small", "nominal", "high", "failure"),
+    frozenset({"failure"}),
+)
+"""The ``od_clock`` variant's control error: the default bins with ``small`` (< 10 km) split off
+``nominal``: what a burn leaves (Eq. 13 settles in ~100 s, e_c ~ 0 after a decision) and what
+an orbit determination reveals after a fresh fix (the true error then is mostly the J2 drift
+since it: 0.3 km at nominal J2, 24 km at 100x J2 for an OD taken two decisions after it)."""
+CLOCK = Variable(
+    "clock", "decisions_since_fix", (0.0, 1.0, 2.0, 3.0), ("t0", "t1", "t2", "t3", "stale")
+)
+"""The ``od_clock`` variant's clock: decisions since the estimate was last fixed (a converged
+orbit determination, or the episode start), counted on board (``BatchState.od_age``)."""
+FIX = Variable("fix", "fix_sigma_pos_km", (4.0,), ("od", "coarse"))
+"""The ``od_clock`` variant's fix quality: position 1-sigma of the estimate at that fix, 0.39 km
+after an orbit determination (P+, Eq. 15), 17.3 km for the initial estimate (P0)."""
+ABSTRACTION_CLOCK = Abstraction((CTRL_CLOCK, CLOCK, FIX))
+ABSTRACTIONS = {
+    "default": ABSTRACTION,
+    "od_timer": ABSTRACTION_TIMER,
+    "od_clock": ABSTRACTION_CLOCK,
+}
+"""Abstractions a stationkeeping shield may use (``opsrl shield synth --abstraction``)."""
+
+
+def next_labels_clock(var: str, cur: Mapping[str, str], mode: int) -> set[str]:
+    """Declared support of the ``od_clock`` abstraction (expert rules).
+
+    The robust synthesis adds every simulated transition to them. A fix is *fresh* when it
+    came from an orbit determination at most two decisions ago: the hidden estimation error
+    is then the J2 drift since it (at 100x J2 from the demonstration IC 2.7, 10.7, 24, 44 km
+    one to four decisions after it, growing ~ t^2; 100x less at nominal J2). The clock
+    advances one bin per decision (``stale`` absorbs); an orbit determination resets it to
+    ``t0`` with an ``od`` fix when it converges: always from a fresh fix, or from the initial
+    estimate (error N(0, P0), 17 km 1-sigma, inside the filter's 50 km linear limit); from an
+    older fix the clock may advance instead.
+
+    The control error, from a fresh fix: science drifts it one bin up at most; orbit
+    determination replaces it by the true error (the estimate's plus the drift: one bin up at
+    most, possibly lower); a burn leaves it ``small``. From the initial estimate, orbit
+    determination reveals any non-failure value (the task's initial conditions keep the truth
+    within 75 km of the reference, :meth:`.StationkeepParams.sample`). Otherwise the hidden
+    error is unbounded: every mode may end in failure (a burn still leaves the estimated
+    error ``small``).
+    """
+    clocks, ctrls = CLOCK.labels, CTRL_CLOCK.labels
+    k = clocks.index(cur["clock"])
+    later = clocks[min(k + 1, len(clocks) - 1)]
+    od = mode == ORBIT_DETERMINATION
+    fresh = cur["fix"] == "od" and cur["clock"] in ("t0", "t1", "t2")
+    initial = cur["fix"] == "coarse" and cur["clock"] == "t0"
+    converges = fresh or initial
+    if var == "clock":
+        return ({"t0"} if converges else {"t0", later}) if od else {later}
+    if var == "fix":
+        return ({"od"} if converges else {"od", cur["fix"]}) if od else {cur["fix"]}
+    c = ctrls.index(cur["ctrl"])
+    if mode == ORBIT_CONTROL:
+        return {"small"} if fresh else {"small", "failure"}
+    if od and initial:
+        return set(ctrls[:3])
+    if not fresh:
+        return set(ctrls)
+    up = set(ctrls[c : c + 2])
+    return up if mode == SCIENCE else up | {ctrls[max(c - 1, 0)]}
+
+
 def safety_model(
     params: StationkeepParams | None = None, abstraction: str = "default"
 ) -> SafetyModel:
@@ -113,12 +181,21 @@ def safety_model(
     if abstraction not in ABSTRACTIONS:
         raise ValueError(f"abstraction {abstraction!r}: choose one of {sorted(ABSTRACTIONS)}")
     ab = ABSTRACTIONS[abstraction]
-    low = "low" if abstraction == "default" else "od0"
-    nominal = frozenset({ab.state_index(ctrl="nominal", cov=low)})
+    if abstraction == "od_clock":
+        nominal = frozenset(
+            ab.state_index(ctrl=c, clock=t, fix="od")
+            for c in ("small", "nominal")
+            for t in ("t0", "t1", "t2")
+        )
+        rules = next_labels_clock
+    else:
+        low = "low" if abstraction == "default" else "od0"
+        nominal = frozenset({ab.state_index(ctrl="nominal", cov=low)})
+        rules = next_labels if abstraction == "default" else next_labels_timer
     return SafetyModel(
         ab,
         ("science", "orbit_determination", "orbit_control"),
-        next_labels if abstraction == "default" else next_labels_timer,
+        rules,
         nominal_states=nominal,
         reward_mode=SCIENCE,
     )

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,11 +18,33 @@ from opsrl.tasks.stationkeep.params import StationkeepIC, StationkeepParams
 from opsrl.xp import jax_numpy
 
 
+class BatchState(NamedTuple):
+    """The backend's state: the dynamics' :class:`~.dynamics.StationkeepState` plus the clock.
+
+    ``od_age`` (N,) counts the decisions since the estimate was last fixed: by an orbit
+    determination that converged (the covariance collapsed to P+, Eq. 15), or, before the
+    first, since the episode start (the initial estimate and its P0). ``fix_sigma`` (N,) is
+    the position 1-sigma [km] of that fix (sqrt(trace P_rr) right after it). The spacecraft
+    knows both on board (its own mode history and filter); they are what the ``od_clock``
+    shield abstraction reads (``decisions_since_fix``, ``fix_sigma_pos_km`` in the summary,
+    :mod:`.shield`).
+    """
+
+    x_true: Any
+    x_ref: Any
+    x_est: Any
+    p_diag: Any
+    od_age: Any
+    fix_sigma: Any
+
+
 class StationkeepBackend:
     """Batched backend over the pure functions of :mod:`.dynamics`.
 
     ``array="jax"`` jits the step (float64) with JAX: the same functions, compiled once per
     batch size; ``array="numpy"`` runs them eagerly. Inputs and outputs are numpy either way.
+    The state is a :class:`BatchState`; a bare :class:`~.dynamics.StationkeepState` (as the
+    JAX trainer builds) also steps, without the clock, and comes back bare.
     """
 
     def __init__(self, params: StationkeepParams, n_envs: int, array: str = "auto") -> None:
@@ -39,23 +61,25 @@ class StationkeepBackend:
         else:
             raise ValueError(f"array={array!r}: expected 'auto', 'numpy' or 'jax'")
 
-    def initial_state(self, ics: Sequence[StationkeepIC]) -> dynamics.StationkeepState:
-        """Stacked truth, reference and estimate of ``ics``, with the initial covariance."""
+    def initial_state(self, ics: Sequence[StationkeepIC]) -> BatchState:
+        """Stacked truth, reference and estimate of ``ics``, initial covariance, clock 0."""
         p0 = np.broadcast_to(self.params.p0_diag, (len(ics), 6)).copy()
-        return dynamics.StationkeepState(
+        return BatchState(
             np.stack([ic.x_true for ic in ics]),
             np.stack([ic.x_ref for ic in ics]),
             np.stack([ic.x_est for ic in ics]),
             p0,
+            np.zeros(len(ics)),
+            np.sqrt(np.sum(p0[:, :3], axis=-1)),
         )
 
     def step(
         self,
-        state: dynamics.StationkeepState,
+        state: BatchState | dynamics.StationkeepState,
         modes: NDArray[np.int64],
         noise: NDArray[np.float64],
         obs_model: str,
-    ) -> tuple[dynamics.StationkeepState, StepOut]:
+    ) -> tuple[Any, StepOut]:
         """One decision for all N spacecraft (paper Eqs. 13-16).
 
         Args:
@@ -65,35 +89,55 @@ class StationkeepBackend:
             obs_model: observation model of the returned observation.
 
         Returns:
-            The new state and its StepOut (reward, failure code, info, observation).
+            The new state (of the type given) and its StepOut (reward, failure code, info,
+            observation).
         """
+        clock = state[4:] if isinstance(state, BatchState) else None
+        dyn = dynamics.StationkeepState(*state[:4])
         if self.array == "jax":
             # one (N, K) array crosses from JAX to numpy; the parts are views of it
-            packed = np.asarray(self._step(state, modes, noise, obs_model=obs_model))
+            packed = np.asarray(self._step(dyn, modes, noise, obs_model=obs_model))
             new = dynamics.StationkeepState(*(packed[:, 6 * i : 6 * i + 6] for i in range(4)))
             reward, failure = packed[:, 24], packed[:, 25].astype(np.int64)
             info = {k: packed[:, 26 + i] for i, k in enumerate(_INFO_KEYS)}
             info["mode_inoperative"] = info["mode_inoperative"] > 0.5
             obs = packed[:, 26 + len(_INFO_KEYS) :].astype(np.float32)
         else:
-            new, reward, failure, info, obs = self._step(state, modes, noise, obs_model=obs_model)
-        self._cache = (new, info)
-        return new, StepOut(reward, failure, info, obs)
+            new, reward, failure, info, obs = self._step(dyn, modes, noise, obs_model=obs_model)
+        result: BatchState | dynamics.StationkeepState = new
+        if clock is not None:
+            fixed = (np.asarray(modes) == dynamics.ORBIT_DETERMINATION) & ~np.asarray(
+                info["mode_inoperative"], dtype=bool
+            )
+            age = np.where(fixed, 0.0, np.asarray(clock[0], dtype=float) + 1.0)
+            fix = np.where(fixed, np.asarray(info["sigma_pos_km"]), clock[1])
+            result = BatchState(*new, age, fix)
+        self._cache = (result, info)
+        return result, StepOut(reward, failure, info, obs)
 
     def observe(self, state: dynamics.StationkeepState, obs_model: str) -> NDArray[np.float32]:
         """Observation (N, dim) of ``obs_model``: on-board knowledge only."""
         return np.asarray(dynamics.observe(state, obs_model, self.params, np), dtype=np.float32)
 
-    def summary(self, state: dynamics.StationkeepState) -> dict[str, Any]:
-        """State, control and 1-sigma errors [km] (N,) (cached for the last stepped state)."""
+    def summary(self, state: BatchState | dynamics.StationkeepState) -> dict[str, Any]:
+        """State, control and 1-sigma errors [km] (N,), cached for the last stepped state.
+
+        With a :class:`BatchState`, also its clock: ``decisions_since_fix`` and
+        ``fix_sigma_pos_km`` [km] (N,) (a bare dynamics state has none).
+        """
         cache = getattr(self, "_cache", None)
         if cache is not None and cache[0] is state:
             info = cache[1]
-            return {k: info[k] for k in ("state_error_km", "control_error_km", "sigma_pos_km")}
-        es = dynamics.norm3(state.x_true - state.x_ref, np)
-        ec = dynamics.norm3(state.x_est - state.x_ref, np)
-        sig = np.sqrt(np.sum(state.p_diag[:, :3], axis=-1))
-        return {"state_error_km": es, "control_error_km": ec, "sigma_pos_km": sig}
+            out = {k: info[k] for k in ("state_error_km", "control_error_km", "sigma_pos_km")}
+        else:
+            es = dynamics.norm3(state.x_true - state.x_ref, np)
+            ec = dynamics.norm3(state.x_est - state.x_ref, np)
+            sig = np.sqrt(np.sum(state.p_diag[:, :3], axis=-1))
+            out = {"state_error_km": es, "control_error_km": ec, "sigma_pos_km": sig}
+        if isinstance(state, BatchState):
+            out["decisions_since_fix"] = np.asarray(state.od_age, dtype=float)
+            out["fix_sigma_pos_km"] = np.asarray(state.fix_sigma, dtype=float)
+        return out
 
 
 def _step_observe(
