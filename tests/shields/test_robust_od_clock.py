@@ -95,7 +95,9 @@ def test_od_clock_declared_rules() -> None:
     assert "failure" not in next_labels_clock("ctrl", initial, OD)
     m = variant_model("stationkeep", "od_clock")
     assert m.abstraction.n_states == 3 * 5 * 2 + 1
-    assert variant_model("stationkeep", None).abstraction == default_shield("stationkeep").abstraction
+    assert (
+        variant_model("stationkeep", None).abstraction == default_shield("stationkeep").abstraction
+    )
 
 
 @pytest.fixture(scope="module")
@@ -178,3 +180,23 @@ def test_evaluate_behind_the_robust_file_from_the_cli(robust_file: Path, tmp_pat
                  "--json", str(out)]) == 0  # fmt: skip
     res = json.loads(out.read_text())
     assert res["failure_rate"] == 0.0 and res["lengths"] == [100] * 4
+
+
+def test_robustness_study_runs_always_science_behind_the_robust_file(
+    robust_file: Path, tmp_path: Path
+) -> None:
+    from opsrl.studies.robustness import Preset, robustness
+
+    specs = {
+        "always-science behind robust.json": {"kind": "baseline", "arg": "always-science",
+                                              "shield": False, "shield_file": str(robust_file)},
+        "shielded always-science": {"kind": "baseline", "arg": "always-science", "shield": True},
+    }  # fmt: skip
+    res = robustness("stationkeep", Preset(points=2, samples=3), tmp_path / "rob", specs=specs,
+                     workers=1, progress=False)  # fmt: skip
+    robust = res["agents"]["always-science behind robust.json"]
+    assert {(p["j2_scale"], p["q_scale"]) for p in robust["points"]} == {
+        (0.1, 0.1), (0.1, 100.0), (100.0, 0.1), (100.0, 100.0)}  # fmt: skip
+    assert all(p["failure_rate"] == 0.0 for p in robust["points"])
+    assert robust["share_failing_points"] == 0.0
+    assert res["agents"]["shielded always-science"]["share_failing_points"] >= 0.25

@@ -138,7 +138,7 @@ def synthesize_file(
     points of :func:`robust_points` (corners included) behind the shield itself
     (:func:`robust_counts`) and pooled, and the game (default kind for robust) lets nature
     pick any successor seen at any point or declared. ``abstraction``: a named variant of the
-    task's abstraction (stationkeeping: ``od_timer``), recorded in the file.
+    task's abstraction (stationkeeping: ``od_timer``, ``od_clock``), recorded in the file.
     """
     if isinstance(lam, bool) or not (isinstance(lam, int | float) and 0.0 <= lam <= 1.0):
         raise ConfigError("lambda", lam, "must lie in [0, 1]")

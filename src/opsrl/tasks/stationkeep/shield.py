@@ -26,6 +26,12 @@ Transitions (expert knowledge):
 Hence Fig. 7's rules: near the limit with a low covariance only the burn is safe; with both
 high, estimation comes first. The safe loop (estimate, burn, observe) is what makes the
 winning region non-empty for the infinite-horizon ``G !fail``.
+
+Robust variants (``opsrl shield synth --robust ... --abstraction NAME``): ``od_timer`` splits
+the covariance into a clock that only holds at nominal Q; ``od_clock`` reads the on-board fix
+clock (decisions since the last converged orbit determination, and that fix's sigma), which
+bounds the hidden estimation error for every J2 and Q of Table 5's range, so the fixed
+OD-burn-science cycle is a winning strategy there (README, "Robust shields").
 """
 
 from __future__ import annotations
@@ -175,8 +181,10 @@ def safety_model(
 
     ``params`` is unused: the thresholds are fixed (module docstring). Nominal state: ctrl
     nominal with low covariance; reward mode: science. ``abstraction="od_timer"`` splits the
-    covariance by time since the last orbit determination (an option for robust shields; the
-    default shield and its numbers are unchanged).
+    covariance by time since the last orbit determination; ``abstraction="od_clock"`` is
+    ``ctrl`` (with a ``small`` bin) x the fix clock x the fix's quality, nominal states the
+    fresh-fix states with a small or nominal error (options for robust shields; the default
+    shield and its numbers are unchanged).
     """
     if abstraction not in ABSTRACTIONS:
         raise ValueError(f"abstraction {abstraction!r}: choose one of {sorted(ABSTRACTIONS)}")
