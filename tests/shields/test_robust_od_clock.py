@@ -200,3 +200,11 @@ def test_robustness_study_runs_always_science_behind_the_robust_file(
     assert all(p["failure_rate"] == 0.0 for p in robust["points"])
     assert robust["share_failing_points"] == 0.0
     assert res["agents"]["shielded always-science"]["share_failing_points"] >= 0.25
+
+
+@pytest.mark.parametrize("abstraction", [None, "od_timer"])
+def test_without_the_fix_clock_the_robust_region_is_empty(abstraction: str | None) -> None:
+    """README: sigma bins alone cannot bound the hidden error over J2 x Q 0.1x-100x."""
+    res = synthesize_file(task="stationkeep", abstraction=abstraction, episodes=24, steps=100,
+                          robust={"j2_scale": (0.1, 100.0), "q_scale": (0.1, 100.0)})  # fmt: skip
+    assert not any(st["value"] == 1.0 for st in res.document["states"])
