@@ -6,8 +6,17 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from opsrl.studies.robustness import Preset, grid, robustness
+from opsrl.errors import ConfigError
+from opsrl.studies.robustness import (
+    EVAL_SEED,
+    PRESETS,
+    Preset,
+    basilisk_points,
+    grid,
+    robustness,
+)
 
 SPECS = {
     "heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False},
@@ -48,3 +57,59 @@ def test_tiny_robustness_study(tmp_path: Path) -> None:
     assert saved["agents"].keys() == res["agents"].keys()
     assert (out / "fig12.png").stat().st_size > 1000
     assert "heuristic" in (out / "table5.md").read_text()
+
+
+def test_leo_basilisk_grid_reports_the_backend_difference(tmp_path: Path) -> None:
+    """Each Basilisk point's numbers are the two backends' own evaluations, and their gap."""
+    pytest.importorskip("Basilisk")
+    from opsrl.agents.evaluate import evaluate
+    from opsrl.agents.policy import baseline_policy
+
+    specs = {"heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False},
+             "always-science": {"kind": "baseline", "arg": "always-science", "shield": False}}
+    fixed = {"n_decisions": 6}  # short episodes: Basilisk runs ~70 decisions/s
+    out = tmp_path / "rob"
+    res = robustness("leo", Preset(points=2, samples=2, basilisk_grid="corners"), out,
+                     specs=specs, task_params=fixed, workers=2, progress=False)  # fmt: skip
+    bsk = res["basilisk"]
+    assert bsk["grid"] == "corners" and bsk["samples"] == 1
+    assert [(r["mass_kg"], r["load_w"]) for r in bsk["points"]] == [
+        (330.0, 5.0), (200.0, 3.0), (200.0, 7.0), (400.0, 3.0), (400.0, 7.0)]  # fmt: skip
+    for r in bsk["points"][::4]:  # nominal and (400 kg, 7 W), recomputed here
+        params = {**fixed, "mass_kg": r["mass_kg"], "load_w": r["load_w"]}
+        for agent, c in r["agents"].items():
+            pol = baseline_policy(specs[agent]["arg"], 3, 0, task="leo", obs_model="ldr")
+            got = {b: evaluate(pol, "leo", episodes=1, ic="demo", seed=EVAL_SEED, backend=b,
+                               task_params=params).mean
+                   for b in ("surrogate", "basilisk")}  # fmt: skip
+            assert c["surrogate"] == pytest.approx(got["surrogate"], abs=1e-12)
+            assert c["basilisk"] == pytest.approx(got["basilisk"], abs=1e-12)
+            assert c["diff"] == pytest.approx(c["basilisk"] - c["surrogate"], abs=1e-15)
+            # reward is per decision / n_decisions (max 1); over 6 decisions the backends agree
+            assert abs(c["diff"]) < 2e-3 and 0.0 < c["surrogate"] <= 1.0
+    for agent, d in bsk["agents"].items():
+        diffs = [abs(r["agents"][agent]["diff"]) for r in bsk["points"]]
+        assert d["max_abs_diff"] == pytest.approx(max(diffs))
+        assert d["mean_abs_diff"] == pytest.approx(np.mean(diffs))
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["basilisk"]["points"] == bsk["points"] and saved["task_params"] == fixed
+    assert (out / "fig12_basilisk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (out / "table5.md").read_text()
+    c = bsk["points"][0]["agents"]["heuristic"]
+    assert f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f})" in table
+    # a rerun finds every job done (the Basilisk jobs included): same numbers, nothing rerun
+    again = robustness("leo", Preset(points=2, samples=2, basilisk_grid="corners"), out,
+                       specs=specs, task_params=fixed, workers=2, progress=False)  # fmt: skip
+    assert again["basilisk"]["points"] == bsk["points"]
+
+
+def test_basilisk_grid_needs_a_basilisk_task(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no Basilisk backend"):
+        robustness("stationkeep", "quick", tmp_path, specs=SPECS, basilisk_grid="coarse")
+    with pytest.raises(ConfigError, match="choose one of"):
+        robustness("leo", "quick", tmp_path, specs=SPECS, basilisk_grid="fine")
+    assert basilisk_points("leo", "none") == ()
+    coarse = basilisk_points("leo", "coarse")
+    assert {(p["mass_kg"], p["load_w"]) for p in coarse} == {
+        (m, w) for m in (200.0, 300.0, 400.0) for w in (3.0, 5.0, 7.0)}  # fmt: skip
+    assert PRESETS["paper"].basilisk_grid == "coarse" and PRESETS["quick"].basilisk_grid is None

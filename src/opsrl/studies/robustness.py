@@ -15,6 +15,17 @@ share of grid points where at least one sample failed, with the overall failure 
 
 The agents come from a compare directory (``agents_from``, :mod:`opsrl.studies.compare`) or are
 trained here (into ``out/agents``) with the compare's parts at the preset's budget.
+
+**LEO on Basilisk** (the surrogate's gap, issue 13): with ``basilisk_grid`` (``coarse``: mass
+200/300/400 kg x load 3/5/7 W; ``corners``: Table 5's four corners and the nominal 330 kg,
+5 W; the ``paper`` preset runs ``coarse``) every agent also runs on the Basilisk backend at
+those points, ``basilisk_samples`` episodes each (default 1: from the demonstration IC the LEO
+task has no noise, so a deterministic agent's episodes are identical), one study job per
+(agent, point) with one simulation per job. The surrogate runs the same agent at the same
+points with the same seeds, and the report gives per point and agent both mean rewards and
+their difference (Basilisk minus surrogate): ``table5.md`` (second table) and
+``fig12_basilisk.png``. About 7.7 s of CPU per 540-decision Basilisk episode (README,
+Benchmarks), so the coarse grid's 36 episodes are ~5 min of process time.
 """
 
 from __future__ import annotations
@@ -41,6 +52,19 @@ TABLE5: dict[str, tuple[tuple[str, float, float, bool], ...]] = {
     "leo": (("mass_kg", 200.0, 400.0, False), ("load_w", 3.0, 7.0, False)),
 }
 NOMINAL = {"stationkeep": (1.0, 1.0), "leo": (330.0, 5.0)}
+# Points of the Basilisk re-evaluation per task (only LEO has a Basilisk backend).
+BASILISK_GRIDS: dict[str, dict[str, tuple[dict[str, float], ...]]] = {
+    "leo": {
+        "coarse": tuple(
+            {"mass_kg": m, "load_w": w} for m in (200.0, 300.0, 400.0) for w in (3.0, 5.0, 7.0)
+        ),
+        "corners": (
+            {"mass_kg": 330.0, "load_w": 5.0},
+            *({"mass_kg": m, "load_w": w} for m in (200.0, 400.0) for w in (3.0, 7.0)),
+        ),
+    },
+}
+BASILISK = "basilisk"
 
 
 @dataclass(frozen=True)
@@ -55,11 +79,18 @@ class Preset:
     """Decisions per PPO run when the agents are trained here."""
     ga_generations: int = 60
     """GA generations when the timeline is optimised here."""
+    basilisk_grid: str | None = None
+    """Points re-evaluated on Basilisk (a key of :data:`BASILISK_GRIDS`; tasks without a
+    Basilisk backend ignore it)."""
+    basilisk_samples: int = 1
+    """Episodes per agent and point on Basilisk (and on the surrogate beside it)."""
 
 
 PRESETS = {
     "quick": Preset(points=4, samples=3, ppo_timesteps=300_000, ga_generations=60),
-    "paper": Preset(points=7, samples=3, ppo_timesteps=1_000_000, ga_generations=300),
+    "paper": Preset(
+        points=7, samples=3, ppo_timesteps=1_000_000, ga_generations=300, basilisk_grid="coarse"
+    ),
 }
 
 
@@ -78,7 +109,8 @@ def evaluate_point(cfg: dict[str, Any]) -> dict[str, Any]:
     """Study job: one agent on the demonstration IC at one parameter point.
 
     ``cfg``: ``spec`` (agent, :func:`opsrl.studies.compare.agent_specs`; ``shield_file``
-    optional), ``task``, ``params`` (task-parameter overrides), ``samples``.
+    optional), ``task``, ``params`` (task-parameter overrides), ``samples``, ``backend``
+    (optional; default the task's, e.g. ``"basilisk"``: one simulation in this process).
     """
     from opsrl.agents.evaluate import evaluate
     from opsrl.studies.compare import make_policy
@@ -95,6 +127,7 @@ def evaluate_point(cfg: dict[str, Any]) -> dict[str, Any]:
     res = evaluate(
         policy, cfg["task"], episodes=int(cfg["samples"]), ic="demo", obs_model=obs_model,
         seed=EVAL_SEED, task_params=dict(cfg["params"]), shield=shield,
+        backend=cfg.get("backend"),
     )  # fmt: skip
     return {"returns": res.returns, "failures": res.failures, "mean": res.mean,
             "failure_rate": res.failure_rate}  # fmt: skip
@@ -202,6 +235,19 @@ def agent_specs_for(
     return {k: v for k, v in cmp.agent_specs(home, task).items() if k in AGENTS}
 
 
+def basilisk_points(task: str, name: str | None) -> tuple[dict[str, float], ...]:
+    """The Basilisk grid ``name`` of ``task`` (empty for ``None`` / ``"none"``)."""
+    if name is None or name == "none":
+        return ()
+    grids = BASILISK_GRIDS.get(task)
+    if grids is None:
+        raise ConfigError("basilisk_grid", name, f"task {task!r} has no Basilisk backend "
+                          f"(Basilisk grids exist for {sorted(BASILISK_GRIDS)})")  # fmt: skip
+    if name not in grids:
+        raise ConfigError("basilisk_grid", name, f"choose one of {sorted(grids)} or none")
+    return grids[name]
+
+
 def robustness(
     task: str,
     preset: str | Preset,
@@ -210,6 +256,8 @@ def robustness(
     agents_from: Path | None = None,
     specs: dict[str, dict[str, Any]] | None = None,
     extra_specs: dict[str, dict[str, Any]] | None = None,
+    basilisk_grid: str | None = None,
+    task_params: dict[str, Any] | None = None,
     backend: str = "local",
     address: str | None = None,
     workers: int | None = None,
@@ -220,22 +268,35 @@ def robustness(
     ``specs`` replaces the four agents (plain-data specs as in
     :func:`opsrl.studies.compare.agent_specs`); ``extra_specs`` adds agents, e.g. one behind a
     robust shield file (``{"kind": ..., "arg": ..., "shield_file": PATH}``).
+    ``basilisk_grid``: the Basilisk re-evaluation's points (module doc); ``None`` takes the
+    preset's (tasks without a Basilisk backend then skip it), ``"none"`` turns it off; it adds
+    ``fig12_basilisk.png`` and the ``basilisk`` entry of results.json. ``task_params``: task
+    parameters fixed at every point (the grid's own parameters override them).
     """
     if isinstance(preset, str) and preset not in PRESETS:
         raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
     pr = PRESETS[preset] if isinstance(preset, str) else preset
+    if basilisk_grid is None:
+        bsk_name = pr.basilisk_grid if task in BASILISK_GRIDS else None
+    else:
+        bsk_name = None if basilisk_grid == "none" else basilisk_grid
+    bsk_points = basilisk_points(task, bsk_name)
     out = Path(out)
     points = grid(task, pr.points)
     if specs is None:
         specs = agent_specs_for(task, pr, out, agents_from, progress)
     specs = {**specs, **(extra_specs or {})}
-    jobs = {
-        (a, i): Job(JOB_FN, {"spec": s, "task": task, "params": p, "samples": pr.samples})
-        for a, s in specs.items()
-        for i, p in enumerate(points)
-    }
-    res = run_study(jobs.values(), out, backend=backend, address=address, workers=workers,
-                    progress=progress)  # fmt: skip
+    base = dict(task_params or {})
+
+    def job(spec: dict[str, Any], p: dict[str, float], samples: int, **kw: Any) -> Job:
+        params = {**base, **p} if base else dict(p)
+        return Job(JOB_FN, {"spec": spec, "task": task, "params": params, "samples": samples,
+                            **kw})  # fmt: skip
+
+    jobs = {(a, i): job(s, p, pr.samples) for a, s in specs.items() for i, p in enumerate(points)}
+    run: dict[str, Any] = {"backend": backend, "address": address, "workers": workers,
+                           "progress": progress}  # fmt: skip
+    res = run_study(jobs.values(), out, **run)
     res.raise_if_failed()
     agents = {
         a: summarise(task, points, {"per_point": [res.results[jobs[a, i].id]
@@ -243,24 +304,138 @@ def robustness(
         for a in specs
     }  # fmt: skip
     walls = [r["wall_s"] for r in res.results.values()]
-    results = {
+    results: dict[str, Any] = {
         "schema": SCHEMA,
         "task": task,
+        "preset": preset if isinstance(preset, str) else "custom",
         "preset_values": asdict(pr),
         "agents": agents,
         "job_wall_s": {"mean": float(np.mean(walls)), "sum": float(np.sum(walls))},
     }
-    (out / "results.json").write_text(json.dumps(results, indent=1))
-    (out / "table5.md").write_text(markdown(results))
-    plot(task, agents, out / "fig12.png")
+    if task_params:
+        results["task_params"] = base
+    _write(out, results)
+    if bsk_points:
+        n = pr.basilisk_samples
+        pairs = {
+            (a, i): (job(s, p, n), job(s, p, n, backend=BASILISK))
+            for a, s in specs.items()
+            for i, p in enumerate(bsk_points)
+        }
+        bres = run_study([j for pair in pairs.values() for j in pair], out, **run)
+        bres.raise_if_failed()
+        results["basilisk"] = compare_backends(
+            bsk_name or "", n, bsk_points, list(specs),
+            {k: (bres.results[s.id], bres.results[b.id]) for k, (s, b) in pairs.items()},
+        )  # fmt: skip
+        bw = [bres.results[b.id]["wall_s"] for _, b in pairs.values()]
+        results["basilisk"]["job_wall_s"] = {"mean": float(np.mean(bw)), "sum": float(sum(bw))}
+        _write(out, results)
     return results
 
 
+def _write(out: Path, results: dict[str, Any]) -> None:
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    (out / "table5.md").write_text(markdown(results))
+    plot(results["task"], results["agents"], out / "fig12.png")
+    if "basilisk" in results:
+        plot_backends(results["basilisk"], out / "fig12_basilisk.png")
+
+
+def compare_backends(
+    name: str,
+    samples: int,
+    points: tuple[dict[str, float], ...],
+    agents: list[str],
+    res: dict[tuple[str, int], tuple[dict[str, Any], dict[str, Any]]],
+) -> dict[str, Any]:
+    """Per point and agent: surrogate and Basilisk mean reward and their difference.
+
+    ``res[(agent, point index)]`` = (surrogate job result, Basilisk job result), both run with
+    the same seeds (:data:`EVAL_SEED` + i). ``diff`` = Basilisk - surrogate (episode reward,
+    paper Eq. 18); per agent the mean and largest absolute difference over the points.
+    """
+    rows: list[dict[str, Any]] = []
+    for i, p in enumerate(points):
+        cell = {}
+        for a in agents:
+            s, b = res[a, i]
+            cell[a] = {"surrogate": s["mean"], "basilisk": b["mean"],
+                       "diff": b["mean"] - s["mean"], "surrogate_failure_rate": s["failure_rate"],
+                       "basilisk_failure_rate": b["failure_rate"],
+                       "basilisk_wall_s": b["wall_s"]}  # fmt: skip
+        rows.append({**p, "agents": cell})
+    per: dict[str, Any] = {}
+    for a in agents:
+        d = np.array([r["agents"][a]["diff"] for r in rows])
+        k = int(np.argmax(np.abs(d)))
+        per[a] = {"mean_abs_diff": float(np.mean(np.abs(d))), "max_abs_diff": float(abs(d[k])),
+                  "worst_point": {n: v for n, v in rows[k].items() if n != "agents"}}  # fmt: skip
+    return {"grid": name, "samples": samples, "points": rows, "agents": per}
+
+
+def plot_backends(bsk: dict[str, Any], path: Path) -> None:
+    """Basilisk - surrogate mean reward per point, one panel per agent (values written)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = bsk["points"]
+    agents = list(bsk["agents"])
+    names = [n for n in rows[0] if n != "agents"]
+    vmax = max(1e-4, max(abs(r["agents"][a]["diff"]) for r in rows for a in agents))
+    fig, axes = plt.subplots(1, len(agents), figsize=(3.8 * len(agents), 3.6), squeeze=False)
+    for ax, a in zip(axes[0], agents, strict=True):
+        x = [r[names[0]] for r in rows]
+        y = [r[names[1]] for r in rows]
+        d = [r["agents"][a]["diff"] for r in rows]
+        sc = ax.scatter(x, y, c=d, cmap="RdBu", vmin=-vmax, vmax=vmax, s=900, marker="s",
+                        edgecolors="k", linewidths=0.5)  # fmt: skip
+        for r, xi, yi, di in zip(rows, x, y, d, strict=True):
+            c = r["agents"][a]
+            fail = " F" if c["basilisk_failure_rate"] > 0 or c["surrogate_failure_rate"] > 0 else ""
+            ax.annotate(f"{di:+.4f}{fail}", (xi, yi), ha="center", va="center", fontsize=7)
+        fig.colorbar(sc, ax=ax, label="Basilisk - surrogate")
+        pad = [0.12 * (max(v) - min(v) or 1.0) for v in (x, y)]
+        ax.set_xlim(min(x) - pad[0], max(x) + pad[0])
+        ax.set_ylim(min(y) - pad[1], max(y) + pad[1])
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+        ax.set_title(f"{a}\nmax |diff| {bsk['agents'][a]['max_abs_diff']:.4f}", fontsize=9)
+    fig.suptitle(f"Basilisk vs surrogate, mean demo-IC reward ({bsk['grid']} grid, "
+                 f"{bsk['samples']} episode(s) per point; F: a failure)", fontsize=10)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def markdown(results: dict[str, Any]) -> str:
-    """Per agent: nominal reward, share keeping 90 % of it, failing share, failure rate."""
+    """Table 5's summary per agent, then the Basilisk comparison per point (when run).
+
+    Per agent: nominal reward, share keeping 90 % of it, failing share, failure rate; per
+    Basilisk point and agent: surrogate / Basilisk mean reward (Basilisk - surrogate).
+    """
     lines = ["| agent | nominal reward (GP) | grid keeping 90 % | grid points failing | "
              "failure rate |", "|---|---|---|---|---|"]  # fmt: skip
     for a, d in results["agents"].items():
         lines.append(f"| {a} | {d['nominal_reward']:.4f} | {d['share_keep90']:.0%} | "
                      f"{d['share_failing_points']:.0%} | {d['failure_rate']:.1%} |")  # fmt: skip
+    bsk = results.get("basilisk")
+    if bsk:
+        agents = list(bsk["agents"])
+        names = [n for n in bsk["points"][0] if n != "agents"]
+        lines += ["", f"Surrogate / Basilisk mean reward (Basilisk - surrogate) on the "
+                  f"{bsk['grid']} grid, {bsk['samples']} episode(s) per point:", "",
+                  "| " + " | ".join(names + agents) + " |",
+                  "|" + "---|" * (len(names) + len(agents))]  # fmt: skip
+        for r in bsk["points"]:
+            cells = [f"{r[n]:g}" for n in names]
+            for a in agents:
+                c = r["agents"][a]
+                cells.append(f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f})")
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| max abs diff | " + " | " * (len(names) - 1)
+                     + " | ".join(f"{bsk['agents'][a]['max_abs_diff']:.4f}" for a in agents)
+                     + " |")  # fmt: skip
     return "\n".join(lines) + "\n"
