@@ -739,6 +739,12 @@ def _add_study_parser(sub: Any) -> None:
             q.add_argument("--shield-file", dest="shield_file", action="append", default=[],
                            metavar="PATH", help="also run PPO and always-science behind this "
                            "shield file (e.g. a robust shield); repeatable")  # fmt: skip
+            q.add_argument("--basilisk-grid", dest="basilisk_grid",
+                           choices=("coarse", "corners", "none"), default=None,
+                           help="LEO: also evaluate every agent on Basilisk at these points "
+                           "(coarse: mass 200/300/400 kg x load 3/5/7 W; corners: Table 5's "
+                           "corners and nominal) and report the surrogate-vs-Basilisk "
+                           "difference (default: the preset's; paper: coarse)")  # fmt: skip
         q.set_defaults(func=cmd_study)
 
 
@@ -774,6 +780,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             out,
             extra_specs=extra,
             agents_from=Path(args.agents_from) if args.agents_from else None,
+            basilisk_grid=args.basilisk_grid,
             **common,
         )
         table = "table5.md"

@@ -113,3 +113,16 @@ def test_basilisk_grid_needs_a_basilisk_task(tmp_path: Path) -> None:
     assert {(p["mass_kg"], p["load_w"]) for p in coarse} == {
         (m, w) for m in (200.0, 300.0, 400.0) for w in (3.0, 5.0, 7.0)}  # fmt: skip
     assert PRESETS["paper"].basilisk_grid == "coarse" and PRESETS["quick"].basilisk_grid is None
+
+
+def test_cli_basilisk_grid_on_stationkeeping_is_one_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from opsrl.cli import main
+
+    argv = ["study", "robustness", "--task", "stationkeep", "--basilisk-grid", "coarse",
+            "--out", str(tmp_path / "r"), "--no-progress"]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr()
+    assert "basilisk_grid" in err.err + err.out and "no Basilisk backend" in err.err + err.out
+    assert not (tmp_path / "r" / "agents").exists()  # refused before training anything
