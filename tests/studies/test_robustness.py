@@ -65,8 +65,10 @@ def test_leo_basilisk_grid_reports_the_backend_difference(tmp_path: Path) -> Non
     from opsrl.agents.evaluate import evaluate
     from opsrl.agents.policy import baseline_policy
 
-    specs = {"heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False},
-             "always-science": {"kind": "baseline", "arg": "always-science", "shield": False}}
+    specs = {
+        "heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False},
+        "always-science": {"kind": "baseline", "arg": "always-science", "shield": False},
+    }
     fixed = {"n_decisions": 6}  # short episodes: Basilisk runs ~70 decisions/s
     out = tmp_path / "rob"
     res = robustness("leo", Preset(points=2, samples=2, basilisk_grid="corners"), out,
