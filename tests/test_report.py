@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import importlib.util
 import json
 import re
 import shutil
@@ -72,5 +74,147 @@ def test_report_renders_in_chromium(report: Path, tmp_path: Path) -> None:
         assert f"{row['interactions']:,}" in tr.group(1)
     shot = tmp_path / "report.png"
     _chromium(f"--screenshot={shot}", "--window-size=1200,3000", url)
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    shutil.copy(shot, report.parent / "screenshot.png")
+
+
+# -- study sections (Table 3 / Fig. 10, Table 5 / Fig. 12 + Basilisk, Table 6 / Fig. 14) ------
+
+
+@pytest.fixture(scope="module")
+def study_dirs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Tiny real studies: sensitivity, LEO robustness with its Basilisk grid, intrinsic-dim."""
+    from opsrl.studies import intrinsic_dim as idim
+    from opsrl.studies import robustness as rob
+    from opsrl.studies import sensitivity as sens
+
+    root = tmp_path_factory.mktemp("studies")
+    sens.sensitivity(
+        "stationkeep",
+        sens.Preset(timesteps=24 * 32, seeds=2, episodes=5, grid=(("gamma", (0.9, 0.99)),)),
+        root / "sens",
+        workers=2,
+        progress=False,
+    )
+    specs = {"heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False}}
+    grid = "corners" if importlib.util.find_spec("Basilisk") else "none"
+    rob.robustness("leo", rob.Preset(points=2, samples=1), root / "rob", specs=specs,
+                   basilisk_grid=grid, task_params={"n_decisions": 6}, workers=2,
+                   progress=False)  # fmt: skip
+    idim.intrinsic_dim("stationkeep", idim.Preset((4,), 24 * 32, seeds=1, episodes=5),
+                       root / "idim", obs_models=("ldr",), workers=2, progress=False)  # fmt: skip
+    return {"sens": root / "sens", "rob": root / "rob", "idim": root / "idim"}
+
+
+def _study_report(cmp_dir: dict[str, Any], study_dirs: dict[str, Path], tmp: Path) -> Path:
+    from opsrl.cli import main
+
+    home = tmp / "cmp"
+    shutil.copytree(cmp_dir["out"], home)
+    shutil.copytree(study_dirs["rob"], home / "robustness")  # found inside the compare dir
+    argv = ["report", str(home), "--study", str(study_dirs["sens"]),
+            "--study", str(study_dirs["idim"])]  # fmt: skip
+    assert main(argv) == 0
+    return home / "report.html"
+
+
+def test_report_adds_every_study_table_and_figure(
+    compare_dir: dict[str, Any],  # noqa: F811
+    study_dirs: dict[str, Path],
+    tmp_path: Path,
+) -> None:
+    page = _study_report(compare_dir, study_dirs, tmp_path).read_text()
+    assert [m for m in re.findall(r'<h2 class="study" data-kind="([\w-]+)"', page)] == [
+        "robustness", "sensitivity", "intrinsic-dim"]  # fmt: skip
+    srcs = re.findall(r'src="([^"]*)"', page)
+    base = 3 + len(json.loads((compare_dir["out"] / "results.json").read_text())["agents"])
+    rob = json.loads((study_dirs["rob"] / "results.json").read_text())
+    n_rob = 2 if "basilisk" in rob else 1
+    assert len(srcs) == base + n_rob + 2  # fig12 (+ fig12_basilisk), fig10, fig14
+    assert all(s.startswith("data:image/png;base64,") for s in srcs)
+    # the embedded figures are the studies' own PNG files
+    b64 = base64.b64encode((study_dirs["sens"] / "fig10.png").read_bytes()).decode()
+    assert f"data:image/png;base64,{b64}" in page
+    sens = json.loads((study_dirs["sens"] / "results.json").read_text())
+    for v in sens["hyperparameters"]["gamma"]["values"]:
+        assert f'data-mean="{v["mean"]!r}">{v["mean"]:.4f} &plusmn; {v["std"]:.4f}' in page
+    fit = sens["hyperparameters"]["gamma"]["fit"]
+    assert f'data-slope="{fit["slope"]!r}"' in page
+    h = rob["agents"]["heuristic"]
+    assert f'data-nominal="{h["nominal_reward"]!r}">{h["nominal_reward"]:.4f}' in page
+    if "basilisk" in rob:
+        for p in rob["basilisk"]["points"]:
+            c = p["agents"]["heuristic"]
+            cell = f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f})"
+            row = re.search(rf'<tr data-point="{p["mass_kg"]:g},{p["load_w"]:g}">(.*?)</tr>',
+                            page, re.S)  # fmt: skip
+            assert row is not None and cell in row.group(1)
+    idim = json.loads((study_dirs["idim"] / "results.json").read_text())
+    ldr = idim["obs_models"]["ldr"]
+    assert f'data-mean="{ldr["baseline"]["mean"]!r}"' in page
+    assert "2,000" in page  # the paper's Table 6 beside ours
+    assert "Incomplete" not in page
+
+
+def test_report_says_which_study_is_incomplete(study_dirs: dict[str, Path], tmp_path: Path) -> None:
+    # interrupted before results.json: the job records are there, the report says so
+    part = tmp_path / "part"
+    shutil.copytree(study_dirs["idim"], part)
+    (part / "results.json").unlink()
+    (part / "jobs" / "abc.failed.json").write_text(json.dumps({"error": "ValueError: boom"}))
+    page = write_report(part).read_text()
+    n_done = len([f for f in (part / "jobs").glob("*.json") if ".failed" not in f.name])
+    assert f"<b>Incomplete:</b> no results.json yet ({n_done} job(s) finished, 1 failed " in page
+    assert "ValueError: boom" in page and f"--out {part}" in page
+    # a sensitivity table built from part of its jobs says how many are missing
+    sens = tmp_path / "sens"
+    shutil.copytree(study_dirs["sens"], sens)
+    r = json.loads((sens / "results.json").read_text())
+    r["finished"], r["failed"] = r["jobs"] - 1, ["0123456789abcdef"]
+    (sens / "results.json").write_text(json.dumps(r))
+    page = write_report(tmp_path / "part", [sens]).read_text()
+    assert f"{r['jobs'] - 1} of {r['jobs']} jobs in the table, 1 failed" in page
+    # a Basilisk grid the preset asked for but not yet finished
+    rob = tmp_path / "rob"
+    shutil.copytree(study_dirs["rob"], rob)
+    r = json.loads((rob / "results.json").read_text())
+    r.pop("basilisk", None)
+    r["preset_values"]["basilisk_grid"] = "coarse"
+    (rob / "results.json").write_text(json.dumps(r))
+    assert "the Basilisk comparison of the coarse grid has not finished" in (
+        write_report(rob).read_text()
+    )
+
+
+def test_report_refuses_what_is_no_study(tmp_path: Path) -> None:
+    from opsrl.report import study_section
+
+    with pytest.raises(ConfigError, match="not an opsrl study directory"):
+        study_section(tmp_path)
+    (tmp_path / "results.json").write_text('{"schema": "opsrl-compare/1"}')
+    with pytest.raises(ConfigError, match="not an opsrl study result"):
+        study_section(tmp_path)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
+def test_study_report_renders_in_chromium(
+    compare_dir: dict[str, Any],  # noqa: F811
+    study_dirs: dict[str, Path],
+    tmp_path: Path,
+) -> None:
+    report = _study_report(compare_dir, study_dirs, tmp_path)
+    url = report.resolve().as_uri()
+    dom = _chromium("--virtual-time-budget=10000", "--dump-dom", url)
+    m = re.search(r'<pre id="render-check" data-all-ok="(\w+)">([^<]*)</pre>', dom)
+    assert m is not None and m.group(1) == "true"
+    images = {im["id"]: im for im in json.loads(m.group(2))}
+    for stem in (
+        "robustness-robustness-fig12",
+        "sensitivity-sens-fig10",
+        "intrinsic-dim-idim-fig14",
+    ):
+        assert images[stem]["ok"] and images[stem]["w"] > 300, images
+    shot = tmp_path / "report.png"
+    _chromium(f"--screenshot={shot}", "--window-size=1200,6000", url)
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     shutil.copy(shot, report.parent / "screenshot.png")

@@ -450,7 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.set_defaults(func=cmd_compare)
     _add_study_parser(sub)
     rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
-    rep.add_argument("dir", help="a directory written by `opsrl compare`")
+    rep.add_argument("dir", help="a directory written by `opsrl compare` or `opsrl study`")
+    rep.add_argument("--study", action="append", default=[], metavar="DIR",
+                     help="add a study directory (`opsrl study ... --out DIR`): its tables "
+                     "and figures; repeatable (study directories inside the compare "
+                     "directory are added by themselves)")  # fmt: skip
     rep.set_defaults(func=cmd_report)
 
     from opsrl.procedures.cli import add_parsers as add_procedure_parsers
@@ -797,7 +801,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     """``opsrl report``: write the report of a finished compare directory."""
     from opsrl.report import write_report
 
-    _say(f"report: {write_report(Path(args.dir))}")
+    _say(f"report: {write_report(Path(args.dir), [Path(x) for x in args.study])}")
     return 0
 
 

@@ -12,6 +12,23 @@ elsewhere), plus the same figures as PNG files:
   over time (eclipse shaded, shield overrides marked), stacked over every quantity of the
   state summary with the task's Table 1 thresholds (operational and safety) drawn.
 
+With study directories (``studies``: ``opsrl report DIR --study SDIR``, repeatable; a study
+directory inside DIR is found by itself; or DIR itself a study directory) the report adds,
+per study, its table and the figure the study wrote:
+
+* sensitivity (paper Sec. V.A, Table 3, Fig. 10): per hyperparameter and value the evaluated
+  reward, mean +/- 1 sigma over seeds, and the linear fit's slope and r^2; ``fig10.png``;
+* robustness (Sec. V.C, Table 5, Figs. 12-13): per agent the nominal reward, the share of the
+  grid keeping 90 % of it and the failing share; ``fig12.png``; for LEO with a Basilisk grid
+  the surrogate and Basilisk mean reward per point and their difference,
+  ``fig12_basilisk.png``;
+* intrinsic dimension (Sec. II.C / V.D, Table 6, Fig. 14): d_int90 per observation model
+  beside the paper's Table 6; ``fig14.png``.
+
+A study directory that has job records but no ``results.json`` (interrupted, or with failed
+jobs), or whose results say jobs are missing, is reported as incomplete, with the command
+that finishes it.
+
 The report reads files only; it never imports agents or re-runs anything.
 """
 
@@ -21,6 +38,7 @@ import base64
 import html
 import io
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -236,6 +254,7 @@ body{font-family:sans-serif;max-width:1100px;margin:1em auto;color:#222}
 table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #bbb;padding:3px 6px}
 th{background:#eee}td.num{text-align:right}td.paper{color:#555;text-align:right}
 img{max-width:100%;border:1px solid #ddd;margin:4px 0}small{color:#777}
+p.incomplete{background:#fff3cd;border:1px solid #e0c36a;padding:6px}h2.study{margin-top:1.6em}
 """
 
 _CHECK = """
@@ -252,9 +271,270 @@ window.addEventListener('load', function () {
 """
 
 
-def write_report(directory: Path) -> Path:
-    """Write ``report.html`` and the PNG figures into ``directory``; returns the HTML path."""
+STUDY_SCHEMAS = {
+    "opsrl-sensitivity/1": "sensitivity",
+    "opsrl-robustness/1": "robustness",
+    "opsrl-intrinsic-dim/1": "intrinsic-dim",
+}
+STUDY_FIGURES = {
+    "sensitivity": (("fig10.png", "Fig. 10: reward against each hyperparameter"),),
+    "robustness": (
+        ("fig12.png", "Figs. 12-13: GP mean reward over the Table 5 grid"),
+        ("fig12_basilisk.png", "Basilisk - surrogate mean reward per point"),
+    ),
+    "intrinsic-dim": (("fig14.png", "Fig. 14: reward against subspace dimension d"),),
+}
+
+
+def is_study_dir(path: Path) -> bool:
+    """A directory written by ``opsrl study`` (finished or not): results.json or jobs/."""
+    p = Path(path)
+    if (p / "results.json").is_file():
+        try:
+            return json.loads((p / "results.json").read_text()).get("schema") in STUDY_SCHEMAS
+        except (json.JSONDecodeError, AttributeError):
+            return False
+    return (p / "jobs").is_dir() and not (p / "parts").is_dir()
+
+
+def _job_counts(d: Path) -> tuple[int, int]:
+    jobs = d / "jobs"
+    failed = len(list(jobs.glob("*.failed.json")))
+    done = len([f for f in jobs.glob("*.json") if not f.name.endswith(".failed.json")])
+    return done, failed
+
+
+def _first_failure(d: Path) -> str:
+    for f in sorted((d / "jobs").glob("*.failed.json")):
+        try:
+            return str(json.loads(f.read_text()).get("error", ""))
+        except json.JSONDecodeError:
+            return f"{f.name}: not valid JSON"
+    return ""
+
+
+def _incomplete(d: Path, what: str) -> str:
+    done, failed = _job_counts(d)
+    first = _first_failure(d)
+    fail = f", {failed} failed (first: {html.escape(first)})" if failed else ""
+    return (
+        f'<p class="incomplete" data-study-dir="{html.escape(str(d))}"><b>Incomplete:</b> '
+        f"{html.escape(what)} ({done} job(s) finished{fail}). Rerun the same "
+        f"<code>opsrl study ... --out {html.escape(str(d))}</code> to finish it: finished jobs "
+        "are kept.</p>"
+    )
+
+
+def _num(x: float | None, digits: int = 4) -> str:
+    return "-" if x is None else f'<td class="num" data-v="{x!r}">{x:.{digits}f}</td>'
+
+
+def sensitivity_html(r: dict[str, Any]) -> str:
+    """Table 3: per hyperparameter and value mean +/- 1 sigma over seeds; fits."""
+    rows = ["<tr><th>hyperparameter</th><th>value</th><th>reward, mean &plusmn; 1 sigma</th>"
+            "<th>seeds</th></tr>"]  # fmt: skip
+    for name, d in r["hyperparameters"].items():
+        for v in d["values"]:
+            rows.append(
+                f'<tr data-hp="{html.escape(name)}" data-value="{v["value"]!r}">'
+                f"<td>{html.escape(name)}</td><td class='num'>{v['value']:g}</td>"
+                f'<td class="num" data-mean="{v["mean"]!r}">{v["mean"]:.4f} &plusmn; '
+                f"{v['std']:.4f}</td><td class='num'>{v['n']}</td></tr>"
+            )
+    fits = ["<tr><th>hyperparameter</th><th>slope</th><th>r<sup>2</sup></th></tr>"]
+    for name, d in r["hyperparameters"].items():
+        f = d["fit"]
+        cells = (
+            "<td>-</td><td>-</td>"
+            if f["slope"] is None
+            else f'<td class="num" data-slope="{f["slope"]!r}">{f["slope"]:.4g}</td>'
+            f"<td class='num'>{f['r2']:.3f}</td>"
+        )
+        fits.append(f'<tr data-fit="{html.escape(name)}"><td>{html.escape(name)}</td>{cells}</tr>')
+    return (
+        '<table class="table3">' + "\n".join(rows) + "</table><p></p>"
+        '<table class="table3-fit">' + "\n".join(fits) + "</table>"
+    )
+
+
+def robustness_html(r: dict[str, Any]) -> str:
+    """Table 5's summary per agent, then the Basilisk comparison per point (when run)."""
+    rows = ["<tr><th>agent</th><th>nominal reward (GP)</th><th>grid keeping 90 %</th>"
+            "<th>grid points failing</th><th>failure rate</th></tr>"]  # fmt: skip
+    for a, d in r["agents"].items():
+        rows.append(
+            f'<tr data-agent="{html.escape(a)}"><td>{html.escape(a)}</td>'
+            f'<td class="num" data-nominal="{d["nominal_reward"]!r}">{d["nominal_reward"]:.4f}'
+            f"</td><td class='num'>{d['share_keep90']:.0%}</td>"
+            f"<td class='num'>{d['share_failing_points']:.0%}</td>"
+            f"<td class='num'>{_pct(d['failure_rate'])}</td></tr>"
+        )
+    out = '<table class="table5">' + "\n".join(rows) + "</table>"
+    bsk = r.get("basilisk")
+    if not bsk:
+        return out
+    agents = list(bsk["agents"])
+    names = [n for n in bsk["points"][0] if n != "agents"]
+    head = "".join(f"<th>{html.escape(n)}</th>" for n in names)
+    head += "".join(f"<th>{html.escape(a)}<br>surrogate / Basilisk (diff)</th>" for a in agents)
+    brows = [f"<tr>{head}</tr>"]
+    for p in bsk["points"]:
+        key = ",".join(f"{p[n]:g}" for n in names)
+        cells = "".join(f"<td class='num'>{p[n]:g}</td>" for n in names)
+        for a in agents:
+            c = p["agents"][a]
+            fail = " F" if c["basilisk_failure_rate"] > 0 or c["surrogate_failure_rate"] > 0 else ""
+            cells += (
+                f'<td class="num" data-agent="{html.escape(a)}" data-diff="{c["diff"]!r}">'
+                f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f}){fail}</td>"
+            )
+        brows.append(f'<tr data-point="{key}">{cells}</tr>')
+    worst = "".join(f"<td class='num'>{bsk['agents'][a]['max_abs_diff']:.4f}</td>" for a in agents)
+    brows.append(f"<tr><td colspan='{len(names)}'>max |diff|</td>{worst}</tr>")
+    wall = bsk.get("job_wall_s", {}).get("sum")
+    wall_txt = f" Basilisk process time {wall:.0f} s." if wall is not None else ""
+    return (
+        out + f"<p>LEO on Basilisk at the {html.escape(str(bsk['grid']))} grid: mean "
+        f"demonstration-IC reward on the surrogate and on Basilisk ({bsk['samples']} "
+        "episode(s) per point, the same seeds) and their difference, Basilisk minus "
+        f"surrogate (F: an episode failed).{wall_txt}</p>"
+        '<table class="table5-basilisk">' + "\n".join(brows) + "</table>"
+    )
+
+
+def intrinsic_dim_html(r: dict[str, Any]) -> str:
+    """Table 6: d_int90 per observation model, the paper's Table 6 beside it."""
+    rows = ["<tr><th>problem</th><th>D</th><th>baseline reward</th><th>d_int90 (ours)</th>"
+            "</tr>"]  # fmt: skip
+    for om, d in r["obs_models"].items():
+        di = d["d_int90"]
+        cell = f"{di:,}" if di is not None else f"&gt; {max(c['d'] for c in d['curve']):,}"
+        rows.append(
+            f'<tr data-obs="{html.escape(om)}"><td>{html.escape(r["task"])} {html.escape(om)}'
+            f"</td><td class='num'>{d['D']:,}</td>"
+            f'<td class="num" data-mean="{d["baseline"]["mean"]!r}">'
+            f"{d['baseline']['mean']:.4f}</td><td class='num' data-dint90='{di}'>{cell}</td></tr>"
+        )
+    paper = ["<tr><th>paper Table 6</th><th>d_int90</th></tr>"]
+    paper += [
+        f"<tr><td>{html.escape(k)}</td><td class='paper'>{html.escape(v)}</td></tr>"
+        for k, v in r.get("paper_table6", {}).items()
+    ]
+    return (
+        '<table class="table6">' + "\n".join(rows) + "</table><p></p>"
+        '<table class="table6-paper">' + "\n".join(paper) + "</table>"
+    )
+
+
+def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]]]:
+    """HTML blocks and (id, title, base64 PNG) figures of one study directory.
+
+    Raises:
+        ConfigError: ``directory`` is not a study directory.
+    """
     d = Path(directory)
+    label = html.escape(str(d))
+    if not (d / "results.json").is_file():
+        if (d / "jobs").is_dir():
+            return [f"<h2>Study in {label}</h2>",
+                    _incomplete(d, "no results.json yet")], []  # fmt: skip
+        raise ConfigError("study", str(d), "not an opsrl study directory (no results.json, no "
+                          "jobs/): pass the --out of `opsrl study`")  # fmt: skip
+    r = _load(d / "results.json")
+    schema = r.get("schema") if isinstance(r, dict) else None
+    kind = STUDY_SCHEMAS.get(str(schema))
+    if kind is None:
+        raise ConfigError("study", str(d / "results.json"),
+                          f"not an opsrl study result (schema {schema!r})")  # fmt: skip
+    pv = r.get("preset_values", {})
+    title = {"sensitivity": "Sensitivity (Table 3, Figs. 10-11)",
+             "robustness": "Robustness (Table 5, Figs. 12-13)",
+             "intrinsic-dim": "Intrinsic dimension (Table 6, Fig. 14)"}[kind]  # fmt: skip
+    preset = r.get("preset")
+    sub = f", {html.escape(str(preset))} preset" if preset else ""
+    blocks = [f'<h2 class="study" data-kind="{kind}">{title}: {html.escape(r["task"])}{sub}</h2>',
+              f"<p><small>study directory {label}; preset values "
+              f"{html.escape(json.dumps(pv))}</small></p>"]  # fmt: skip
+    if kind == "sensitivity":
+        if r.get("failed") or r.get("finished", 0) < r.get("jobs", 0):
+            blocks.append(_incomplete(d, f"{r.get('finished')} of {r.get('jobs')} jobs in the "
+                                      f"table, {len(r.get('failed', []))} failed"))  # fmt: skip
+        blocks.append(sensitivity_html(r))
+    elif kind == "robustness":
+        blocks.append(robustness_html(r))
+        if pv.get("basilisk_grid") and r["task"] == "leo" and "basilisk" not in r:
+            blocks.append(_incomplete(d, "the Basilisk comparison of the "
+                                      f"{pv['basilisk_grid']} grid has not finished"))  # fmt: skip
+    else:
+        blocks.append(intrinsic_dim_html(r))
+    wall = r.get("job_wall_s", {}).get("sum")
+    if wall is not None:
+        blocks.append(f"<p><small>job process time {wall:.0f} s</small></p>")
+    figs = []
+    for name, ftitle in STUDY_FIGURES[kind]:
+        f = d / name
+        if name == "fig12_basilisk.png" and "basilisk" not in r:
+            continue
+        if f.is_file():
+            fid = f"{kind}-{d.name}-{f.stem}"
+            figs.append((fid, f"{ftitle} ({r['task']})", base64.b64encode(f.read_bytes()).decode()))
+        else:
+            blocks.append(f"<p class='incomplete'>missing figure {html.escape(str(f))}</p>")
+    return blocks, figs
+
+
+def find_studies(directory: Path) -> list[Path]:
+    """Study directories directly inside ``directory`` (sorted by name)."""
+    return [p for p in sorted(Path(directory).iterdir()) if p.is_dir() and is_study_dir(p)]
+
+
+def write_report(directory: Path, studies: Sequence[Path] = ()) -> Path:
+    """Write ``report.html`` and the PNG figures into ``directory``; returns the HTML path.
+
+    ``directory``: a compare directory (its study subdirectories are added by themselves) or
+    a study directory; ``studies``: more study directories to add (module doc).
+    """
+    d = Path(directory)
+    extra = [Path(x) for x in studies]
+    body: list[str]
+    if is_study_dir(d):
+        body, title = [], "opsrl studies"
+        dirs = [d, *extra]
+    else:
+        body, title = _compare_body(d)
+        dirs = [*find_studies(d), *extra]
+    seen: set[Path] = set()
+    for sd in dirs:
+        if sd.resolve() in seen:
+            continue
+        seen.add(sd.resolve())
+        blocks, sfigs = study_section(sd)
+        body += blocks
+        for fid, ftitle, b64 in sfigs:
+            body.append(f"<h3>{html.escape(ftitle)}</h3>")
+            body.append(
+                f'<img id="{html.escape(fid)}" alt="{html.escape(ftitle)}" '
+                f'src="data:image/png;base64,{b64}">'
+            )
+    if not body:
+        raise ConfigError("report", str(d), "nothing to report")
+    if title == "opsrl studies":
+        body.insert(0, "<h1>opsrl studies</h1>")
+    body.append('<pre id="render-check" data-all-ok="pending"></pre>')
+    page = (
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>"
+        f"<title>{html.escape(title)}</title>"
+        f"<style>{_STYLE}</style></head><body>" + "\n".join(body) + _CHECK + "</body></html>"
+    )
+    out = d / "report.html"
+    tmp = d / "report.html.tmp"
+    tmp.write_text(page)
+    tmp.replace(out)
+    return out
+
+
+def _compare_body(d: Path) -> tuple[list[str], str]:
+    """The compare directory's part of the page (Table 4, Fig. 9, training, traces)."""
     results = _load(d / "results.json")
     if not isinstance(results, dict) or "agents" not in results or "fig9" not in results:
         raise ConfigError("report", str(d / "results.json"), "not an opsrl compare result")
@@ -303,22 +583,12 @@ def write_report(directory: Path) -> Path:
         f"<p id='fig9-ratio'>{html.escape(ratio_txt)}</p>",
         f"<p><small>wall time: {html.escape(walls)}</small></p>",
     ]
-    for fid, title, b64 in figs:
-        body.append(f"<h2>{html.escape(title)}</h2>")
+    for fid, ftitle, b64 in figs:
+        body.append(f"<h2>{html.escape(ftitle)}</h2>")
         body.append(
-            f'<img id="{fid}" alt="{html.escape(title)}" src="data:image/png;base64,{b64}">'
+            f'<img id="{fid}" alt="{html.escape(ftitle)}" src="data:image/png;base64,{b64}">'
         )
-    body.append('<pre id="render-check" data-all-ok="pending"></pre>')
-    page = (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'>"
-        f"<title>opsrl compare {html.escape(results['task'])}</title>"
-        f"<style>{_STYLE}</style></head><body>" + "\n".join(body) + _CHECK + "</body></html>"
-    )
-    out = d / "report.html"
-    tmp = d / "report.html.tmp"
-    tmp.write_text(page)
-    tmp.replace(out)
-    return out
+    return body, f"opsrl compare {results['task']}"
 
 
 def slugify(name: str) -> str:
