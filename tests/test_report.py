@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 
 from opsrl.report import write_report
+from opsrl.studies.robustness import signed
 from opsrl.tasks.base import ConfigError
 from tests.studies.test_compare import compare_dir  # noqa: F401  (session fixture)
 
@@ -145,7 +146,7 @@ def test_report_adds_every_study_table_and_figure(
     if "basilisk" in rob:
         for p in rob["basilisk"]["points"]:
             c = p["agents"]["heuristic"]
-            cell = f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f})"
+            cell = f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({signed(c['diff'])})"
             row = re.search(rf'<tr data-point="{p["mass_kg"]:g},{p["load_w"]:g}">(.*?)</tr>',
                             page, re.S)  # fmt: skip
             assert row is not None and cell in row.group(1)

@@ -325,8 +325,9 @@ def _incomplete(d: Path, what: str) -> str:
     )
 
 
-def _num(x: float | None, digits: int = 4) -> str:
-    return "-" if x is None else f'<td class="num" data-v="{x!r}">{x:.{digits}f}</td>'
+def _signed(x: float) -> str:
+    """4 decimals with the sign; ``0.0000`` when it rounds to zero (as the study's table)."""
+    return "0.0000" if round(x, 4) == 0 else f"{x:+.4f}"
 
 
 def sensitivity_html(r: dict[str, Any]) -> str:
@@ -369,7 +370,18 @@ def robustness_html(r: dict[str, Any]) -> str:
             f"<td class='num'>{d['share_failing_points']:.0%}</td>"
             f"<td class='num'>{_pct(d['failure_rate'])}</td></tr>"
         )
-    out = '<table class="table5">' + "\n".join(rows) + "</table>"
+    n = r.get("preset_values", {}).get("points")
+    pts = f"{n} x {n} points, " if n else ""
+    out = (
+        f"<p>Each agent from the demonstration IC over the Table 5 grid ({pts}"
+        f"{r.get('preset_values', {}).get('samples', '?')} episode(s) per point). A Gaussian "
+        "process fitted to every episode's reward gives the mean reward over the grid (the "
+        "contours below); <i>nominal reward</i> is its value at the nominal parameters, "
+        "<i>grid keeping 90 %</i> the share of the grid where the mean stays within 10 % of "
+        "it, <i>grid points failing</i> the share of sampled points where an episode failed "
+        "(red dots), <i>failure rate</i> the share of all episodes that failed.</p>"
+        '<table class="table5">' + "\n".join(rows) + "</table>"
+    )
     bsk = r.get("basilisk")
     if not bsk:
         return out
@@ -386,7 +398,7 @@ def robustness_html(r: dict[str, Any]) -> str:
             fail = " F" if c["basilisk_failure_rate"] > 0 or c["surrogate_failure_rate"] > 0 else ""
             cells += (
                 f'<td class="num" data-agent="{html.escape(a)}" data-diff="{c["diff"]!r}">'
-                f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f}){fail}</td>"
+                f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({_signed(c['diff'])}){fail}</td>"
             )
         brows.append(f'<tr data-point="{key}">{cells}</tr>')
     worst = "".join(f"<td class='num'>{bsk['agents'][a]['max_abs_diff']:.4f}</td>" for a in agents)

@@ -16,6 +16,7 @@ from opsrl.studies.robustness import (
     basilisk_points,
     grid,
     robustness,
+    signed,
 )
 
 SPECS = {
@@ -98,11 +99,16 @@ def test_leo_basilisk_grid_reports_the_backend_difference(tmp_path: Path) -> Non
     assert (out / "fig12_basilisk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (out / "table5.md").read_text()
     c = bsk["points"][0]["agents"]["heuristic"]
-    assert f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f})" in table
+    assert f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({signed(c['diff'])})" in table
     # a rerun finds every job done (the Basilisk jobs included): same numbers, nothing rerun
     again = robustness("leo", Preset(points=2, samples=2, basilisk_grid="corners"), out,
                        specs=specs, task_params=fixed, workers=2, progress=False)  # fmt: skip
     assert again["basilisk"]["points"] == bsk["points"]
+
+
+def test_signed_differences_have_no_negative_zero() -> None:
+    assert [signed(x) for x in (-1e-9, 4.9e-5, 0.0019, -0.00186)] == [
+        "0.0000", "0.0000", "+0.0019", "-0.0019"]  # fmt: skip
 
 
 def test_basilisk_grid_needs_a_basilisk_task(tmp_path: Path) -> None:

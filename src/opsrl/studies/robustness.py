@@ -235,6 +235,11 @@ def agent_specs_for(
     return {k: v for k, v in cmp.agent_specs(home, task).items() if k in AGENTS}
 
 
+def signed(x: float) -> str:
+    """``x`` to 4 decimals with its sign; ``0.0000`` when it rounds to zero (no ``-0.0000``)."""
+    return "0.0000" if round(x, 4) == 0 else f"{x:+.4f}"
+
+
 def basilisk_points(task: str, name: str | None) -> tuple[dict[str, float], ...]:
     """The Basilisk grid ``name`` of ``task`` (empty for ``None`` / ``"none"``)."""
     if name is None or name == "none":
@@ -390,14 +395,15 @@ def plot_backends(bsk: dict[str, Any], path: Path) -> None:
         x = [r[names[0]] for r in rows]
         y = [r[names[1]] for r in rows]
         d = [r["agents"][a]["diff"] for r in rows]
-        sc = ax.scatter(x, y, c=d, cmap="RdBu", vmin=-vmax, vmax=vmax, s=900, marker="s",
-                        edgecolors="k", linewidths=0.5)  # fmt: skip
+        # colour range 1.6x the largest gap: the darkest squares stay readable
+        sc = ax.scatter(x, y, c=d, cmap="RdBu", vmin=-1.6 * vmax, vmax=1.6 * vmax, s=1500,
+                        marker="s", edgecolors="k", linewidths=0.5)  # fmt: skip
         for r, xi, yi, di in zip(rows, x, y, d, strict=True):
             c = r["agents"][a]
             fail = " F" if c["basilisk_failure_rate"] > 0 or c["surrogate_failure_rate"] > 0 else ""
-            ax.annotate(f"{di:+.4f}{fail}", (xi, yi), ha="center", va="center", fontsize=7)
+            ax.annotate(f"{signed(di)}{fail}", (xi, yi), ha="center", va="center", fontsize=6.5)
         fig.colorbar(sc, ax=ax, label="Basilisk - surrogate")
-        pad = [0.12 * (max(v) - min(v) or 1.0) for v in (x, y)]
+        pad = [0.2 * (max(v) - min(v) or 1.0) for v in (x, y)]
         ax.set_xlim(min(x) - pad[0], max(x) + pad[0])
         ax.set_ylim(min(y) - pad[1], max(y) + pad[1])
         ax.set_xlabel(names[0])
@@ -433,7 +439,7 @@ def markdown(results: dict[str, Any]) -> str:
             cells = [f"{r[n]:g}" for n in names]
             for a in agents:
                 c = r["agents"][a]
-                cells.append(f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({c['diff']:+.4f})")
+                cells.append(f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({signed(c['diff'])})")
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("| max abs diff | " + " | " * (len(names) - 1)
                      + " | ".join(f"{bsk['agents'][a]['max_abs_diff']:.4f}" for a in agents)
