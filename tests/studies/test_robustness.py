@@ -134,3 +134,23 @@ def test_cli_basilisk_grid_on_stationkeeping_is_one_clear_error(
     err = capsys.readouterr()
     assert "basilisk_grid" in err.err + err.out and "no Basilisk backend" in err.err + err.out
     assert not (tmp_path / "r" / "agents").exists()  # refused before training anything
+
+
+def test_readme_basilisk_table_is_consistent() -> None:
+    """README's measured surrogate-vs-Basilisk table: each difference is its two rewards' and
+    the stated bound is the table's largest difference."""
+    import re
+
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    start = readme.index("LEO surrogate vs Basilisk on the coarse grid")
+    table = readme[start : readme.index("\n\n", readme.index("| mass kg", start))]
+    cells = re.findall(r"(-?\d\.\d{4}) / (-?\d\.\d{4}) \((0\.0000|[+-]\d\.\d{4})\)", table)
+    assert len(cells) == 9 * 4
+    points = {(m, w) for m, w in re.findall(r"^\| (\d+) \| (\d) \|", table, re.M)}
+    assert points == {(str(m), str(w)) for m in (200, 300, 400) for w in (3, 5, 7)}
+    diffs = []
+    for s, b, d in cells:
+        assert abs(float(b) - float(s) - float(d)) <= 1.01e-4, (s, b, d)
+        diffs.append(abs(float(d)))
+    bound = re.search(r"gap stays within (\d\.\d{4})", readme)
+    assert bound is not None and float(bound.group(1)) == max(diffs)
