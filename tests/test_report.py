@@ -171,10 +171,14 @@ def test_report_says_which_study_is_incomplete(study_dirs: dict[str, Path], tmp_
     sens = tmp_path / "sens"
     shutil.copytree(study_dirs["sens"], sens)
     r = json.loads((sens / "results.json").read_text())
-    r["finished"], r["failed"] = r["jobs"] - 1, ["0123456789abcdef"]
+    assert "Incomplete" not in write_report(sens).read_text()  # the baseline is shared: fine
+    v0 = r["hyperparameters"]["gamma"]["values"][0]
+    v0["n"] -= 1
+    r["failed"] = ["0123456789abcdef"]
     (sens / "results.json").write_text(json.dumps(r))
     page = write_report(tmp_path / "part", [sens]).read_text()
-    assert f"{r['jobs'] - 1} of {r['jobs']} jobs in the table, 1 failed" in page
+    short = f"gamma={v0['value']:g} ({v0['n']} of {r['preset_values']['seeds']} seeds)"
+    assert f"1 job(s) of the table failed; values short of seeds: {short}" in page
     # a Basilisk grid the preset asked for but not yet finished
     rob = tmp_path / "rob"
     shutil.copytree(study_dirs["rob"], rob)

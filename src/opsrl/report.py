@@ -438,6 +438,18 @@ def intrinsic_dim_html(r: dict[str, Any]) -> str:
     )
 
 
+def _sensitivity_gaps(r: dict[str, Any]) -> str:
+    """What a sensitivity table lacks: failed jobs, values with fewer seeds than the preset's."""
+    seeds = r.get("preset_values", {}).get("seeds")
+    short = [f"{name}={v['value']:g} ({v['n']} of {seeds} seeds)"
+             for name, h in r["hyperparameters"].items() for v in h["values"]
+             if seeds is not None and v["n"] < seeds]  # fmt: skip
+    if not r.get("failed") and not short:
+        return ""
+    what = f"{len(r.get('failed', []))} job(s) of the table failed"
+    return what + ("; values short of seeds: " + ", ".join(short) if short else "")
+
+
 def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]]]:
     """HTML blocks and (id, title, base64 PNG) figures of one study directory.
 
@@ -468,9 +480,9 @@ def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]
               f"<p><small>study directory {label}; preset values "
               f"{html.escape(json.dumps(pv))}</small></p>"]  # fmt: skip
     if kind == "sensitivity":
-        if r.get("failed") or r.get("finished", 0) < r.get("jobs", 0):
-            blocks.append(_incomplete(d, f"{r.get('finished')} of {r.get('jobs')} jobs in the "
-                                      f"table, {len(r.get('failed', []))} failed"))  # fmt: skip
+        gaps = _sensitivity_gaps(r)
+        if gaps:
+            blocks.append(_incomplete(d, gaps))
         blocks.append(sensitivity_html(r))
     elif kind == "robustness":
         blocks.append(robustness_html(r))
