@@ -24,8 +24,9 @@ task has no noise, so a deterministic agent's episodes are identical), one study
 (agent, point) with one simulation per job. The surrogate runs the same agent at the same
 points with the same seeds, and the report gives per point and agent both mean rewards and
 their difference (Basilisk minus surrogate): ``table5.md`` (second table) and
-``fig12_basilisk.png``. About 7.7 s of CPU per 540-decision Basilisk episode (README,
-Benchmarks), so the coarse grid's 36 episodes are ~5 min of process time.
+``fig12_basilisk.png``. About 7.7 s of CPU per 540-decision Basilisk episode on an idle core
+(README, Benchmarks), so the coarse grid's 36 episodes are ~5 min of process time (measured:
+861 s under a load average of ~9 on 2 cores; README, Studies).
 """
 
 from __future__ import annotations
