@@ -450,7 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.set_defaults(func=cmd_compare)
     _add_study_parser(sub)
     rep = sub.add_parser("report", help="write report.html (and PNGs) of a compare directory")
-    rep.add_argument("dir", help="a directory written by `opsrl compare`")
+    rep.add_argument("dir", help="a directory written by `opsrl compare` or `opsrl study`")
+    rep.add_argument("--study", action="append", default=[], metavar="DIR",
+                     help="add a study directory (`opsrl study ... --out DIR`): its tables "
+                     "and figures; repeatable (study directories inside the compare "
+                     "directory are added by themselves)")  # fmt: skip
     rep.set_defaults(func=cmd_report)
 
     from opsrl.procedures.cli import add_parsers as add_procedure_parsers
@@ -739,6 +743,12 @@ def _add_study_parser(sub: Any) -> None:
             q.add_argument("--shield-file", dest="shield_file", action="append", default=[],
                            metavar="PATH", help="also run PPO and always-science behind this "
                            "shield file (e.g. a robust shield); repeatable")  # fmt: skip
+            q.add_argument("--basilisk-grid", dest="basilisk_grid",
+                           choices=("coarse", "corners", "none"), default=None,
+                           help="LEO: also evaluate every agent on Basilisk at these points "
+                           "(coarse: mass 200/300/400 kg x load 3/5/7 W; corners: Table 5's "
+                           "corners and nominal) and report the surrogate-vs-Basilisk "
+                           "difference (default: the preset's; paper: coarse)")  # fmt: skip
         q.set_defaults(func=cmd_study)
 
 
@@ -774,6 +784,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             out,
             extra_specs=extra,
             agents_from=Path(args.agents_from) if args.agents_from else None,
+            basilisk_grid=args.basilisk_grid,
             **common,
         )
         table = "table5.md"
@@ -790,7 +801,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     """``opsrl report``: write the report of a finished compare directory."""
     from opsrl.report import write_report
 
-    _say(f"report: {write_report(Path(args.dir))}")
+    _say(f"report: {write_report(Path(args.dir), [Path(x) for x in args.study])}")
     return 0
 
 
