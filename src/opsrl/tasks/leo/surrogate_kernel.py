@@ -46,14 +46,17 @@ imports numba. The compiled machine code is cached on disk (numba's ``cache=True
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from datetime import datetime
 from typing import Any, NamedTuple, TypeVar, cast
 
 import numba
 import numpy as np
+from numba.core.compiler_lock import global_compiler_lock
+from numba.core.registry import cpu_target
 
 from opsrl.tasks.leo import ephemeris as eph
 from opsrl.tasks.leo import surrogate as ref
@@ -993,17 +996,17 @@ def outcome(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def kernel(
-    st: Any, out: Any, info: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+    st: Any, out: Any, info: Any, w: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
     times: Any, alpha: Any, beta: Any, knots: Any, cpl: Any, fired: Any, n_ode: int,
 ) -> None:  # fmt: skip
     """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order.
 
-    The arguments after ``info`` are :class:`KernelInputs`' fields, passed flat: numba types a
+    ``w``: the work array (:func:`_work`, zeroed here). The arguments after it are :class:`KernelInputs`' fields, passed flat: numba types a
     flat array argument in its C fast path, a named tuple in Python (~10 us a call, a fifth of
     a decision at N = 1); the tuple is built here, once per call."""
     kin = KernelInputs(pr, ii, p_b, perp, tq, times, alpha, beta, knots, cpl, fired, n_ode)
     n_all = st[0].shape[0]
-    w = np.zeros(N_ROWS * C)
+    w[:] = 0.0
     t_end = times[times.shape[0] - 1]
     for lo in range(0, n_all, C):
         m = min(C, n_all - lo)
@@ -1095,6 +1098,36 @@ def state_arrays(state: ref.SurrogateState, modes: Any) -> tuple[np.ndarray, ...
     )
 
 
+def _work() -> np.ndarray:
+    """The kernel's work array, (N_ROWS * C,) float64 aligned to 64 bytes (a cache line: rows
+    8 or 16 bytes off it ran the kernel ~20 % slower)."""
+    buf = np.empty(N_ROWS * C + 8)
+    a = -(buf.ctypes.data // 8) % 8
+    return buf[a : a + N_ROWS * C]
+
+
+@contextlib.contextmanager
+def _vectorising_compile() -> Iterator[None]:
+    """Compile, inside this context, with numba's ``NUMBA_OPT=max`` pipeline (its first,
+    "cheap" module pass at -O3 with the loop vectoriser too), for this module only.
+
+    Under the default pipeline the stages' loops over spacecraft come out ~3x slower (measured
+    on one core, CPU time, N = 128: slew 2.4 ms against 0.7-0.8 ms per chunk of a first
+    decision): they vectorise only once the optimised IR is optimised again. A kernel loaded
+    from numba's disk cache had that second pass (its copies of the stages are linked and
+    optimised inside it), a kernel compiled in the running process called the stages compiled
+    once: "~115k decisions/s freshly compiled, 290k from cache". The global compiler lock
+    keeps other threads' compilations out of the switched settings."""
+    with global_compiler_lock:
+        cg = cpu_target.target_context.codegen()
+        saved = (cg._loopvect, cg._opt_level)
+        cg._loopvect, cg._opt_level = True, 3
+        try:
+            yield
+        finally:
+            cg._loopvect, cg._opt_level = saved
+
+
 def _outputs(n: int) -> tuple[np.ndarray, ...]:
     """Empty output arrays, in the order of the O_* slots (:data:`OUT_FIELDS`)."""
     e = np.empty
@@ -1115,7 +1148,11 @@ def step(
     n = len(st[0])
     out = _outputs(n)
     info = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n))
-    kernel(st, out, info, *kin)
+    if kernel.signatures:  # compiled, or loaded from the disk cache, in this process
+        kernel(st, out, info, _work(), *kin)
+    else:
+        with _vectorising_compile():
+            kernel(st, out, info, _work(), *kin)
     new_state = ref.SurrogateState(
         time_s=out[O_TIME],
         elements=st[1],
