@@ -51,6 +51,30 @@ def test_surrogate_batched_equals_single():
         np.testing.assert_allclose(np.stack(single), np.stack(batched)[:, i], rtol=1e-5, atol=1e-6)
 
 
+def test_surrogate_step_summary_info_matches_state():
+    """The step's summary entries (computed once and cached with the state, issue 10) are the
+    norms and maxima of the state's own vectors, and the cached dict is the caller's copy."""
+    from opsrl.tasks.leo import surrogate as sur
+
+    venv = gymnasium.make_vec(
+        "opsrl/LEOHealth-v0", num_envs=4, vectorization_mode="vector_entry_point"
+    )
+    venv.reset(seed=3)
+    _, _, _, _, info = venv.step(np.array([0, 1, 2, 1]))
+    core = venv.unwrapped.core
+    s = sur.summary(core.state)
+    for key, vec in (("sigma_BR_nadir_norm", "sigma_BR_nadir"),
+                     ("omega_BN_norm_rad_s", "omega_BN_rad_s")):  # fmt: skip
+        np.testing.assert_allclose(info[key], np.linalg.norm(s[vec], axis=-1), rtol=1e-15)
+        assert np.all(info[key] > 0)
+    np.testing.assert_array_equal(
+        info["wheel_speed_max_rpm"], np.abs(s["wheel_speed_rpm"]).max(axis=-1)
+    )
+    got = core.backend.summary(core.state)
+    got["extra"] = np.zeros(4)
+    assert "extra" not in core.backend.summary(core.state)
+
+
 def test_basilisk_id_refuses_batches():
     with pytest.raises(ConfigError, match="one simulation per process"):
         OpsVectorEnv("leo", num_envs=2, backend="basilisk")

@@ -197,10 +197,12 @@ class ObservationModels:
             scale = resolve_scale(f.scale, params)
             if scale != 1.0:
                 v = v / scale
-            if f.reduce == "norm":
-                v = xp.sqrt(xp.sum(v**2, axis=-1))[:, None]
-            elif f.reduce == "max_abs":
-                v = xp.max(xp.abs(v), axis=-1)[:, None]
+            if f.reduce != "none":  # over columns: numpy reduces a short last axis slowly
+                c = [v[:, i] for i in range(v.shape[1])]
+                if f.reduce == "norm":
+                    v = xp.sqrt(functools.reduce(operator.add, [a * a for a in c]))[:, None]
+                else:  # max_abs
+                    v = functools.reduce(xp.maximum, [xp.abs(a) for a in c])[:, None]
             elif v.ndim == 1:
                 v = v[:, None]
             cols.append(v)

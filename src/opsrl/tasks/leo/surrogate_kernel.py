@@ -1001,9 +1001,10 @@ def kernel(
 ) -> None:  # fmt: skip
     """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order.
 
-    ``w``: the work array (:func:`_work`, zeroed here). The arguments after it are :class:`KernelInputs`' fields, passed flat: numba types a
-    flat array argument in its C fast path, a named tuple in Python (~10 us a call, a fifth of
-    a decision at N = 1); the tuple is built here, once per call."""
+    ``w``: the work array (:func:`_work`, zeroed here). The arguments after it are
+    :class:`KernelInputs`' fields, passed flat: numba types a flat array argument in its C fast
+    path, a named tuple in Python (~10 us a call, a fifth of a decision at N = 1); the tuple is
+    built here, once per call."""
     kin = KernelInputs(pr, ii, p_b, perp, tq, times, alpha, beta, knots, cpl, fired, n_ode)
     n_all = st[0].shape[0]
     w[:] = 0.0
@@ -1148,7 +1149,7 @@ def step(
     n = len(st[0])
     out = _outputs(n)
     info = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n))
-    if kernel.signatures:  # compiled, or loaded from the disk cache, in this process
+    if cast(Any, kernel).signatures:  # compiled, or loaded from the disk cache, here
         kernel(st, out, info, _work(), *kin)
     else:
         with _vectorising_compile():

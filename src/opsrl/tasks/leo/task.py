@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,11 +90,14 @@ def observe(s: LEOSummary, obs_model: str, p: LEOParams, xp: Any) -> Any:
 
 def summary_dict(s: LEOSummary) -> dict[str, NDArray[Any]]:
     """Info-friendly summary: per-spacecraft scalars (norms) plus the raw vectors."""
-    w = np.asarray(s.wheel_speed_rpm)
+    # Column arithmetic: numpy's reductions over a length-3 last axis cost ~4x as much (the
+    # environment layer's share of a make_vec step at N = 4096, issue 10).
+    sg, om = np.asarray(s.sigma_BR_nadir), np.asarray(s.omega_BN_rad_s)
+    w = np.abs(np.asarray(s.wheel_speed_rpm))
     return {
-        "sigma_BR_nadir_norm": np.linalg.norm(np.asarray(s.sigma_BR_nadir), axis=-1),
-        "omega_BN_norm_rad_s": np.linalg.norm(np.asarray(s.omega_BN_rad_s), axis=-1),
-        "wheel_speed_max_rpm": np.max(np.abs(w), axis=-1),
+        "sigma_BR_nadir_norm": np.sqrt(sg[..., 0] ** 2 + sg[..., 1] ** 2 + sg[..., 2] ** 2),
+        "omega_BN_norm_rad_s": np.sqrt(om[..., 0] ** 2 + om[..., 1] ** 2 + om[..., 2] ** 2),
+        "wheel_speed_max_rpm": np.maximum(np.maximum(w[..., 0], w[..., 1]), w[..., 2]),
         "stored_charge_wh": np.asarray(s.stored_charge_wh),
         "eclipse": np.asarray(s.eclipse),
     }
@@ -230,9 +233,10 @@ class SurrogateBackend:
             reward, failure = np.asarray(reward), np.asarray(failure)
             info = {k: np.asarray(v) for k, v in info.items()}
         s = LEOSummary(*(np.asarray(a, dtype=float) for a in summ))
-        self._cache = (new, s)
+        sd = summary_dict(s)
+        self._cache = (new, s, sd)  # the environment asks for the summary next
         obs = np.asarray(observe(s, obs_model, self.params, np), dtype=np.float32)
-        return new, StepOut(reward, failure, {**info, **summary_dict(s)}, obs)
+        return new, StepOut(reward, failure, {**info, **sd}, obs)
 
     def _summary(self, state: Any) -> LEOSummary:
         """Summary of a state (cached for the state the last step returned)."""
@@ -240,7 +244,7 @@ class SurrogateBackend:
 
         cache = getattr(self, "_cache", None)
         if cache is not None and cache[0] is state:
-            return cache[1]
+            return cast(LEOSummary, cache[1])
         d = surrogate.summary(state, np)
         return LEOSummary(*(np.asarray(d[k], dtype=float) for k in LEOSummary._fields))
 
@@ -251,7 +255,14 @@ class SurrogateBackend:
         )
 
     def summary(self, state: Any) -> dict[str, NDArray[Any]]:
-        """Plain-data summary of the state (cached for the last stepped state)."""
+        """Plain-data summary of the state.
+
+        For the last stepped state: a copy of the dict cached by :meth:`step` (the same arrays
+        as that step's info entries).
+        """
+        cache = getattr(self, "_cache", None)
+        if cache is not None and cache[0] is state:
+            return dict(cache[2])
         return summary_dict(self._summary(state))
 
 
