@@ -389,6 +389,57 @@ def dump_impulse(w: Any, i: int, ac: Any, fa: float, fb: float) -> tuple[float, 
     )
 
 
+LN2_HI = 6.93147180369123816490e-01  # ln 2 = hi + lo (Cody-Waite)
+LN2_LO = 1.90821492927058770002e-10
+INV_LN2 = 1.0 / math.log(2.0)
+P2M = (2.0**-64, 2.0**-32, 2.0**-16, 2.0**-8, 2.0**-4)  # module constants: no pow calls
+EXP_C = tuple(1.0 / math.factorial(k) for k in range(14))  # exp r, r^0..r^13
+ATAN_C = tuple((-1.0) ** k / (2 * k + 1) for k in range(9))  # atan h / h, h^0..h^16
+
+
+@_inline
+def exp_neg(x: float) -> float:
+    """exp(x) for x <= 0 (clamped at -80: exp(-80) = 1.8e-35), without a library call (which
+    keeps a loop scalar): exp(r) 2^k, |r| <= ln 2 / 2 (Taylor to r^13, ~1e-16 relative), and
+    2^k a product of exact powers of two selected by the bits of -k (k >= -116)."""
+    x = max(x, -80.0)
+    k = math.floor(x * INV_LN2 + 0.5)
+    r = (x - k * LN2_HI) - k * LN2_LO
+    c = EXP_C
+    e = ((((((((((((c[13] * r + c[12]) * r + c[11]) * r + c[10]) * r + c[9]) * r + c[8]) * r
+                 + c[7]) * r + c[6]) * r + c[5]) * r + c[4]) * r + c[3]) * r + c[2]) * r
+         + c[1]) * r + c[0]  # fmt: skip
+    kk = -k
+    bit = kk >= 64.0
+    e, kk = (e * P2M[0] if bit else e), (kk - 64.0 if bit else kk)
+    bit = kk >= 32.0
+    e, kk = (e * P2M[1] if bit else e), (kk - 32.0 if bit else kk)
+    bit = kk >= 16.0
+    e, kk = (e * P2M[2] if bit else e), (kk - 16.0 if bit else kk)
+    bit = kk >= 8.0
+    e, kk = (e * P2M[3] if bit else e), (kk - 8.0 if bit else kk)
+    bit = kk >= 4.0
+    e, kk = (e * P2M[4] if bit else e), (kk - 4.0 if bit else kk)
+    bit = kk >= 2.0
+    e, kk = (e * 0.25 if bit else e), (kk - 2.0 if bit else kk)
+    return e * 0.5 if kk >= 1.0 else e
+
+
+@_inline
+def atan_pos(x: float) -> float:
+    """atan(x) for x >= 0 without a library call: four argument halvings, atan x =
+    2 atan(x / (1 + sqrt(1 + x^2))), to h <= tan(pi / 32), then Taylor to h^17."""
+    h = x / (1.0 + math.sqrt(1.0 + x * x))
+    h = h / (1.0 + math.sqrt(1.0 + h * h))
+    h = h / (1.0 + math.sqrt(1.0 + h * h))
+    h = h / (1.0 + math.sqrt(1.0 + h * h))
+    h2 = h * h
+    c = ATAN_C
+    p = (((((((c[8] * h2 + c[7]) * h2 + c[6]) * h2 + c[5]) * h2 + c[4]) * h2 + c[3]) * h2
+          + c[2]) * h2 + c[1]) * h2 + c[0]  # fmt: skip
+    return 16.0 * h * p
+
+
 @_inline
 def lit_fraction(d0: float, d1: float) -> float:
     cross = abs(d0) / max(abs(d0 - d1), 1e-9)
@@ -830,8 +881,9 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
     tb = (tq[0], tq[1], tq[2])
     stride = n_ode // ref.TAIL_SAMPLES
     k2r = 1.0 / ref.RPM_TO_RAD_S
-    # The error left at the settling time, its axis and decay rate (math.atan and math.exp
-    # are library calls: this loop stays scalar, the sample loop below is vectorised).
+    # The error left at the settling time, its axis and decay rate (atan and, in the sample
+    # loop, exp as polynomials: math.atan and math.exp are library calls, which kept the
+    # loops scalar).
     for i in range(m):
         sci = w[R_SCI * C + i] > 0.5
         q0, q1, q2, q3 = w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i]
@@ -866,14 +918,11 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
         )
         bb, kk = pg / i_e, kg / (4.0 * i_e)
         decay = decay_s * 0.5 * (bb - math.sqrt(max(bb * bb - 4 * kk, 0.0)))
-        theta_w = 4.0 * math.atan(an)
+        theta_w = 4.0 * atan_pos(an)
         w[R_DECAY * C + i] = decay
         w[R_ROLL * C + i] = 0.0 if sci else roll_rate
         w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i] = ax0, ax1, ax2
-        t_s = w[R_TSET * C + i]
-        for j in range(ref.TAIL_SAMPLES):  # theta at each tail sample
-            tau = max(times[(j + 1) * stride] - t_s, 0.0)
-            w[(R_X0 + j) * C + i] = theta_w * math.exp(-decay * tau)
+        w[R_X0 * C + i] = theta_w  # (the sample loop below decays it)
         w[R_WMAX * C + i] = w[R_WMAX * C + i] / ref.RPM_TO_RAD_S
         # Wheel speeds at the settling time; the attitude DCM of the previous sample.
         wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
@@ -887,9 +936,6 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
     for j in range(ref.TAIL_SAMPLES):
         kb = (j + 1) * stride
         t_a, t_b = times[kb - stride], times[kb]
-        row_theta = R_X0 + j
-        for i in range(m):  # to a fixed row: a runtime row offset would block vectorisation
-            w[R_THETA * C + i] = w[row_theta * C + i]
         wa = (alpha[kb, 0], alpha[kb, 1], alpha[kb, 2])
         wb = (beta[kb, 0], beta[kb, 1], beta[kb, 2])
         for i in range(m):
@@ -900,8 +946,8 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
             tau = max(t_b - t_s, 0.0)
             b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
-            theta = w[R_THETA * C + i]
             decay = w[R_DECAY * C + i]
+            theta = w[R_X0 * C + i] * exp_neg(-decay * tau)
             roll = w[R_ROLL * C + i]
             cth, sth = cos_sin(0.5 * theta, 2)
             ax = (w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i])
