@@ -210,7 +210,7 @@ def _mtv(xp: Any, m: Any, v: Any) -> Any:
 
 
 def _mm(xp: Any, a: Any, b: Any) -> Any:
-    """a @ b."""
+    """Matrix product a @ b (stacked 3 x 3)."""
     rows = [
         xp.stack(
             [
@@ -227,7 +227,7 @@ def _mm(xp: Any, a: Any, b: Any) -> Any:
 
 
 def _mmt(xp: Any, a: Any, b: Any) -> Any:
-    """a @ b^T."""
+    """Matrix product a @ b^T (stacked 3 x 3)."""
     rows = [
         xp.stack(
             [
@@ -305,7 +305,8 @@ def dcm_to_mrp(xp: Any, c: Any) -> Any:
 def _orbit(xp: Any, elements: Any, t: Any, params: LEOParams) -> tuple[Any, Any, Any, Any]:
     """Position r_N (.., 3) [m], orbit normal (.., 3), Hill DCM [HN] (.., 3, 3), f' [rad/s].
 
-    ``elements`` (N, 6) broadcast against times ``t`` (N, K) via a trailing axis."""
+    ``elements`` (N, 6) broadcast against times ``t`` (N, K) via a trailing axis.
+    """
     mu = params.mu_earth_m3_s2
     a, e, inc, raan0, argp0, m0 = (elements[:, i : i + 1] for i in range(6))
     n = xp.sqrt(mu / a**3)
@@ -354,7 +355,8 @@ def initial_state(
     """Stack one initial condition per spacecraft (numpy).
 
     ``u_last`` is the command of Basilisk's FSW tick at t = 0 (nadir pointing, hillPoint +
-    attTrackingError + mrpFeedback), which acts during the first FSW period."""
+    attTrackingError + mrpFeedback), which acts during the first FSW period.
+    """
     n = len(ics)
     el = np.empty((n, 6))
     for k, ic in enumerate(ics):
@@ -409,8 +411,10 @@ def initial_state(
 # -- thruster dumping and sample times ---------------------------------------------------------
 @functools.cache
 def dump_couples() -> tuple[np.ndarray, np.ndarray]:
-    """The thruster octet as four couples: (torque of a pair per newton of each of its two
-    thrusters, (4, 3) [m]; min-norm force per unit torque request, (4, 3) [N / (N m)]).
+    """The thruster octet as four couples.
+
+    (torque of a pair per newton of each of its two thrusters, (4, 3) [m]; min-norm force per
+    unit torque request, (4, 3) [N / (N m)]).
 
     ``thrForceMapping`` (all three axes, thrForceSign = +1) takes F = D (D^T D)^-1 L and then
     subtracts min(F). The two thrusters of a pair have the same torque column d_i, so they get
@@ -435,8 +439,11 @@ def dump_on_times_s(xp: Any, request_b: Sequence[Any], params: LEOParams) -> tup
 
 
 def dump_pulse_counts(times: np.ndarray, params: LEOParams) -> np.ndarray:
-    """Pulses started before each sample time: the first at t = fsw_dt_s (one FSW tick after
-    the request), then every (desat_wait_periods + 1) * fsw_dt_s (``thrMomentumDumping``)."""
+    """Pulses started before each sample time.
+
+    The first at t = fsw_dt_s (one FSW tick after the request), then every (desat_wait_periods +
+    1) * fsw_dt_s (``thrMomentumDumping``).
+    """
     period = (params.desat_wait_periods + 1) * params.fsw_dt_s
     first = params.fsw_dt_s
     return np.maximum(np.ceil((np.asarray(times) - first) / period - 1e-9), 0.0)
@@ -445,7 +452,8 @@ def dump_pulse_counts(times: np.ndarray, params: LEOParams) -> np.ndarray:
 def dump_impulses(xp: Any, on_t: Sequence[Any], times: np.ndarray, params: LEOParams) -> Any:
     """Body-frame dump impulse [N m s] of each sample interval, (3,) tuple of (K, N).
 
-    By the n-th pulse a couple has fired min(on-time, n fsw_dt_s) at full thrust."""
+    By the n-th pulse a couple has fired min(on-time, n fsw_dt_s) at full thrust.
+    """
     a, _ = dump_couples()
     fired = dump_pulse_counts(times, params) * params.fsw_dt_s  # (K + 1,)
     out = []
@@ -465,8 +473,11 @@ def sample_times_s(params: LEOParams) -> np.ndarray:
 
 
 def tail_indices(params: LEOParams) -> np.ndarray:
-    """Indices into :func:`sample_times_s` of the TAIL_SAMPLES evenly spaced tail samples (the
-    last one the decision end); decision_dt_s / fsw_dt_s must be a multiple of TAIL_SAMPLES."""
+    """Indices into :func:`sample_times_s` of the TAIL_SAMPLES evenly spaced tail samples.
+
+    The last one is the decision end; decision_dt_s / fsw_dt_s must be a multiple of
+    TAIL_SAMPLES.
+    """
     n = round(params.decision_dt_s / params.fsw_dt_s)
     if n % TAIL_SAMPLES:
         raise ValueError(
@@ -492,8 +503,11 @@ def _poly(y2: Any, coeffs: Sequence[float]) -> Any:
 
 
 def _cos_sinc(x2: Any, doublings: int, terms: int = 8) -> tuple[Any, Any]:
-    """(cos x, sin x / x) from x^2; exact to rounding for |x| <= 0.5 * 2**doublings (with
-    ``terms`` = 8; fewer where :func:`_taylor_terms` says the argument is smaller)."""
+    """(cos x, sin x / x) from x^2.
+
+    Exact to rounding for |x| <= 0.5 * 2**doublings (with ``terms`` = 8; fewer where
+    :func:`_taylor_terms` says the argument is smaller).
+    """
     y2 = x2 * (0.25**doublings)
     c, s = _poly(y2, _COS_C[:terms]), _poly(y2, _SINC_C[:terms])
     for _ in range(doublings):
@@ -654,8 +668,11 @@ def _is_jax(xp: Any) -> bool:
 
 
 def _scan(xp: Any, body: Any, carry: Any, xs: tuple[Any, ...], unroll: int = 1) -> Any:
-    """carry = body(carry, x) over the leading axis of every array in xs: ``lax.scan`` under
-    JAX (traced once: compile time independent of the number of steps), a loop for numpy."""
+    """Scan: carry = body(carry, x) over the leading axis of every array in xs.
+
+    ``lax.scan`` under JAX (traced once: compile time independent of the number of steps), a
+    loop for numpy.
+    """
     if _is_jax(xp):
         import jax
 
@@ -668,8 +685,9 @@ def _scan(xp: Any, body: Any, carry: Any, xs: tuple[Any, ...], unroll: int = 1) 
 def _map_samples(
     xp: Any, fn: Any, consts: tuple[Any, ...], per_sample: Sequence[np.ndarray]
 ) -> tuple[Any, ...]:
-    """fn(consts, x_k) for every sample k, x_k = tuple(a[k] for a in per_sample) (numpy (K,)
-    arrays of sample constants), stacked as (K, N) arrays.
+    """Map fn(consts, x_k) over the samples k, stacked as (K, N) arrays.
+
+    x_k = tuple(a[k] for a in per_sample) (numpy (K,) arrays of sample constants).
 
     Under JAX a ``lax.scan`` over the samples: XLA's CPU fusion otherwise re-evaluates the
     per-spacecraft sin/cos/sqrt inside every per-sample kernel that broadcasts them (several
@@ -803,8 +821,9 @@ def _orbit_soa(
 
 # -- one decision, in stages ------------------------------------------------------------------
 class StepContext(NamedTuple):
-    """Constants of one decision step, from LEOParams and SurrogateConstants (plain floats and
-    numpy arrays: static under JAX).
+    """Constants of one decision step, from LEOParams and SurrogateConstants.
+
+    Plain floats and numpy arrays: static under JAX.
 
     Attributes:
         inertia: hub inertia [kg m^2], row-major 9-tuple.
@@ -951,8 +970,11 @@ class Carry(NamedTuple):
 
 
 def sun_orbit(state: SurrogateState, ctx: StepContext, params: LEOParams, xp: Any) -> SunOrbit:
-    """Stage 1 (prologue): the Sun at the decision start (as the Basilisk backend writes it),
-    the orbit and the cylindrical shadow at every sample, each interval's sunlit fraction."""
+    """Stage 1 (prologue).
+
+    The Sun at the decision start (as the Basilisk backend writes it), the orbit and the
+    cylindrical shadow at every sample, each interval's sunlit fraction.
+    """
     r_sun = sun_position_m(ctx.epoch_jd + state.time_s / 86400.0, xp)
     sun_dist = xp.sqrt(xp.sum(r_sun * r_sun, axis=-1))
     s_n = (r_sun[:, 0] / sun_dist, r_sun[:, 1] / sun_dist, r_sun[:, 2] / sun_dist)
@@ -985,9 +1007,12 @@ def dump_request(
     consts: SurrogateConstants,
     xp: Any,
 ) -> DumpRequest:
-    """Stage 2: ``thrMomentumManagement``'s request at the decision start (wheel momentum
-    only), ``thrForceMapping``'s on-times and ``thrMomentumDumping``'s pulses: at most one FSW
-    period each, every (desat_wait_periods + 1) periods. Zero where ``desat`` is False."""
+    """Stage 2.
+
+    ``thrMomentumManagement``'s request at the decision start (wheel momentum only),
+    ``thrForceMapping``'s on-times and ``thrMomentumDumping``'s pulses: at most one FSW period
+    each, every (desat_wait_periods + 1) periods. Zero where ``desat`` is False.
+    """
     wheel0 = state.wheel_speed_rpm * (ctx.js * RPM_TO_RAD_S)
     h_s = (wheel0[:, 0], wheel0[:, 1], wheel0[:, 2])
     h_s_mag = xp.sqrt(_dot3(h_s, h_s))
@@ -1002,10 +1027,13 @@ def _power_battery(
     xp: Any, carry: Carry, c_bn: Sequence[Any], so: SunOrbit, lit_k: Any, dt_k: Any,
     ctx: StepContext,
 ) -> tuple[Any, Any, Any, Any]:  # fmt: skip
-    """Panel power over one sample interval (trapezoid of the panel-Sun cosine, times the
-    sunlit fraction) into the battery, clipped to [0, capacity] as ``simpleBattery`` does.
+    """Panel power over one sample interval into the battery.
 
-    Returns (cos_now, charge_wh, min_charge_wh, energy_j) after the interval."""
+    The trapezoid of the panel-Sun cosine, times the sunlit fraction [W], clipped to
+    [0, capacity] as ``simpleBattery`` does.
+
+    Returns (cos_now, charge_wh, min_charge_wh, energy_j) after the interval.
+    """
     cos_now = xp.maximum(_dot3(ctx.p_b, _cv(c_bn, so.s_n)), 0.0)
     power = so.p_max * 0.5 * (carry.cos_prev + cos_now) * lit_k
     energy = carry.energy_j + power * dt_k
@@ -1138,15 +1166,18 @@ def slew(
     ctx: StepContext,
     xp: Any,
 ) -> Carry:
-    """Stage 3: the slew, one step per FSW period over the decision, each spacecraft until it
-    settles (one traced body; a settled spacecraft's carry is held by ``where``).
+    """Stage 3.
+
+    The slew, one step per FSW period over the decision, each spacecraft until it settles (one
+    traced body; a settled spacecraft's carry is held by ``where``).
 
     The rigid hub under ``mrpFeedback`` (K, P, gyroscopic feed-forward) with the guidance
     rates of ``hillPoint`` (``sci``) or ``locationPointing``, the command held over the FSW
     period and clipped to the wheel torque limit, the disturbance and the dump impulses; wheel
     speeds from momentum conservation and the battery at every step. Returns the carry at the
     settling time ``t_settle`` (the decision end if it never settles; ``max_wheel`` in
-    rad/s)."""
+    rad/s).
+    """
     quat0 = tuple(state.quat_bn[:, i] for i in range(4))
     c0 = _qdcm(quat0)
     zero = xp.zeros_like(state.time_s)
@@ -1259,15 +1290,18 @@ def settled_tail(
     consts: SurrogateConstants,
     xp: Any,
 ) -> Carry:
-    """Stage 4: the settled tail in closed form, from ``t_settle`` to the decision end, at the
-    TAIL_SAMPLES evenly spaced sample times after it (the first interval partial).
+    """Stage 4.
+
+    The settled tail in closed form, from ``t_settle`` to the decision end, at the TAIL_SAMPLES
+    evenly spaced sample times after it (the first interval partial).
 
     The error left at the settling time decays about its eigen-axis at decay_scale times the
     slow root of s^2 + (P/I_e) s + K/(4 I_e); the reference is the Hill frame (``sci``) or the
     sun-pointing attitude reached, rolling about the panel normal at L.p / P (issue 10:
     ``locationPointing`` has no roll stiffness, so the roll component of the disturbance is
     balanced by the rate damping alone). Returns the carry at the decision end (``max_wheel``
-    in rpm, ``wheel_rpm`` set)."""
+    in rpm, ``wheel_rpm`` set).
+    """
     del dump  # finished before settling (see _slew_substep)
     ii, p_b, quat = ctx.inertia, ctx.p_b, carry.quat_bn
     c_bn = _qdcm(quat)
@@ -1309,8 +1343,10 @@ def settled_tail(
 def outcome(
     carry: Carry, sci: Any, so: SunOrbit, params: LEOParams, xp: Any
 ) -> tuple[tuple[Any, Any, Any], Any, Any]:
-    """Stage 5: nadir error at the decision end, reward (Eq. 18) and failure code (battery
-    first, as in Basilisk; codes index :data:`FAILURE_REASONS`): (sigma_end, reward, failure).
+    """Stage 5.
+
+    Nadir error at the decision end, reward (Eq. 18) and failure code (battery first, as in
+    Basilisk; codes index :data:`FAILURE_REASONS`): (sigma_end, reward, failure).
     """
     overspeed = carry.max_wheel > params.wheel_speed_limit_rpm
     failure = xp.where(carry.min_charge_wh <= 0.0, 1, xp.where(overspeed, 2, 0)).astype(xp.int64)

@@ -160,8 +160,10 @@ def _inline(fn: F) -> F:
 
 
 def _compiled(fn: F) -> F:
-    """Compile ``fn`` (cached on disk; error_model="numpy": no division checks, which would
-    stop vectorisation)."""
+    """Compile ``fn`` (cached on disk.
+
+    Error_model="numpy": no division checks, which would stop vectorisation).
+    """
     return cast(F, numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn))
 
 
@@ -174,6 +176,7 @@ inv_two_pi = 1.0 / (2.0 * math.pi)
 
 @_inline
 def cos_sinc(x2: float, doublings: int) -> tuple[float, float]:
+    """(cos x, sin x / x) from x^2 (ref._cos_sinc: exact to rounding for |x| <= 0.5 * 2^d)."""
     y2 = x2
     for _ in range(doublings):
         y2 = y2 * 0.25
@@ -191,13 +194,15 @@ def cos_sinc(x2: float, doublings: int) -> tuple[float, float]:
 
 @_inline
 def cos_sin(x: float, doublings: int) -> tuple[float, float]:
+    """(cos x, sin x) [x in rad], for |x| <= 0.5 * 2**doublings."""
     c, s = cos_sinc(x * x, doublings)
     return c, s * x
 
 
 @_inline
 def cos_sin_any(x: float) -> tuple[float, float]:
-    k = math.floor(x * inv_two_pi + 0.5)
+    """(cos x, sin x) for any angle x [rad]: Cody-Waite reduction to |r| <= pi, then cos_sin."""
+    k = np.floor(x * inv_two_pi + 0.5)  # a float: int64 conversions would not vectorise
     r = (x - k * two_pi_hi) - k * two_pi_lo  # |r| <= pi
     return cos_sin(r, 3)
 
@@ -211,12 +216,17 @@ qmul = _inline(ref._qcompose)  # Euler parameters of [outer][inner]
 
 @_inline
 def q_to_mrp(b: Any) -> tuple[float, float, float]:
+    """MRP (|sigma| <= 1, the short rotation) of Euler parameters b (scalar first)."""
     f = (-1.0 if b[0] < 0 else 1.0) / (1.0 + abs(b[0]))
     return b[1] * f, b[2] * f, b[3] * f
 
 
 @_inline
 def sun_error(p: Any, perp: Any, s0: float, s1: float, s2: float) -> Any:
+    """The error MRP of locationPointing: the minimal rotation of the panel normal p to the Sun s.
+
+    At 180 deg (no unique axis) about ``perp`` (ref._sun_error_soa).
+    """
     c = p[0] * s0 + p[1] * s1 + p[2] * s2
     k0 = p[1] * s2 - p[2] * s1
     k1 = p[2] * s0 - p[0] * s2
@@ -268,8 +278,10 @@ def binv_mrp(s: Any, v: Any) -> tuple[float, float, float]:
 
 @_inline
 def orbit_sample(w: Any, i: int, t: float, wa: Any, wb: Any, rad: float) -> Any:
-    """Hill quaternion, shadow distance and f' h_hat at decision time t (the reference's
-    ``_orbit_soa`` sample); wa, wb: the Hermite weights of the NK knots at t."""
+    """Hill quaternion, shadow distance [m] and f' h_hat [rad/s] at decision time t [s].
+
+    The reference's ``_orbit_soa`` sample; wa, wb: the Hermite weights of the NK knots at t.
+    """
     om = rotate((w[R_OMC * C + i], w[R_OMS * C + i]), cos_sin(0.5 * w[R_RAANR * C + i] * t, JDBL))
     wp = rotate((w[R_WC * C + i], w[R_WS * C + i]), cos_sin(0.5 * w[R_ARGPR * C + i] * t, JDBL))
     mm = rotate((w[R_MC * C + i], w[R_MS * C + i]), cos_sin(0.5 * w[R_MR * C + i] * t, MDBL))
@@ -306,6 +318,7 @@ def orbit_at(w: Any, i: int, om: Any, wp: Any, mm: Any, wa: Any, wb: Any, rad: f
 
 @_inline
 def newton(d: float, e: float, cos_m: float, sin_m: float) -> float:
+    """One Newton step on Kepler's equation for d = E - M [rad], given cos M and sin M."""
     cd, sd = cos_sin(d, 1)  # |d| <= e < 1
     sin_e = sin_m * cd + cos_m * sd
     cos_e = cos_m * cd - sin_m * sd
@@ -314,8 +327,10 @@ def newton(d: float, e: float, cos_m: float, sin_m: float) -> float:
 
 @_inline
 def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
-    """d = E - M and d' = M' e cos E / (1 - e cos E) from (cos, sin) of M / 2 (three Newton
-    steps, as the reference's ``_orbit_soa``)."""
+    """Kepler's equation from (cos, sin) of M / 2, by three Newton steps (ref._orbit_soa).
+
+    Returns d = E - M [rad] and d' = M' e cos E / (1 - e cos E) [rad/s].
+    """
     cos_m = (mm[0] - mm[1]) * (mm[0] + mm[1])
     sin_m = 2.0 * mm[0] * mm[1]
     d = e * sin_m / (1.0 - e * cos_m)
@@ -328,9 +343,11 @@ def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
 @_inline
 def power_step(w: Any, i: int, c: Any, sn: Any, pb: Any, lit_k: float, dt_k: float,
                load: float, cap: float, act: bool) -> None:  # fmt: skip
-    """Panel power (trapezoid of the panel-Sun cosine over the interval, times its sunlit
-    fraction) into the battery, clipped to [0, capacity] (ref._power_battery); only where
-    ``act`` (selects: the loop stays vectorised)."""
+    """Panel power into the battery over one interval, only where ``act``.
+
+    The trapezoid of the panel-Sun cosine over the interval, times its sunlit fraction,
+    clipped to [0, capacity] (ref._power_battery); selects, so the loop stays vectorised.
+    """
     cos_now = max(
         pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
         + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
@@ -374,8 +391,10 @@ def couple_torques(cpl: Any) -> Any:
 
 @_inline
 def dump_impulse(w: Any, i: int, ac: Any, fa: float, fb: float) -> tuple[float, float, float]:
-    """Body dump impulse between two samples whose pulses have fired fa and fb seconds per
-    couple (ref.dump_impulses)."""
+    """Body dump impulse [N m s] between two samples (ref.dump_impulses).
+
+    By the two samples each couple's pulses have fired fa and fb seconds.
+    """
     o0, o1 = w[R_ON0 * C + i], w[R_ON1 * C + i]
     o2, o3 = w[R_ON2 * C + i], w[R_ON3 * C + i]
     d0 = min(o0, fb) - min(o0, fa)
@@ -399,11 +418,14 @@ ATAN_C = tuple((-1.0) ** k / (2 * k + 1) for k in range(9))  # atan h / h, h^0..
 
 @_inline
 def exp_neg(x: float) -> float:
-    """exp(x) for x <= 0 (clamped at -80: exp(-80) = 1.8e-35), without a library call (which
-    keeps a loop scalar): exp(r) 2^k, |r| <= ln 2 / 2 (Taylor to r^13, ~1e-16 relative), and
-    2^k a product of exact powers of two selected by the bits of -k (k >= -116)."""
+    """exp(x) for x <= 0 without a library call (which keeps a loop scalar).
+
+    x is clamped at -80 (exp(-80) = 1.8e-35); exp(r) 2^k with |r| <= ln 2 / 2 (Taylor to
+    r^13, ~1e-16 relative) and 2^k a product of exact powers of two selected by the bits of
+    -k (k >= -116).
+    """
     x = max(x, -80.0)
-    k = math.floor(x * INV_LN2 + 0.5)
+    k = np.floor(x * INV_LN2 + 0.5)
     r = (x - k * LN2_HI) - k * LN2_LO
     c = EXP_C
     e = ((((((((((((c[13] * r + c[12]) * r + c[11]) * r + c[10]) * r + c[9]) * r + c[8]) * r
@@ -427,8 +449,11 @@ def exp_neg(x: float) -> float:
 
 @_inline
 def atan_pos(x: float) -> float:
-    """atan(x) for x >= 0 without a library call: four argument halvings, atan x =
-    2 atan(x / (1 + sqrt(1 + x^2))), to h <= tan(pi / 32), then Taylor to h^17."""
+    """atan(x) for x >= 0 without a library call.
+
+    Four argument halvings, atan x = 2 atan(x / (1 + sqrt(1 + x^2))), to h <= tan(pi / 32), then
+    Taylor to h^17.
+    """
     h = x / (1.0 + math.sqrt(1.0 + x * x))
     h = h / (1.0 + math.sqrt(1.0 + h * h))
     h = h / (1.0 + math.sqrt(1.0 + h * h))
@@ -442,6 +467,7 @@ def atan_pos(x: float) -> float:
 
 @_inline
 def lit_fraction(d0: float, d1: float) -> float:
+    """Sunlit fraction of an interval from the signed shadow distances [m] at its ends."""
     cross = abs(d0) / max(abs(d0 - d1), 1e-9)
     both_lit = d0 > 0 and d1 > 0
     both_dark = d0 <= 0 and d1 <= 0
@@ -451,8 +477,11 @@ def lit_fraction(d0: float, d1: float) -> float:
 
 @_compiled
 def _load(st: Any, w: Any, lo: int, m: int) -> None:
-    """Copy spacecraft [lo, lo + m) into the work rows (the compute loops then touch one array
-    at constant row offsets, so LLVM can prove them independent and vectorise)."""
+    """Copy spacecraft [lo, lo + m) into the work rows.
+
+    The compute loops then touch one array at constant row offsets, so LLVM can prove them
+    independent and vectorise.
+    """
     t_el, el, quat, omega, h_tot, charge, wheel, modes, u_last = st
     for i in range(m):
         g = lo + i
@@ -502,9 +531,12 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
 
 @_compiled
 def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 1 (ref.sun_orbit): the Sun at the decision start (:mod:`ephemeris`'s formula and
-    coefficients), the orbit's per-spacecraft constants, Kepler's equation at the knots, and
-    the orbit at sample 0 (Hill quaternion, shadow distance, Hill-frame rate)."""
+    """Stage 1 (ref.sun_orbit).
+
+    The Sun at the decision start (:mod:`ephemeris`'s formula and coefficients), the orbit's
+    per-spacecraft constants, Kepler's equation at the knots, and the orbit at sample 0 (Hill
+    quaternion, shadow distance, Hill-frame rate).
+    """
     pr, times, alpha, beta, knots = kin.pr, kin.times, kin.alpha, kin.beta, kin.knots
     mu, rad, j2c, dt = pr[P_MU], pr[P_RAD], pr[P_J2], pr[P_DT]
     epoch, panel = pr[P_EPOCH], pr[P_PANEL]
@@ -516,8 +548,8 @@ def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
         nd = epoch + t0 / 86400.0 - eph.J2000_JD
         x_l = eph.L0_DEG + eph.L1_DEG * nd
         x_g = eph.G0_DEG + eph.G1_DEG * nd
-        mean_lon = math.radians(x_l - 360.0 * math.floor(x_l / 360.0))
-        gg = math.radians(x_g - 360.0 * math.floor(x_g / 360.0))
+        mean_lon = math.radians(x_l - 360.0 * np.floor(x_l / 360.0))
+        gg = math.radians(x_g - 360.0 * np.floor(x_g / 360.0))
         cg, sg = cos_sin_any(gg)
         s2g, c2g = 2.0 * sg * cg, 2.0 * cg * cg - 1.0
         lam = mean_lon + math.radians(eph.LAM1_DEG) * sg + math.radians(eph.LAM2_DEG) * s2g
@@ -573,8 +605,11 @@ def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 2 (ref.dump_request): thrMomentumManagement's request at the decision start and
-    thrForceMapping's on-time per thruster couple."""
+    """Stage 2 (ref.dump_request).
+
+    ThrMomentumManagement's request at the decision start and thrForceMapping's on-time per
+    thruster couple.
+    """
     pr, cpl = kin.pr, kin.cpl
     js, hs_min, d_eff = pr[P_JS], pr[P_HSMIN], pr[P_DEFF]
     cp = (cpl[0], cpl[1], cpl[2], cpl[3], cpl[4], cpl[5], cpl[6], cpl[7], cpl[8], cpl[9],
@@ -622,8 +657,10 @@ def _swap_columns(w: Any, perm: Any, i: int, j: int) -> None:
 
 @_compiled
 def _compact(w: Any, perm: Any, m_act: int) -> int:
-    """Partition columns [0, m_act) so the active ones (row R_ACT) come first; returns their
-    number. Each swap moves a settled spacecraft behind the active ones."""
+    """Partition columns [0, m_act) so the active ones (row R_ACT) come first.
+
+    Returns their number. Each swap moves a settled spacecraft behind the active ones.
+    """
     lo, hi = 0, m_act - 1
     while True:
         while lo <= hi and w[R_ACT * C + lo] > 0.5:
@@ -639,8 +676,11 @@ def _compact(w: Any, perm: Any, m_act: int) -> int:
 
 @_compiled
 def _restore(w: Any, perm: Any, m: int) -> None:
-    """Undo the compaction: spacecraft perm[i] back into column perm[i], row by row through a
-    buffer (contiguous rows: ~7x faster than restoring by swaps of strided columns)."""
+    """Undo the compaction.
+
+    Spacecraft perm[i] back into column perm[i], row by row through a buffer (contiguous rows:
+    ~7x faster than restoring by swaps of strided columns).
+    """
     moved = False
     for i in range(m):
         moved = moved or perm[i] != i
@@ -659,11 +699,14 @@ def _restore(w: Any, perm: Any, m: int) -> None:
 
 @_compiled
 def slew(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 3 (ref.slew): the carry's accumulators reset, then one attitude step per FSW
-    period (ref._slew_substep), each spacecraft held by selects once settled. After each step
-    the settled ones are swapped behind the active ones (:func:`_compact`), the next step runs
-    over the active ones only, the loop ends when none is left and the columns' order is
-    restored (:func:`_restore`): same numbers per spacecraft, the work of the active ones."""
+    """Stage 3 (ref.slew).
+
+    The carry's accumulators reset, then one attitude step per FSW period (ref._slew_substep),
+    each spacecraft held by selects once settled. After each step the settled ones are swapped
+    behind the active ones (:func:`_compact`), the next step runs over the active ones only, the
+    loop ends when none is left and the columns' order is restored (:func:`_restore`): same
+    numbers per spacecraft, the work of the active ones.
+    """
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     cpl, fired = kin.cpl, kin.fired
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
@@ -868,8 +911,11 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 4 (ref.settled_tail): the error left at the settling time, its axis, decay rate
-    and sun-pointing roll, then the tail samples (ref._tail_sample), held before t_settle."""
+    """Stage 4 (ref.settled_tail).
+
+    The error left at the settling time, its axis, decay rate and sun-pointing roll, then the
+    tail samples (ref._tail_sample), held before t_settle.
+    """
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
     rad, load, cap = pr[P_RAD], pr[P_LOAD], pr[P_CAP]
@@ -1023,8 +1069,11 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def outcome(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 5 (ref.outcome): nadir error at the decision end, reward (Eq. 18) and failure
-    code (battery first, as in Basilisk), into rows R_SIG_END0..2, R_REWARD, R_FAILURE."""
+    """Stage 5 (ref.outcome).
+
+    Nadir error at the decision end, reward (Eq. 18) and failure code (battery first, as in
+    Basilisk), into rows R_SIG_END0..2, R_REWARD, R_FAILURE.
+    """
     pr = kin.pr
     w_lim, n_dec = pr[P_WLIM], pr[P_NDEC]
     for i in range(m):
@@ -1050,7 +1099,8 @@ def kernel(
     ``w``: the work array (:func:`_work`, zeroed here). The arguments after it are
     :class:`KernelInputs`' fields, passed flat: numba types a flat array argument in its C fast
     path, a named tuple in Python (~10 us a call, a fifth of a decision at N = 1); the tuple is
-    built here, once per call."""
+    built here, once per call.
+    """
     kin = KernelInputs(pr, ii, p_b, perp, tq, times, alpha, beta, knots, cpl, fired, n_ode)
     n_all = st[0].shape[0]
     w[:] = 0.0
@@ -1146,8 +1196,10 @@ def state_arrays(state: ref.SurrogateState, modes: Any) -> tuple[np.ndarray, ...
 
 
 def _work() -> np.ndarray:
-    """The kernel's work array, (N_ROWS * C,) float64 aligned to 64 bytes (a cache line: rows
-    8 or 16 bytes off it ran the kernel ~20 % slower)."""
+    """The kernel's work array, (N_ROWS * C,) float64 aligned to 64 bytes (a cache line.
+
+    Rows 8 or 16 bytes off it ran the kernel ~20 % slower).
+    """
     buf = np.empty(N_ROWS * C + 8)
     a = -(buf.ctypes.data // 8) % 8
     return buf[a : a + N_ROWS * C]
@@ -1155,8 +1207,10 @@ def _work() -> np.ndarray:
 
 @contextlib.contextmanager
 def _vectorising_compile() -> Iterator[None]:
-    """Compile, inside this context, with numba's ``NUMBA_OPT=max`` pipeline (its first,
-    "cheap" module pass at -O3 with the loop vectoriser too), for this module only.
+    """Compile, inside this context, with numba's ``NUMBA_OPT=max`` pipeline.
+
+    Its first, "cheap" module pass runs at -O3 with the loop vectoriser too; for this module
+    only.
 
     Under the default pipeline the stages' loops over spacecraft come out ~3x slower (measured
     on one core, CPU time, N = 128: slew 2.4 ms against 0.7-0.8 ms per chunk of a first
@@ -1164,7 +1218,8 @@ def _vectorising_compile() -> Iterator[None]:
     from numba's disk cache had that second pass (its copies of the stages are linked and
     optimised inside it), a kernel compiled in the running process called the stages compiled
     once: "~115k decisions/s freshly compiled, 290k from cache". The global compiler lock
-    keeps other threads' compilations out of the switched settings."""
+    keeps other threads' compilations out of the switched settings.
+    """
     with global_compiler_lock:
         cg = cpu_target.target_context.codegen()
         saved = (cg._loopvect, cg._opt_level)
@@ -1188,8 +1243,10 @@ def step(
     params: LEOParams,
     consts: ref.SurrogateConstants,
 ) -> tuple[ref.SurrogateState, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """:func:`opsrl.tasks.leo.surrogate.step` (same arguments less ``xp``, same results),
-    computed by the compiled kernel."""
+    """:func:`opsrl.tasks.leo.surrogate.step` computed by the compiled kernel.
+
+    Same arguments less ``xp``, same results.
+    """
     kin = _constants(params, consts)
     st = state_arrays(state, modes)
     n = len(st[0])
