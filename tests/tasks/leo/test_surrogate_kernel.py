@@ -140,3 +140,49 @@ def test_kernel_equals_reference_with_runs_of_one_mode() -> None:
         cur = np.where(rng.random(len(ics)) < 0.2, rng.integers(0, 3, len(ics)), cur)
         seq.append(cur)
     _compare(p, ics, seq, atol=1e-8)
+
+
+def test_polynomial_exp_and_atan_match_libm() -> None:
+    """exp_neg and atan_pos (the settled tail's vectorisable exp and atan) against numpy's
+    libm, over the ranges the tail uses: decay * tau in [0, 80] (clamped beyond) and |sigma|
+    from 0 to beyond 1."""
+    import numba
+
+    @numba.njit
+    def both(x, a):
+        e, t = np.empty_like(x), np.empty_like(a)
+        for i in range(x.shape[0]):
+            e[i] = sk.exp_neg(x[i])
+        for i in range(a.shape[0]):
+            t[i] = sk.atan_pos(a[i])
+        return e, t
+
+    x = -np.concatenate([np.linspace(0.0, 80.0, 100_001), [1e-300, 5e-324, 100.0, 745.0]])
+    a = np.concatenate([np.linspace(0.0, 1.0, 100_001), np.logspace(-300, 3, 1000)])
+    e, t = both(x, a)
+    inside = x >= -80.0
+    np.testing.assert_allclose(e[inside], np.exp(x[inside]), rtol=3e-16, atol=0)
+    assert np.all(e[~inside] == np.exp(-80.0))  # clamped: <= 1.8e-35, far below any use
+    np.testing.assert_allclose(t, np.arctan(a), rtol=1e-15, atol=0)
+    assert e[0] == 1.0 and t[0] == 0.0
+
+
+def test_vectorising_compile_restores_numba_settings() -> None:
+    """The opt=max switch is scoped: numba's codegen settings come back after the context,
+    also when the compilation inside raises."""
+    from numba.core.registry import cpu_target
+
+    cg = cpu_target.target_context.codegen()
+    before = (cg._loopvect, cg._opt_level)
+    with sk._vectorising_compile():
+        assert (cg._loopvect, cg._opt_level) == (True, 3)
+    assert (cg._loopvect, cg._opt_level) == before
+    with pytest.raises(RuntimeError), sk._vectorising_compile():
+        raise RuntimeError("compile failed")
+    assert (cg._loopvect, cg._opt_level) == before
+
+
+def test_work_array_is_cache_line_aligned() -> None:
+    for _ in range(20):
+        w = sk._work()
+        assert w.ctypes.data % 64 == 0 and w.shape == (sk.N_ROWS * sk.C,)
