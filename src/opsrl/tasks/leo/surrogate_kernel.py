@@ -63,7 +63,10 @@ from opsrl.tasks.leo import surrogate as ref
 from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
 FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
-CHUNK = 128  # spacecraft per chunk: ~100 work rows x 1 KiB stay in L1/L2 (fastest of 64-1024)
+# Spacecraft per chunk: the work rows (~120 x 512 B) stay in L1/L2. Of 32-256 after the opt=max
+# compile, 64 was fastest (one core, CPU time, load 5-6: random modes 306-308k against
+# 254-296k decisions/s at 128; policy-like runs a tie at ~1.0M).
+CHUNK = 64
 C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
 # Per-spacecraft work rows (see the stages): orbit constants, Sun, dump, carried sample, carried
 # attitude and accumulators. Indices into the (N_ROWS, chunk) work array.
