@@ -17,6 +17,10 @@ decisions, as in long science or charge stretches), timed from the state after 2
 the same kind of sequence (the reference program, numpy), so most spacecraft start a decision
 settled. The targets are stated for the default, random modes.
 
+``--make-vec`` adds the figure a user gets through ``gymnasium.make_vec(..., vectorization_mode=
+"vector_entry_point")`` (the kernel plus the environment layer: summaries, info, observations),
+from ``reset(seed=0)``'s initial conditions. ``--no-basilisk`` / ``--no-jax`` skip those.
+
 ``--clock cpu`` times the decisions by the process's CPU time instead of the wall clock: on a
 machine shared with other jobs, the wall clock counts the time the pinned core ran someone
 else, so two implementations compared there differ by the load as much as by their speed.
@@ -135,6 +139,33 @@ def bench_numba(params, consts, n: int, repeats: int, steps: int) -> tuple[float
     return _per_second(step, state, modes, repeats), load_s
 
 
+def bench_make_vec(n: int, repeats: int, steps: int) -> float:
+    """Decisions per second as a user steps the surrogate: ``gymnasium.make_vec("opsrl/
+    LEOHealth-v0", num_envs=n, vectorization_mode="vector_entry_point")`` (default backend, the
+    kernel where numba is installed), random actions or, for ``--modes runs``, the runs
+    sequence after RUN_WARMUP decisions of it; each timing starts from ``reset(seed=0)``."""
+    import gymnasium
+
+    import opsrl.envs  # noqa: F401  (registers the environments)
+
+    env = gymnasium.make_vec(
+        "opsrl/LEOHealth-v0", num_envs=n, vectorization_mode="vector_entry_point"
+    )
+    warm = RUN_WARMUP if MODES == "runs" else 0
+    acts = _mode_sequence(np.random.default_rng(1), n, warm + steps)
+    times = []
+    for _ in range(repeats + 1):  # the first one compiles / loads the kernel
+        env.reset(seed=0)
+        for a in acts[:warm]:
+            env.step(a)
+        t0 = CLOCK()
+        for a in acts[warm:]:
+            env.step(a)
+        times.append((CLOCK() - t0) / steps)
+    env.close()
+    return n / statistics.median(times[1:])
+
+
 def bench_basilisk(params, repeats: int, steps: int) -> float | None:
     try:
         from opsrl.tasks.leo.basilisk import BasiliskLEOSim
@@ -163,13 +194,17 @@ def main() -> None:
                     help="time decisions by wall clock or by process CPU time")  # fmt: skip
     ap.add_argument("--modes", choices=("random", "runs"), default="random",
                     help="uniform random modes or policy-like runs (module docstring)")  # fmt: skip
+    ap.add_argument("--make-vec", action="store_true",
+                    help="also time gymnasium.make_vec stepping (environment layer)")  # fmt: skip
+    ap.add_argument("--no-basilisk", action="store_true", help="skip the Basilisk timing")
+    ap.add_argument("--no-jax", action="store_true", help="skip the jitted JAX timing")
     args = ap.parse_args()
     global CLOCK, MODES
     MODES = args.modes
     CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     params, consts = LEOParams.nominal(), sur.SurrogateConstants.load()
     print(f"cores: {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}")
-    bsk = bench_basilisk(params, args.repeats, args.basilisk_steps)
+    bsk = None if args.no_basilisk else bench_basilisk(params, args.repeats, args.basilisk_steps)
     if bsk is not None:
         print(f"basilisk: {bsk:,.0f} decisions/s (one simulator)")
     for n in args.n:
@@ -181,7 +216,10 @@ def main() -> None:
         if nb is not None:
             line += f"  numba kernel {nb[0]:11,.0f}/s (load/compile {nb[1]:.1f} s)"
             best = max(best, nb[0])
-        if jax_numpy() is not None:
+        if args.make_vec:
+            mv = bench_make_vec(n, args.repeats, args.steps)
+            line += f"  make_vec {mv:11,.0f}/s"
+        if jax_numpy() is not None and not args.no_jax:
             jx, comp = bench_jax(params, consts, n, args.repeats, args.steps)
             line += f"  jax.jit {jx:11,.0f}/s (compile {comp:.1f} s)"
             best = max(best, jx)

@@ -9,10 +9,15 @@ offsets), so LLVM keeps every intermediate in registers and vectorises across sp
 (AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. The slew steps
 once per FSW period until each spacecraft settles; the still-active spacecraft of a chunk are
 kept in its first columns (compaction), so a step costs only the active ones (~36 ns each at
-N = 4096). On one core, CPU time (README's benchmark table, bench/surrogate_speed.py): ~0.3M
-decisions/s at N = 4096 with random modes (~60 slew steps per spacecraft and decision), ~1.2M
-with policy-like runs of one mode (most spacecraft start the decision settled), ~12x the
-jitted reference.
+N = 4096). On one core, CPU time (bench/surrogate_speed.py --clock cpu, 2026-12-15, load
+2-3, shared machine): ~0.33M decisions/s at N = 4096 with random modes (~65 slew steps per
+spacecraft and decision, ~2.7 us of the ~3.1 us), ~1.0M with policy-like runs of one mode
+(most spacecraft start the decision settled); everything but the slew's steps ~0.5 us.
+
+Compilation (:func:`_vectorising_compile`): the first call compiles under numba's opt=max
+pipeline; under the default one the stages' loops came out ~3x slower in a freshly compiled
+process (a kernel loaded from the disk cache had been fast, hence "fresh compile 115k
+decisions/s against 290k from cache").
 
 Stages. :func:`kernel`'s chunk loop calls :func:`_load`, then one compiled function per stage
 of the reference, with the same names and in the same order (:func:`sun_orbit`,
