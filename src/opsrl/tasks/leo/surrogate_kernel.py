@@ -34,7 +34,8 @@ library calls (math.exp, math.atan: kept in scalar loops), and calls into numba 
 that are themselves inlined functions calling inline helpers (so the loop bodies are written
 out in full below). The stages are plain compiled functions called from the chunk loop:
 compiled with ``inline="always"`` instead, the kernel ran 3.5x slower at N = 4096 (measured
-on one core, CPU time: 0.23-0.31M against 1.07M decisions/s). In the slew's step loop, a
+on one core, CPU time: 0.23-0.31M against 1.07M decisions/s; under the default pipeline,
+probably the once-optimised code of :func:`_vectorising_compile`). In the slew's step loop, a
 short-circuit ``and``, a float count of the active spacecraft and a load under a condition
 (``w[...] if first else ...``) each kept it scalar (3x slower, issue 10's first version).
 
