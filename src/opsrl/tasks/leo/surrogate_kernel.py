@@ -9,10 +9,15 @@ offsets), so LLVM keeps every intermediate in registers and vectorises across sp
 (AVX2: 4 per instruction); the batch is processed in chunks of :data:`CHUNK`. The slew steps
 once per FSW period until each spacecraft settles; the still-active spacecraft of a chunk are
 kept in its first columns (compaction), so a step costs only the active ones (~36 ns each at
-N = 4096). On one core, CPU time (README's benchmark table, bench/surrogate_speed.py): ~0.3M
-decisions/s at N = 4096 with random modes (~60 slew steps per spacecraft and decision), ~1.2M
-with policy-like runs of one mode (most spacecraft start the decision settled), ~12x the
-jitted reference.
+N = 4096). On one core, CPU time (bench/surrogate_speed.py --clock cpu, 2026-12-15, load
+2-3, shared machine): ~0.33M decisions/s at N = 4096 with random modes (~65 slew steps per
+spacecraft and decision, ~2.7 us of the ~3.1 us), ~1.0M with policy-like runs of one mode
+(most spacecraft start the decision settled); everything but the slew's steps ~0.5 us.
+
+Compilation (:func:`_vectorising_compile`): the first call compiles under numba's opt=max
+pipeline; under the default one the stages' loops came out ~3x slower in a freshly compiled
+process (a kernel loaded from the disk cache had been fast, hence "fresh compile 115k
+decisions/s against 290k from cache").
 
 Stages. :func:`kernel`'s chunk loop calls :func:`_load`, then one compiled function per stage
 of the reference, with the same names and in the same order (:func:`sun_orbit`,
@@ -29,7 +34,8 @@ library calls (math.exp, math.atan: kept in scalar loops), and calls into numba 
 that are themselves inlined functions calling inline helpers (so the loop bodies are written
 out in full below). The stages are plain compiled functions called from the chunk loop:
 compiled with ``inline="always"`` instead, the kernel ran 3.5x slower at N = 4096 (measured
-on one core, CPU time: 0.23-0.31M against 1.07M decisions/s). In the slew's step loop, a
+on one core, CPU time: 0.23-0.31M against 1.07M decisions/s; under the default pipeline,
+probably the once-optimised code of :func:`_vectorising_compile`). In the slew's step loop, a
 short-circuit ``and``, a float count of the active spacecraft and a load under a condition
 (``w[...] if first else ...``) each kept it scalar (3x slower, issue 10's first version).
 
@@ -46,21 +52,27 @@ imports numba. The compiled machine code is cached on disk (numba's ``cache=True
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from datetime import datetime
 from typing import Any, NamedTuple, TypeVar, cast
 
 import numba
 import numpy as np
+from numba.core.compiler_lock import global_compiler_lock
+from numba.core.registry import cpu_target
 
 from opsrl.tasks.leo import ephemeris as eph
 from opsrl.tasks.leo import surrogate as ref
 from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
 FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
-CHUNK = 128  # spacecraft per chunk: ~100 work rows x 1 KiB stay in L1/L2 (fastest of 64-1024)
+# Spacecraft per chunk: the work rows (~120 x 512 B) stay in L1/L2. Of 32-256 after the opt=max
+# compile, 64 was fastest (one core, CPU time, load 5-6: random modes 306-308k against
+# 254-296k decisions/s at 128; policy-like runs a tie at ~1.0M).
+CHUNK = 64
 C = CHUNK  # short name for the row stride of the flat work array w[row * C + i]
 # Per-spacecraft work rows (see the stages): orbit constants, Sun, dump, carried sample, carried
 # attitude and accumulators. Indices into the (N_ROWS, chunk) work array.
@@ -157,8 +169,10 @@ def _inline(fn: F) -> F:
 
 
 def _compiled(fn: F) -> F:
-    """Compile ``fn`` (cached on disk; error_model="numpy": no division checks, which would
-    stop vectorisation)."""
+    """Compile ``fn`` (cached on disk.
+
+    Error_model="numpy": no division checks, which would stop vectorisation).
+    """
     return cast(F, numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn))
 
 
@@ -171,6 +185,7 @@ inv_two_pi = 1.0 / (2.0 * math.pi)
 
 @_inline
 def cos_sinc(x2: float, doublings: int) -> tuple[float, float]:
+    """(cos x, sin x / x) from x^2 (ref._cos_sinc: exact to rounding for |x| <= 0.5 * 2^d)."""
     y2 = x2
     for _ in range(doublings):
         y2 = y2 * 0.25
@@ -188,13 +203,15 @@ def cos_sinc(x2: float, doublings: int) -> tuple[float, float]:
 
 @_inline
 def cos_sin(x: float, doublings: int) -> tuple[float, float]:
+    """(cos x, sin x) [x in rad], for |x| <= 0.5 * 2**doublings."""
     c, s = cos_sinc(x * x, doublings)
     return c, s * x
 
 
 @_inline
 def cos_sin_any(x: float) -> tuple[float, float]:
-    k = math.floor(x * inv_two_pi + 0.5)
+    """(cos x, sin x) for any angle x [rad]: Cody-Waite reduction to |r| <= pi, then cos_sin."""
+    k = np.floor(x * inv_two_pi + 0.5)  # a float: int64 conversions would not vectorise
     r = (x - k * two_pi_hi) - k * two_pi_lo  # |r| <= pi
     return cos_sin(r, 3)
 
@@ -208,12 +225,17 @@ qmul = _inline(ref._qcompose)  # Euler parameters of [outer][inner]
 
 @_inline
 def q_to_mrp(b: Any) -> tuple[float, float, float]:
+    """MRP (|sigma| <= 1, the short rotation) of Euler parameters b (scalar first)."""
     f = (-1.0 if b[0] < 0 else 1.0) / (1.0 + abs(b[0]))
     return b[1] * f, b[2] * f, b[3] * f
 
 
 @_inline
 def sun_error(p: Any, perp: Any, s0: float, s1: float, s2: float) -> Any:
+    """The error MRP of locationPointing: the minimal rotation of the panel normal p to the Sun s.
+
+    At 180 deg (no unique axis) about ``perp`` (ref._sun_error_soa).
+    """
     c = p[0] * s0 + p[1] * s1 + p[2] * s2
     k0 = p[1] * s2 - p[2] * s1
     k1 = p[2] * s0 - p[0] * s2
@@ -265,8 +287,10 @@ def binv_mrp(s: Any, v: Any) -> tuple[float, float, float]:
 
 @_inline
 def orbit_sample(w: Any, i: int, t: float, wa: Any, wb: Any, rad: float) -> Any:
-    """Hill quaternion, shadow distance and f' h_hat at decision time t (the reference's
-    ``_orbit_soa`` sample); wa, wb: the Hermite weights of the NK knots at t."""
+    """Hill quaternion, shadow distance [m] and f' h_hat [rad/s] at decision time t [s].
+
+    The reference's ``_orbit_soa`` sample; wa, wb: the Hermite weights of the NK knots at t.
+    """
     om = rotate((w[R_OMC * C + i], w[R_OMS * C + i]), cos_sin(0.5 * w[R_RAANR * C + i] * t, JDBL))
     wp = rotate((w[R_WC * C + i], w[R_WS * C + i]), cos_sin(0.5 * w[R_ARGPR * C + i] * t, JDBL))
     mm = rotate((w[R_MC * C + i], w[R_MS * C + i]), cos_sin(0.5 * w[R_MR * C + i] * t, MDBL))
@@ -303,6 +327,7 @@ def orbit_at(w: Any, i: int, om: Any, wp: Any, mm: Any, wa: Any, wb: Any, rad: f
 
 @_inline
 def newton(d: float, e: float, cos_m: float, sin_m: float) -> float:
+    """One Newton step on Kepler's equation for d = E - M [rad], given cos M and sin M."""
     cd, sd = cos_sin(d, 1)  # |d| <= e < 1
     sin_e = sin_m * cd + cos_m * sd
     cos_e = cos_m * cd - sin_m * sd
@@ -311,8 +336,10 @@ def newton(d: float, e: float, cos_m: float, sin_m: float) -> float:
 
 @_inline
 def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
-    """d = E - M and d' = M' e cos E / (1 - e cos E) from (cos, sin) of M / 2 (three Newton
-    steps, as the reference's ``_orbit_soa``)."""
+    """Kepler's equation from (cos, sin) of M / 2, by three Newton steps (ref._orbit_soa).
+
+    Returns d = E - M [rad] and d' = M' e cos E / (1 - e cos E) [rad/s].
+    """
     cos_m = (mm[0] - mm[1]) * (mm[0] + mm[1])
     sin_m = 2.0 * mm[0] * mm[1]
     d = e * sin_m / (1.0 - e * cos_m)
@@ -325,9 +352,11 @@ def kepler_d(e: float, m_rate: float, mm: Any) -> tuple[float, float]:
 @_inline
 def power_step(w: Any, i: int, c: Any, sn: Any, pb: Any, lit_k: float, dt_k: float,
                load: float, cap: float, act: bool) -> None:  # fmt: skip
-    """Panel power (trapezoid of the panel-Sun cosine over the interval, times its sunlit
-    fraction) into the battery, clipped to [0, capacity] (ref._power_battery); only where
-    ``act`` (selects: the loop stays vectorised)."""
+    """Panel power into the battery over one interval, only where ``act``.
+
+    The trapezoid of the panel-Sun cosine over the interval, times its sunlit fraction,
+    clipped to [0, capacity] (ref._power_battery); selects, so the loop stays vectorised.
+    """
     cos_now = max(
         pb[0] * (c[0] * sn[0] + c[1] * sn[1] + c[2] * sn[2])
         + pb[1] * (c[3] * sn[0] + c[4] * sn[1] + c[5] * sn[2])
@@ -371,8 +400,10 @@ def couple_torques(cpl: Any) -> Any:
 
 @_inline
 def dump_impulse(w: Any, i: int, ac: Any, fa: float, fb: float) -> tuple[float, float, float]:
-    """Body dump impulse between two samples whose pulses have fired fa and fb seconds per
-    couple (ref.dump_impulses)."""
+    """Body dump impulse [N m s] between two samples (ref.dump_impulses).
+
+    By the two samples each couple's pulses have fired fa and fb seconds.
+    """
     o0, o1 = w[R_ON0 * C + i], w[R_ON1 * C + i]
     o2, o3 = w[R_ON2 * C + i], w[R_ON3 * C + i]
     d0 = min(o0, fb) - min(o0, fa)
@@ -386,8 +417,66 @@ def dump_impulse(w: Any, i: int, ac: Any, fa: float, fb: float) -> tuple[float, 
     )
 
 
+LN2_HI = 6.93147180369123816490e-01  # ln 2 = hi + lo (Cody-Waite)
+LN2_LO = 1.90821492927058770002e-10
+INV_LN2 = 1.0 / math.log(2.0)
+P2M = (2.0**-64, 2.0**-32, 2.0**-16, 2.0**-8, 2.0**-4)  # module constants: no pow calls
+EXP_C = tuple(1.0 / math.factorial(k) for k in range(14))  # exp r, r^0..r^13
+ATAN_C = tuple((-1.0) ** k / (2 * k + 1) for k in range(9))  # atan h / h, h^0..h^16
+
+
+@_inline
+def exp_neg(x: float) -> float:
+    """exp(x) for x <= 0 without a library call (which keeps a loop scalar).
+
+    x is clamped at -80 (exp(-80) = 1.8e-35); exp(r) 2^k with |r| <= ln 2 / 2 (Taylor to
+    r^13, ~1e-16 relative) and 2^k a product of exact powers of two selected by the bits of
+    -k (k >= -116).
+    """
+    x = max(x, -80.0)
+    k = np.floor(x * INV_LN2 + 0.5)
+    r = (x - k * LN2_HI) - k * LN2_LO
+    c = EXP_C
+    e = ((((((((((((c[13] * r + c[12]) * r + c[11]) * r + c[10]) * r + c[9]) * r + c[8]) * r
+                 + c[7]) * r + c[6]) * r + c[5]) * r + c[4]) * r + c[3]) * r + c[2]) * r
+         + c[1]) * r + c[0]  # fmt: skip
+    kk = -k
+    bit = kk >= 64.0
+    e, kk = (e * P2M[0] if bit else e), (kk - 64.0 if bit else kk)
+    bit = kk >= 32.0
+    e, kk = (e * P2M[1] if bit else e), (kk - 32.0 if bit else kk)
+    bit = kk >= 16.0
+    e, kk = (e * P2M[2] if bit else e), (kk - 16.0 if bit else kk)
+    bit = kk >= 8.0
+    e, kk = (e * P2M[3] if bit else e), (kk - 8.0 if bit else kk)
+    bit = kk >= 4.0
+    e, kk = (e * P2M[4] if bit else e), (kk - 4.0 if bit else kk)
+    bit = kk >= 2.0
+    e, kk = (e * 0.25 if bit else e), (kk - 2.0 if bit else kk)
+    return e * 0.5 if kk >= 1.0 else e
+
+
+@_inline
+def atan_pos(x: float) -> float:
+    """atan(x) for x >= 0 without a library call.
+
+    Four argument halvings, atan x = 2 atan(x / (1 + sqrt(1 + x^2))), to h <= tan(pi / 32), then
+    Taylor to h^17.
+    """
+    h = x / (1.0 + math.sqrt(1.0 + x * x))
+    h = h / (1.0 + math.sqrt(1.0 + h * h))
+    h = h / (1.0 + math.sqrt(1.0 + h * h))
+    h = h / (1.0 + math.sqrt(1.0 + h * h))
+    h2 = h * h
+    c = ATAN_C
+    p = (((((((c[8] * h2 + c[7]) * h2 + c[6]) * h2 + c[5]) * h2 + c[4]) * h2 + c[3]) * h2
+          + c[2]) * h2 + c[1]) * h2 + c[0]  # fmt: skip
+    return 16.0 * h * p
+
+
 @_inline
 def lit_fraction(d0: float, d1: float) -> float:
+    """Sunlit fraction of an interval from the signed shadow distances [m] at its ends."""
     cross = abs(d0) / max(abs(d0 - d1), 1e-9)
     both_lit = d0 > 0 and d1 > 0
     both_dark = d0 <= 0 and d1 <= 0
@@ -397,8 +486,11 @@ def lit_fraction(d0: float, d1: float) -> float:
 
 @_compiled
 def _load(st: Any, w: Any, lo: int, m: int) -> None:
-    """Copy spacecraft [lo, lo + m) into the work rows (the compute loops then touch one array
-    at constant row offsets, so LLVM can prove them independent and vectorise)."""
+    """Copy spacecraft [lo, lo + m) into the work rows.
+
+    The compute loops then touch one array at constant row offsets, so LLVM can prove them
+    independent and vectorise.
+    """
     t_el, el, quat, omega, h_tot, charge, wheel, modes, u_last = st
     for i in range(m):
         g = lo + i
@@ -448,9 +540,12 @@ def _store(out: Any, info: Any, w: Any, lo: int, m: int, t_end: float) -> None:
 
 @_compiled
 def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 1 (ref.sun_orbit): the Sun at the decision start (:mod:`ephemeris`'s formula and
-    coefficients), the orbit's per-spacecraft constants, Kepler's equation at the knots, and
-    the orbit at sample 0 (Hill quaternion, shadow distance, Hill-frame rate)."""
+    """Stage 1 (ref.sun_orbit).
+
+    The Sun at the decision start (:mod:`ephemeris`'s formula and coefficients), the orbit's
+    per-spacecraft constants, Kepler's equation at the knots, and the orbit at sample 0 (Hill
+    quaternion, shadow distance, Hill-frame rate).
+    """
     pr, times, alpha, beta, knots = kin.pr, kin.times, kin.alpha, kin.beta, kin.knots
     mu, rad, j2c, dt = pr[P_MU], pr[P_RAD], pr[P_J2], pr[P_DT]
     epoch, panel = pr[P_EPOCH], pr[P_PANEL]
@@ -462,8 +557,8 @@ def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
         nd = epoch + t0 / 86400.0 - eph.J2000_JD
         x_l = eph.L0_DEG + eph.L1_DEG * nd
         x_g = eph.G0_DEG + eph.G1_DEG * nd
-        mean_lon = math.radians(x_l - 360.0 * math.floor(x_l / 360.0))
-        gg = math.radians(x_g - 360.0 * math.floor(x_g / 360.0))
+        mean_lon = math.radians(x_l - 360.0 * np.floor(x_l / 360.0))
+        gg = math.radians(x_g - 360.0 * np.floor(x_g / 360.0))
         cg, sg = cos_sin_any(gg)
         s2g, c2g = 2.0 * sg * cg, 2.0 * cg * cg - 1.0
         lam = mean_lon + math.radians(eph.LAM1_DEG) * sg + math.radians(eph.LAM2_DEG) * s2g
@@ -519,8 +614,11 @@ def sun_orbit(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def dump_request(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 2 (ref.dump_request): thrMomentumManagement's request at the decision start and
-    thrForceMapping's on-time per thruster couple."""
+    """Stage 2 (ref.dump_request).
+
+    ThrMomentumManagement's request at the decision start and thrForceMapping's on-time per
+    thruster couple.
+    """
     pr, cpl = kin.pr, kin.cpl
     js, hs_min, d_eff = pr[P_JS], pr[P_HSMIN], pr[P_DEFF]
     cp = (cpl[0], cpl[1], cpl[2], cpl[3], cpl[4], cpl[5], cpl[6], cpl[7], cpl[8], cpl[9],
@@ -568,8 +666,10 @@ def _swap_columns(w: Any, perm: Any, i: int, j: int) -> None:
 
 @_compiled
 def _compact(w: Any, perm: Any, m_act: int) -> int:
-    """Partition columns [0, m_act) so the active ones (row R_ACT) come first; returns their
-    number. Each swap moves a settled spacecraft behind the active ones."""
+    """Partition columns [0, m_act) so the active ones (row R_ACT) come first.
+
+    Returns their number. Each swap moves a settled spacecraft behind the active ones.
+    """
     lo, hi = 0, m_act - 1
     while True:
         while lo <= hi and w[R_ACT * C + lo] > 0.5:
@@ -585,8 +685,11 @@ def _compact(w: Any, perm: Any, m_act: int) -> int:
 
 @_compiled
 def _restore(w: Any, perm: Any, m: int) -> None:
-    """Undo the compaction: spacecraft perm[i] back into column perm[i], row by row through a
-    buffer (contiguous rows: ~7x faster than restoring by swaps of strided columns)."""
+    """Undo the compaction.
+
+    Spacecraft perm[i] back into column perm[i], row by row through a buffer (contiguous rows:
+    ~7x faster than restoring by swaps of strided columns).
+    """
     moved = False
     for i in range(m):
         moved = moved or perm[i] != i
@@ -605,11 +708,14 @@ def _restore(w: Any, perm: Any, m: int) -> None:
 
 @_compiled
 def slew(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 3 (ref.slew): the carry's accumulators reset, then one attitude step per FSW
-    period (ref._slew_substep), each spacecraft held by selects once settled. After each step
-    the settled ones are swapped behind the active ones (:func:`_compact`), the next step runs
-    over the active ones only, the loop ends when none is left and the columns' order is
-    restored (:func:`_restore`): same numbers per spacecraft, the work of the active ones."""
+    """Stage 3 (ref.slew).
+
+    The carry's accumulators reset, then one attitude step per FSW period (ref._slew_substep),
+    each spacecraft held by selects once settled. After each step the settled ones are swapped
+    behind the active ones (:func:`_compact`), the next step runs over the active ones only, the
+    loop ends when none is left and the columns' order is restored (:func:`_restore`): same
+    numbers per spacecraft, the work of the active ones.
+    """
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     cpl, fired = kin.cpl, kin.fired
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
@@ -814,8 +920,11 @@ def slew(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 4 (ref.settled_tail): the error left at the settling time, its axis, decay rate
-    and sun-pointing roll, then the tail samples (ref._tail_sample), held before t_settle."""
+    """Stage 4 (ref.settled_tail).
+
+    The error left at the settling time, its axis, decay rate and sun-pointing roll, then the
+    tail samples (ref._tail_sample), held before t_settle.
+    """
     pr, ii, p_b, perp, tq = kin.pr, kin.ii, kin.p_b, kin.perp, kin.tq
     times, alpha, beta, n_ode = kin.times, kin.alpha, kin.beta, kin.n_ode
     rad, load, cap = pr[P_RAD], pr[P_LOAD], pr[P_CAP]
@@ -827,8 +936,9 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
     tb = (tq[0], tq[1], tq[2])
     stride = n_ode // ref.TAIL_SAMPLES
     k2r = 1.0 / ref.RPM_TO_RAD_S
-    # The error left at the settling time, its axis and decay rate (math.atan and math.exp
-    # are library calls: this loop stays scalar, the sample loop below is vectorised).
+    # The error left at the settling time, its axis and decay rate (atan and, in the sample
+    # loop, exp as polynomials: math.atan and math.exp are library calls, which kept the
+    # loops scalar).
     for i in range(m):
         sci = w[R_SCI * C + i] > 0.5
         q0, q1, q2, q3 = w[R_Q0 * C + i], w[R_Q1 * C + i], w[R_Q2 * C + i], w[R_Q3 * C + i]
@@ -863,14 +973,11 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
         )
         bb, kk = pg / i_e, kg / (4.0 * i_e)
         decay = decay_s * 0.5 * (bb - math.sqrt(max(bb * bb - 4 * kk, 0.0)))
-        theta_w = 4.0 * math.atan(an)
+        theta_w = 4.0 * atan_pos(an)
         w[R_DECAY * C + i] = decay
         w[R_ROLL * C + i] = 0.0 if sci else roll_rate
         w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i] = ax0, ax1, ax2
-        t_s = w[R_TSET * C + i]
-        for j in range(ref.TAIL_SAMPLES):  # theta at each tail sample
-            tau = max(times[(j + 1) * stride] - t_s, 0.0)
-            w[(R_X0 + j) * C + i] = theta_w * math.exp(-decay * tau)
+        w[R_X0 * C + i] = theta_w  # (the sample loop below decays it)
         w[R_WMAX * C + i] = w[R_WMAX * C + i] / ref.RPM_TO_RAD_S
         # Wheel speeds at the settling time; the attitude DCM of the previous sample.
         wv = (w[R_WX * C + i], w[R_WY * C + i], w[R_WZ * C + i])
@@ -884,9 +991,6 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
     for j in range(ref.TAIL_SAMPLES):
         kb = (j + 1) * stride
         t_a, t_b = times[kb - stride], times[kb]
-        row_theta = R_X0 + j
-        for i in range(m):  # to a fixed row: a runtime row offset would block vectorisation
-            w[R_THETA * C + i] = w[row_theta * C + i]
         wa = (alpha[kb, 0], alpha[kb, 1], alpha[kb, 2])
         wb = (beta[kb, 0], beta[kb, 1], beta[kb, 2])
         for i in range(m):
@@ -897,8 +1001,8 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
             tau = max(t_b - t_s, 0.0)
             b1, dist1, om1 = orbit_sample(w, i, t_b, wa, wb, rad)
             lit_k = lit_fraction(w[R_DIST * C + i], dist1)
-            theta = w[R_THETA * C + i]
             decay = w[R_DECAY * C + i]
+            theta = w[R_X0 * C + i] * exp_neg(-decay * tau)
             roll = w[R_ROLL * C + i]
             cth, sth = cos_sin(0.5 * theta, 2)
             ax = (w[R_AX * C + i], w[R_AY * C + i], w[R_AZ * C + i])
@@ -974,8 +1078,11 @@ def settled_tail(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def outcome(w: Any, m: int, kin: KernelInputs) -> None:
-    """Stage 5 (ref.outcome): nadir error at the decision end, reward (Eq. 18) and failure
-    code (battery first, as in Basilisk), into rows R_SIG_END0..2, R_REWARD, R_FAILURE."""
+    """Stage 5 (ref.outcome).
+
+    Nadir error at the decision end, reward (Eq. 18) and failure code (battery first, as in
+    Basilisk), into rows R_SIG_END0..2, R_REWARD, R_FAILURE.
+    """
     pr = kin.pr
     w_lim, n_dec = pr[P_WLIM], pr[P_NDEC]
     for i in range(m):
@@ -993,17 +1100,19 @@ def outcome(w: Any, m: int, kin: KernelInputs) -> None:
 
 @_compiled
 def kernel(
-    st: Any, out: Any, info: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
+    st: Any, out: Any, info: Any, w: Any, pr: Any, ii: Any, p_b: Any, perp: Any, tq: Any,
     times: Any, alpha: Any, beta: Any, knots: Any, cpl: Any, fired: Any, n_ode: int,
 ) -> None:  # fmt: skip
     """One decision for every spacecraft, chunk by chunk: the stages of ref.step in order.
 
-    The arguments after ``info`` are :class:`KernelInputs`' fields, passed flat: numba types a
-    flat array argument in its C fast path, a named tuple in Python (~10 us a call, a fifth of
-    a decision at N = 1); the tuple is built here, once per call."""
+    ``w``: the work array (:func:`_work`, zeroed here). The arguments after it are
+    :class:`KernelInputs`' fields, passed flat: numba types a flat array argument in its C fast
+    path, a named tuple in Python (~10 us a call, a fifth of a decision at N = 1); the tuple is
+    built here, once per call.
+    """
     kin = KernelInputs(pr, ii, p_b, perp, tq, times, alpha, beta, knots, cpl, fired, n_ode)
     n_all = st[0].shape[0]
-    w = np.zeros(N_ROWS * C)
+    w[:] = 0.0
     t_end = times[times.shape[0] - 1]
     for lo in range(0, n_all, C):
         m = min(C, n_all - lo)
@@ -1095,6 +1204,41 @@ def state_arrays(state: ref.SurrogateState, modes: Any) -> tuple[np.ndarray, ...
     )
 
 
+def _work() -> np.ndarray:
+    """The kernel's work array, (N_ROWS * C,) float64 aligned to 64 bytes (a cache line.
+
+    Rows 8 or 16 bytes off it ran the kernel ~20 % slower).
+    """
+    buf = np.empty(N_ROWS * C + 8)
+    a = -(buf.ctypes.data // 8) % 8
+    return buf[a : a + N_ROWS * C]
+
+
+@contextlib.contextmanager
+def _vectorising_compile() -> Iterator[None]:
+    """Compile, inside this context, with numba's ``NUMBA_OPT=max`` pipeline.
+
+    Its first, "cheap" module pass runs at -O3 with the loop vectoriser too; for this module
+    only.
+
+    Under the default pipeline the stages' loops over spacecraft come out ~3x slower (measured
+    on one core, CPU time, N = 128: slew 2.4 ms against 0.7-0.8 ms per chunk of a first
+    decision): they vectorise only once the optimised IR is optimised again. A kernel loaded
+    from numba's disk cache had that second pass (its copies of the stages are linked and
+    optimised inside it), a kernel compiled in the running process called the stages compiled
+    once: "~115k decisions/s freshly compiled, 290k from cache". The global compiler lock
+    keeps other threads' compilations out of the switched settings.
+    """
+    with global_compiler_lock:
+        cg = cpu_target.target_context.codegen()
+        saved = (cg._loopvect, cg._opt_level)
+        cg._loopvect, cg._opt_level = True, 3
+        try:
+            yield
+        finally:
+            cg._loopvect, cg._opt_level = saved
+
+
 def _outputs(n: int) -> tuple[np.ndarray, ...]:
     """Empty output arrays, in the order of the O_* slots (:data:`OUT_FIELDS`)."""
     e = np.empty
@@ -1108,14 +1252,20 @@ def step(
     params: LEOParams,
     consts: ref.SurrogateConstants,
 ) -> tuple[ref.SurrogateState, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """:func:`opsrl.tasks.leo.surrogate.step` (same arguments less ``xp``, same results),
-    computed by the compiled kernel."""
+    """:func:`opsrl.tasks.leo.surrogate.step` computed by the compiled kernel.
+
+    Same arguments less ``xp``, same results.
+    """
     kin = _constants(params, consts)
     st = state_arrays(state, modes)
     n = len(st[0])
     out = _outputs(n)
     info = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n))
-    kernel(st, out, info, *kin)
+    if cast(Any, kernel).signatures:  # compiled, or loaded from the disk cache, here
+        kernel(st, out, info, _work(), *kin)
+    else:
+        with _vectorising_compile():
+            kernel(st, out, info, _work(), *kin)
     new_state = ref.SurrogateState(
         time_s=out[O_TIME],
         elements=st[1],
