@@ -138,6 +138,15 @@ def _make_handler(stamp: str) -> Any:
 
 
 @numba.njit(cache=True, inline="always")
+def _aligned_work() -> Any:
+    """The kernel's work array, 64-byte aligned as :func:`surrogate_kernel._work` makes it."""
+    size = surrogate_kernel.N_ROWS * surrogate_kernel.C
+    buf = np.empty(size + 8)
+    a = -(buf.ctypes.data // 8) % 8
+    return buf[a : a + size]
+
+
+@numba.njit(cache=True, inline="always")
 def _handle(frame: Any) -> Any:  # pragma: no cover - runs inside XLA (tested through JAX)
     cf = numba.carray(frame, (_CF_WORDS,), dtype=np.int64)
     if cf[_CF_EXT] != 0:
@@ -164,9 +173,9 @@ def _handle(frame: Any) -> Any:  # pragma: no cover - runs inside XLA (tested th
     beta = numba.carray(_ptr(_buffer(a, 16)[0]), (k1, nk), dtype=np.float64)
     n_ode = numba.carray(_ptr(_buffer(a, 20)[0]), (1,), dtype=np.int64)[0]
     surrogate_kernel.kernel(
-        st, out, info, _const1(a, 9), _const1(a, 10), _const1(a, 11), _const1(a, 12),
-        _const1(a, 13), times, alpha, beta, _const1(a, 17), _const1(a, 18), _const1(a, 19),
-        n_ode,
+        st, out, info, _aligned_work(), _const1(a, 9), _const1(a, 10), _const1(a, 11),
+        _const1(a, 12), _const1(a, 13), times, alpha, beta, _const1(a, 17), _const1(a, 18),
+        _const1(a, 19), n_ode,
     )  # fmt: skip
     return _ptr(0)
 
@@ -179,7 +188,8 @@ def register() -> str:
     """Register the compiled (or disk-cached) handler with XLA:CPU once; the target name."""
     import jax
 
-    handler = _make_handler(_kernel_stamp())
+    with surrogate_kernel._vectorising_compile():  # the kernel's stages vectorise only so
+        handler = _make_handler(_kernel_stamp())
     _HANDLERS.append(handler)  # the machine code must outlive every program that calls it
     jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(handler.ctypes), platform="cpu")
     return TARGET
