@@ -106,17 +106,41 @@ def _seeds(text: str | None) -> list[int] | None:
     return out
 
 
+def _grid(items: list[str] | None) -> dict[str, list[float]] | None:
+    """``--grid ent_coef=0,0.1 --grid gamma=0.9,0.99`` -> {"ent_coef": [0.0, 0.1], ...}."""
+    if not items:
+        return None
+    out: dict[str, list[float]] = {}
+    for item in items:
+        name, eq, values = item.partition("=")
+        try:
+            if not eq or not name or name in out:
+                raise ValueError
+            out[name] = [float(v) for v in values.split(",")]
+        except ValueError:
+            raise ConfigError(
+                "grid", item, "expected NAME=V1,V2,... once per name, e.g. ent_coef=0,0.1"
+            ) from None
+    return out
+
+
 def _train_jax(cfg: Any, args: argparse.Namespace, seeds: list[int] | None) -> int:
-    """``opsrl train --trainer jax``: :func:`opsrl.agents.jax_ppo.train` (all seeds at once)."""
+    """``opsrl train --trainer jax``: :func:`opsrl.agents.jax_ppo.train` (all members at once)."""
     from opsrl.agents import jax_ppo
 
     if not args.out:
         raise ConfigError("out", None, "--out DIR is required")
     res = jax_ppo.train(
-        cfg, Path(args.out), seeds=seeds, force=args.force, progress=not args.no_progress
+        cfg,
+        Path(args.out),
+        seeds=seeds,
+        grid=_grid(args.grid),
+        force=args.force,
+        progress=not args.no_progress,
     )
     _say(
-        f"trained {len(res['seeds'])} seed(s) x {res['num_timesteps']} steps in "
+        f"trained {res['members']} member(s) ({len(res['seeds'])} seed(s)) x "
+        f"{res['num_timesteps']} steps in "
         f"{res['wall_s']:.1f} s + {res['compile_s']:.1f} s compile "
         f"({res['env_steps_per_s']:.0f} env steps/s) -> {args.out}"
     )
@@ -216,6 +240,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             return _train_jax(cfg, args, seeds)
         if seeds is not None and len(seeds) > 1:
             raise ConfigError("seeds", args.seeds, "several seeds need --trainer jax")
+        if args.grid:
+            raise ConfigError("grid", args.grid, "a grid in one program needs --trainer jax")
         if not args.out:
             raise ConfigError("out", None, "--out DIR is required (or --resume DIR)")
         out = Path(args.out)
@@ -571,6 +597,15 @@ def _add_train_parser(sub: Any) -> None:
     t.add_argument(
         "--seeds",
         help="jax trainer: seeds trained as one program, e.g. 0-4 or 0,2,5 (default: --seed)",
+    )
+    t.add_argument(
+        "--grid",
+        action="append",
+        metavar="NAME=V1,V2,...",
+        help="jax trainer: also train these values of a hyperparameter in the same program "
+        "(gamma, gae_lambda, clip_range, ent_coef, vf_coef, learning_rate, max_grad_norm, "
+        "intervention_penalty; repeatable: the product; members settings x seeds, each in "
+        "DIR/member_<k>) (default: none)",
     )
     t.set_defaults(func=cmd_train)
 

@@ -248,3 +248,91 @@ def test_leo_kernel_callback_env_equals_the_numba_backend():
         np.testing.assert_array_equal(np.asarray(failure), out.failure)
         np.testing.assert_allclose(np.asarray(obs), out.obs, rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(np.asarray(v_out[2][1]), out.reward, rtol=1e-12)
+
+
+def _weights(d):
+    from safetensors.numpy import load_file
+
+    return load_file(str(d / "policy.safetensors"))
+
+
+def test_a_seed_of_a_multi_seed_program_is_the_seed_trained_alone(shielded_run, tmp_path):
+    """Each member draws its own random stream (jax_ppo.per_member): seed 1 of the 2-seed
+    shielded program is bit for bit the same run as seed 1 trained by itself."""
+    cfg, _ = jax_ppo.load_run(shielded_run / "seed_1")
+    jax_ppo.train(cfg, tmp_path / "alone", progress=False)
+    want, got = _weights(shielded_run / "seed_1"), _weights(tmp_path / "alone")
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k])
+
+
+def test_grid_members_equal_their_config_trained_alone(tmp_path):
+    """``--seeds 0-1 --grid learning_rate=.. --grid ent_coef=..``: 8 members in one program,
+    the hyperparameters traced per member; a member equals its config trained alone (the
+    config's constants folded in: float32 rounding apart), and the settings take effect."""
+    cfg_file = tmp_path / "small.yaml"
+    cfg_file.write_text("\n".join([*(f"{k}: {v}" for k, v in SMALL.items()), TASK_PARAMS]))
+    out = tmp_path / "grid"
+    argv = ["train", "--trainer", "jax", "--seeds", "0-1", "--config", str(cfg_file)]
+    argv += ["--grid", "learning_rate=2.5e-4,1e-3", "--grid", "ent_coef=0.1,0.3"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["members"] == 8 and res["seeds"] == [0, 1]
+    assert res["grid"] == {"ent_coef": [0.1, 0.3], "learning_rate": [2.5e-4, 1e-3]}
+    members = {
+        (m["settings"]["learning_rate"], m["settings"]["ent_coef"], m["seed"]): out / m["dir"]
+        for m in res["per_seed"]
+    }
+    assert len(members) == 8  # settings outer, seeds inner: member_5 = (1e-3, 0.1, seed 1)
+    assert members[(1e-3, 0.1, 1)] == out / "member_5"
+    d = members[(1e-3, 0.3, 1)]
+    cfg, _ = jax_ppo.load_run(d)
+    assert (cfg.learning_rate, cfg.ent_coef, cfg.seed) == (1e-3, 0.3, 1)
+    jax_ppo.train(cfg, tmp_path / "alone", progress=False)
+    alone, member = _weights(tmp_path / "alone"), _weights(d)
+    for k in alone:
+        np.testing.assert_allclose(member[k], alone[k], rtol=0, atol=2e-5)
+    import pandas as pd
+
+    ma, mm = pd.read_csv(tmp_path / "alone" / "metrics.csv"), pd.read_csv(d / "metrics.csv")
+    np.testing.assert_allclose(mm["value_loss"], ma["value_loss"], rtol=1e-4)
+    np.testing.assert_allclose(mm["ep_return_mean"], ma["ep_return_mean"], rtol=1e-5)
+
+    def gap(a, b):
+        wa, wb = _weights(members[a]), _weights(members[b])
+        return max(float(np.abs(wa[k] - wb[k]).max()) for k in wa)
+
+    # same seed (same initial network, same first episodes): the setting moves the weights
+    # far beyond the rounding above; 4x the learning rate moves them most
+    assert gap((1e-3, 0.3, 1), (2.5e-4, 0.3, 1)) > 1e-3
+    assert gap((1e-3, 0.3, 1), (1e-3, 0.1, 1)) > 1e-4
+    assert gap((1e-3, 0.3, 0), (1e-3, 0.3, 1)) > 1e-2  # another seed: another network
+    with pytest.raises(Exception, match="member_<k>"):
+        jax_ppo.load_run(out)
+
+
+def test_grid_refuses_what_changes_shapes(tmp_path):
+    base = TrainConfig(trainer="jax", **SMALL)
+    with pytest.raises(jax_ppo.ConfigError) as e:
+        jax_ppo.check_members([base, base.replace(n_steps=32)])
+    assert e.value.field == "n_steps" and "shapes" in e.value.why
+    with pytest.raises(jax_ppo.ConfigError) as e:
+        jax_ppo.check_members([base, base.replace(obs_model="full")])
+    assert e.value.field == "obs_model"
+    with pytest.raises(jax_ppo.ConfigError, match="same seed and settings"):
+        jax_ppo.check_members([base, base.replace(torch_threads=2)])
+    jax_ppo.check_members([base, base.replace(gamma=0.9), base.replace(seed=4)])  # fine
+    with pytest.raises(jax_ppo.ConfigError) as e:
+        jax_ppo.expand_grid(base, [0], {"n_steps": [32, 64]})
+    assert e.value.field == "grid" and e.value.value == "n_steps" and "shapes" in e.value.why
+    with pytest.raises(jax_ppo.ConfigError, match="gamma"):
+        jax_ppo.expand_grid(base, [0], {"gamma": [0.9, 1.5]})  # TrainConfig's own range check
+    members = jax_ppo.expand_grid(base, [3, 1], {"gamma": [0.9, 0.99], "clip_range": [0.2]})
+    assert [(c.gamma, c.clip_range, c.seed) for c in members] == [
+        (0.9, 0.2, 3), (0.9, 0.2, 1), (0.99, 0.2, 3), (0.99, 0.2, 1)
+    ]  # fmt: skip
+    for bad in (["--grid", "n_steps=32,64"], ["--grid", "gamma"], ["--grid", "gamma=a,b"]):
+        argv = ["train", "--trainer", "jax", *bad, "--out", str(tmp_path / "x")]
+        assert main(argv) == 2
+    assert main(["train", "--grid", "gamma=0.9,0.99", "--out", str(tmp_path / "y")]) == 2
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

@@ -137,11 +137,14 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, JaxMLPPolicy]:
     path = run_dir / POLICY_FILE
     if not path.exists():
         seeds = sorted(run_dir.glob(f"seed_*/{POLICY_FILE}"))
+        seeds += sorted(run_dir.glob(f"member_*/{POLICY_FILE}"))  # a grid's members
         if len(seeds) != 1:
+            sub = "member_<k>" if (run_dir / "member_0").is_dir() else "seed_<s>"
             raise ConfigError(
                 "run",
                 str(run_dir),
-                f"holds {len(seeds)} seeds' policies; pass --run {run_dir}/seed_<s>"
+                f"holds {len(seeds)} policies (one per seed or grid member); pass --run "
+                f"{run_dir}/{sub}"
                 if seeds
                 else f"holds no {POLICY_FILE}",
             )

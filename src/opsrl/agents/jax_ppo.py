@@ -38,6 +38,7 @@ arrays, never pickled) and ``metrics.csv``; with several seeds each one is in ``
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -68,8 +69,13 @@ from opsrl.envs.core import resolve_params
 from opsrl.tasks.base import ConfigError, get_task
 
 __all__ = [
+    "HYPER_FIELDS",
     "POLICY_FILE",
+    "SHAPE_FIELDS",
+    "Hyper",
     "JaxMLPPolicy",
+    "check_members",
+    "expand_grid",
     "init_params",
     "is_jax_run",
     "load_policy_params",
@@ -79,6 +85,7 @@ __all__ = [
     "policy_logits",
     "save_policy",
     "train",
+    "train_members",
     "value",
 ]
 
@@ -141,6 +148,29 @@ def gae(values: Any, rewards: Any, dones: Any, last_value: Any, gamma: float, la
     return jax.lax.scan(step, init, (values, rewards, dones), reverse=True)[1]
 
 
+def per_member(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``f`` evaluated member by member under ``vmap`` (a ``lax.map`` loop), not batched.
+
+    For the random draws: XLA's ``rbg`` bits drawn under ``vmap`` differ from those drawn
+    for the same key alone, so a member's (seed's) stream would depend on which other
+    members share its program. Wrapped, every member draws exactly what it draws alone.
+    """
+    jax, jnp = _jax()
+    g = jax.custom_batching.custom_vmap(f)
+
+    @g.def_vmap
+    def rule(axis_size: int, in_batched: Any, *args: Any) -> tuple[Any, Any]:
+        args = jax.tree_util.tree_map(
+            lambda b, a: a if b else jnp.broadcast_to(a, (axis_size, *jnp.shape(a))),
+            list(in_batched),
+            list(args),
+        )
+        out = jax.lax.map(lambda xs: g(*xs), tuple(args))
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return g
+
+
 class EnvCarry(NamedTuple):
     state: Any
     obs: Any
@@ -148,26 +178,61 @@ class EnvCarry(NamedTuple):
     ep_return: Any
 
 
+class Hyper(NamedTuple):
+    """The hyperparameters that enter the program as numbers, not shapes (:data:`HYPER_FIELDS`).
+
+    Python floats (one setting: folded into the compiled program as constants, as before
+    grids existed) or float32 arrays (one value per member of a grid, traced).
+    """
+
+    gamma: Any
+    gae_lambda: Any
+    clip_range: Any
+    ent_coef: Any
+    vf_coef: Any
+    learning_rate: Any
+    max_grad_norm: Any
+    intervention_penalty: Any
+
+
+HYPER_FIELDS: tuple[str, ...] = Hyper._fields
+"""TrainConfig fields that may differ between the members of one program (a grid)."""
+
+
+def hyper_of(cfg: TrainConfig) -> Hyper:
+    """The config's :class:`Hyper` as Python floats (compile-time constants)."""
+    return Hyper(*(float(getattr(cfg, f)) for f in HYPER_FIELDS))
+
+
 class Runner(NamedTuple):
     params: Params
     opt: AdamState
     env: EnvCarry
     key: Any
+    hp: Hyper | None = None  # traced per-member hyperparameters (None: the config's constants)
 
 
 def _make_env_step(
     cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None
-) -> Callable[[Params, EnvCarry, Any], tuple[EnvCarry, tuple[Any, ...]]]:
+) -> Callable[[Params, Hyper, EnvCarry, Any], tuple[EnvCarry, tuple[Any, ...]]]:
     """One batched environment step of the policy behind the optional shield, with reset."""
     jax, jnp = _jax()
     n = cfg.n_envs
-    penalty = float(cfg.intervention_penalty) if shield is not None else 0.0
 
-    def env_step(params: Params, c: EnvCarry, key: Any) -> tuple[EnvCarry, tuple[Any, ...]]:
+    @per_member
+    def draw(key: Any, logits: Any) -> tuple[Any, Any, Any, Any]:
+        """The step's random draws: action sample, sensor noise, fresh initial conditions."""
         k_act, k_noise, k_reset = jax.random.split(key, 3)
+        action = jax.random.categorical(k_act, logits)
+        return (action, env.noise(k_noise, n), *env.sample(k_reset, n))
+
+    def env_step(
+        params: Params, h: Hyper, c: EnvCarry, key: Any
+    ) -> tuple[EnvCarry, tuple[Any, ...]]:
+        penalty = h.intervention_penalty if shield is not None else 0.0
         logits = policy_logits(params, c.obs)
         logp_all = jax.nn.log_softmax(logits)
-        action = jax.random.categorical(k_act, logits)
+        action, noise, fresh, fresh_obs = draw(key, logits)
         logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
         v = value(params, c.obs)
         modes = action
@@ -178,14 +243,13 @@ def _make_env_step(
             modes, intervened = shield.filter(summ, action)
             q = shield.classify(summ)  # a mode the shield disallows, run where it allows one:
             disallowed = ~shield.allowed[q, modes] & shield.allowed[q].any(axis=-1)
-        new, obs, reward, failure = env.step(c.state, modes, env.noise(k_noise, n))
+        new, obs, reward, failure = env.step(c.state, modes, noise)
         reward = reward.astype(jnp.float32) - penalty * intervened
         t = c.t + 1
         term = failure > 0
         trunc = (t >= env.max_steps) & ~term
         done = term | trunc
         ep_return = c.ep_return + reward
-        fresh, fresh_obs = env.sample(k_reset, n)
         state = jax.tree_util.tree_map(
             lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, new
         )
@@ -202,7 +266,7 @@ def _make_env_step(
     return env_step
 
 
-def _ppo_loss(cfg: TrainConfig, params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[Any, ...]]:
+def _ppo_loss(h: Hyper, params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[Any, ...]]:
     """PPO2's loss on one minibatch (paper Eq. 4): clipped surrogate, value, entropy."""
     jax, jnp = _jax()
     obs, action, old_logp, adv, ret = b
@@ -211,22 +275,26 @@ def _ppo_loss(cfg: TrainConfig, params: Params, b: tuple[Any, ...]) -> tuple[Any
     entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1)
     adv = (adv - adv.mean()) / (jnp.std(adv, ddof=1) + 1e-8)
     ratio = jnp.exp(logp - old_logp)
-    clipped = jnp.clip(ratio, 1.0 - cfg.clip_range, 1.0 + cfg.clip_range)
+    clipped = jnp.clip(ratio, 1.0 - h.clip_range, 1.0 + h.clip_range)
     pg = -jnp.mean(jnp.minimum(adv * ratio, adv * clipped))
     v_loss = jnp.mean((ret - value(params, obs)) ** 2)
     ent = jnp.mean(entropy)
-    loss = pg - cfg.ent_coef * ent + cfg.vf_coef * v_loss
-    clip_frac = jnp.mean((jnp.abs(ratio - 1.0) > cfg.clip_range).astype(jnp.float32))
+    loss = pg - h.ent_coef * ent + h.vf_coef * v_loss
+    clip_frac = jnp.mean((jnp.abs(ratio - 1.0) > h.clip_range).astype(jnp.float32))
     approx_kl = jnp.mean((ratio - 1.0) - (logp - old_logp))
     return loss, (pg, v_loss, ent, clip_frac, approx_kl)
 
 
-def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -> Parts:
+def make_parts(
+    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None, *, traced: bool = False
+) -> Parts:
     """The traceable pieces of training: ``init``, ``update`` and ``update_seeds``.
 
     ``init(key) -> Runner``; ``update(Runner) -> (Runner, metrics)``: one rollout plus one
     PPO update of ``n_epochs`` x ``n_minibatches`` gradient steps; ``update_seeds``: the same
-    for a Runner stacked over seeds. No Python runs per step or minibatch.
+    for a Runner stacked over members (seeds x settings). No Python runs per step or
+    minibatch. ``traced``: the :data:`HYPER_FIELDS` come from ``Runner.hp`` (set it after
+    ``init``; one value per member), not from ``cfg``.
     """
     jax, jnp = _jax()
     n, t_len = cfg.n_envs, cfg.n_steps
@@ -241,7 +309,19 @@ def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -
         return Runner(params, adam_init(params), carry, key)
 
     env_step = _make_env_step(cfg, env, shield)
-    grad_fn = jax.value_and_grad(partial(_ppo_loss, cfg), has_aux=True)
+    const = hyper_of(cfg)
+
+    @per_member
+    def rollout_keys(key: Any) -> tuple[Any, Any, Any]:
+        key, k_roll, k_perm = jax.random.split(key, 3)
+        return key, jax.random.split(k_roll, t_len), k_perm
+
+    def hyper(r: Runner) -> Hyper:
+        if not traced:
+            return const
+        if r.hp is None:
+            raise ValueError("make_parts(traced=True) needs Runner.hp set after init")
+        return r.hp
 
     def rollout(r: Runner) -> tuple[Runner, tuple[Any, ...]]:
         """``n_steps`` batched environment steps, then GAE.
@@ -249,16 +329,17 @@ def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -
         Returns (Runner with the new env carry and key, (minibatch source arrays, per-step
         statistics)).
         """
-        key, k_roll, k_perm = jax.random.split(r.key, 3)
+        h = hyper(r)
+        key, step_keys, k_perm = rollout_keys(r.key)
         env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret, hit, bad) = jax.lax.scan(
-            partial(env_step, r.params), r.env, jax.random.split(k_roll, t_len)
+            partial(env_step, r.params, h), r.env, step_keys
         )
         # SB3 bootstraps truncated episodes: r += gamma V(final observation)
         v_final = value(r.params, final_obs.reshape(batch, -1)).reshape(t_len, n)
-        rew = rew + cfg.gamma * jax.lax.stop_gradient(v_final) * trunc
+        rew = rew + h.gamma * jax.lax.stop_gradient(v_final) * trunc
         last_v = value(r.params, env_c.obs)
 
-        adv = gae(v, rew, done, last_v, cfg.gamma, cfg.gae_lambda)
+        adv = gae(v, rew, done, last_v, h.gamma, h.gae_lambda)
         ret = adv + v
         flat = tuple(x.reshape(batch, *x.shape[2:]) for x in (obs, action, logp, adv, ret))
         return r._replace(env=env_c, key=key), (flat, k_perm, (rew, done, ep_ret, hit, bad))
@@ -266,6 +347,8 @@ def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -
     def learn(r: Runner, data: tuple[Any, ...]) -> tuple[Runner, dict[str, Any]]:
         """The PPO2 update: n_epochs x n_minibatches clipped-surrogate Adam steps."""
         flat, k_perm, (rew, done, ep_ret, hit, bad) = data
+        h = hyper(r)
+        grad_fn = jax.value_and_grad(partial(_ppo_loss, h), has_aux=True)
 
         def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
             perm = jax.random.permutation(k, batch)
@@ -273,9 +356,7 @@ def make_parts(cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None) -
 
             def sgd(c2: tuple[Params, AdamState], b: tuple[Any, ...]) -> tuple[Any, Any]:
                 (_, aux), grads = grad_fn(c2[0], b)
-                params, opt, _ = adam_update(
-                    grads, c2[1], c2[0], cfg.learning_rate, cfg.max_grad_norm
-                )
+                params, opt, _ = adam_update(grads, c2[1], c2[0], h.learning_rate, h.max_grad_norm)
                 return (params, opt), aux
 
             return jax.lax.scan(sgd, c, mbs)
@@ -376,32 +457,139 @@ def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> 
     rundir.atomic_write(path, df.to_csv(index=False))
 
 
+SHAPE_FIELDS = ("n_envs", "n_steps", "n_minibatches", "n_epochs", "net_arch", "timesteps")
+"""TrainConfig fields that set array shapes or the number of updates: one value per program."""
+_FREE_FIELDS = frozenset({"seed", "trainer", "torch_threads", "checkpoint_every"})
+
+
+def expand_grid(
+    cfg: TrainConfig,
+    seeds: Sequence[int] | None = None,
+    grid: dict[str, Sequence[float]] | None = None,
+) -> list[TrainConfig]:
+    """The members of ``cfg`` x ``grid`` x ``seeds``: settings outer, seeds inner.
+
+    Settings are the cartesian product of the grid's values, in order. ``grid`` maps
+    :data:`HYPER_FIELDS` names to values (ConfigError naming a field that is not one, e.g.
+    ``n_steps``, which changes shapes, or a value its TrainConfig check refuses).
+    """
+    seeds = list(seeds) if seeds else [cfg.seed]
+    if len(set(seeds)) != len(seeds) or any(
+        isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds
+    ):
+        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
+    grid = dict(grid or {})
+    for name, values in grid.items():
+        if name not in HYPER_FIELDS:
+            why = "changes array shapes" if name in SHAPE_FIELDS else "is not a hyperparameter"
+            raise ConfigError(
+                "grid",
+                name,
+                f"{why}: only {', '.join(HYPER_FIELDS)} can vary inside one program "
+                "(train other settings as separate programs)",
+            )
+        if isinstance(values, str) or not isinstance(values, Sequence) or not values:
+            raise ConfigError(f"grid.{name}", values, "must be a non-empty list of numbers")
+    settings = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
+    return [cfg.replace(**st, seed=s, trainer="jax") for st in settings for s in seeds]
+
+
+def check_members(configs: Sequence[TrainConfig]) -> None:
+    """ConfigError unless ``configs`` can train as one program.
+
+    They must agree on every field but the :data:`HYPER_FIELDS` (traced per member) and the
+    seed; the error names the first field that differs (with :data:`SHAPE_FIELDS`: it changes
+    array shapes). Two identical members (same settings and seed) are refused too.
+    """
+    if not configs:
+        raise ConfigError("configs", [], "needs at least one TrainConfig")
+    first = configs[0].to_dict()
+    for c in configs[1:]:
+        d = c.to_dict()
+        for name, v in first.items():
+            if name in HYPER_FIELDS or name in _FREE_FIELDS or d[name] == v:
+                continue
+            why = (
+                "changes array shapes (or the number of updates)"
+                if name in SHAPE_FIELDS
+                else "changes the environment or shield"
+            )
+            raise ConfigError(
+                name,
+                [v, d[name]],
+                f"differs between members of one program: it {why}; only "
+                f"{', '.join(HYPER_FIELDS)} and the seed may differ (train the others as "
+                "separate programs)",
+            )
+    keys = [(c.seed, hyper_of(c)) for c in configs]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise ConfigError("configs", dup[0], "two members have the same seed and settings")
+
+
+def member_dirs(configs: Sequence[TrainConfig]) -> list[str]:
+    """Each member's directory inside the run directory (relative; ``""``: the run itself).
+
+    One member: the run directory; several members with one setting: ``seed_<s>`` (as
+    before grids); a grid: ``member_<k>`` in the order given.
+    """
+    if len(configs) == 1:
+        return [""]
+    if len({hyper_of(c) for c in configs}) == 1:
+        return [f"seed_{c.seed}" for c in configs]
+    return [f"member_{k}" for k in range(len(configs))]
+
+
 def train(
     cfg: TrainConfig,
     out: Path,
     *,
     seeds: Sequence[int] | None = None,
+    grid: dict[str, Sequence[float]] | None = None,
     force: bool = False,
     progress: bool = True,
     chunk: int = 32,
 ) -> dict[str, Any]:
-    """Train one policy per seed (``seeds``, default ``[cfg.seed]``) as one program.
+    """Train one policy per seed and per setting of a grid as one program.
+
+    ``seeds`` default to ``[cfg.seed]``; ``grid`` is ``{"ent_coef": [0.0, 0.1], ...}``
+    (:data:`HYPER_FIELDS` only). Members are settings x seeds (:func:`expand_grid`); see
+    :func:`train_members`.
+    """
+    return train_members(
+        expand_grid(cfg, seeds, grid), out, force=force, progress=progress, chunk=chunk
+    )
+
+
+def train_members(
+    configs: Sequence[TrainConfig],
+    out: Path,
+    *,
+    force: bool = False,
+    progress: bool = True,
+    chunk: int = 32,
+) -> dict[str, Any]:
+    """Train one policy per config as one jitted program (:func:`check_members`).
 
     Writes run directory ``out`` (layout: module docstring; the marker and lock of
-    :mod:`opsrl.agents.rundir`) and returns the results.
+    :mod:`opsrl.agents.rundir`; each member in :func:`member_dirs`) and returns the results.
+    Where the members' :data:`HYPER_FIELDS` differ, those enter the program as traced
+    per-member float32 values (:class:`Hyper`); otherwise as the constants of one config.
+    Each member's environment and network draw from ``jax.random.key(seed)``: members with
+    the same seed start from the same network and see the same first episodes.
 
     The program runs in chunks of ``chunk`` updates (one compiled function, the last chunk
     masked) so that progress is printed and Ctrl-C saves the policies reached so far.
     """
     jax, jnp = _jax()
     out = Path(out)
-    seeds = list(seeds) if seeds else [cfg.seed]
-    if len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
-        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
+    configs = [c if c.trainer == "jax" else c.replace(trainer="jax") for c in configs]
+    check_members(configs)
     rundir.check_out(out, force=force)  # opsrl's own run directories only; nothing written
-    cfg = cfg.replace(seed=seeds[0], trainer="jax")
-    env, shield = make_env(cfg, seed=seeds[0])  # validates before any write
-    init, _, update_seeds = make_parts(cfg, env, shield)
+    cfg = configs[0]
+    traced = len({hyper_of(c) for c in configs}) > 1
+    env, shield = make_env(cfg, seed=cfg.seed)  # validates before any write
+    init, _, update_seeds = make_parts(cfg, env, shield, traced=traced)
     total = n_updates(cfg)
     chunk = max(1, min(chunk, total))
 
@@ -410,28 +598,35 @@ def train(
             return jax.lax.cond(i < n_active, update_seeds, _skip(update_seeds, rr), rr)
 
         rs, m = jax.lax.scan(body, r, jnp.arange(chunk))
-        return rs, {k: v.T for k, v in m.items()}  # (seeds, updates)
+        return rs, {k: v.T for k, v in m.items()}  # (members, updates)
 
-    v_init = jax.jit(jax.vmap(init))
-    v_chunk = jax.jit(run_chunk)
+    hp = None
+    if traced:
+        hp = Hyper(*(jnp.asarray([getattr(c, f) for c in configs], jnp.float32)
+                     for f in HYPER_FIELDS))  # fmt: skip
+
+    def v_init(keys: Any) -> Runner:
+        return jax.lax.map(init, keys)._replace(hp=hp)  # member by member: see per_member
+
     with rundir.claim(out, force=force):  # the marker, the lock; deletes only opsrl's files
         cfg.save(out / rundir.CONFIG)
         rundir.write_status(out, "running", 0, trainer="jax")
-        return _run(cfg, out, seeds, v_init, v_chunk, total, chunk, progress)
+        return _run(configs, out, jax.jit(v_init), jax.jit(run_chunk), total, chunk, progress)
 
 
 def _run(
-    cfg: TrainConfig,
+    configs: list[TrainConfig],
     out: Path,
-    seeds: list[int],
     v_init: Any,
     v_chunk: Any,
     total: int,
     chunk: int,
     progress: bool,
 ) -> dict[str, Any]:
-    """Compile, run the chunks, and write the policies, metrics and results of every seed."""
+    """Compile, run the chunks, and write the policies, metrics and results of every member."""
     jax, jnp = _jax()
+    cfg = configs[0]
+    seeds = [c.seed for c in configs]
     # XLA's RngBitGenerator keys ("rbg"): ~20 % faster training than threefry on CPU
     keys = jnp.stack([jax.random.key(s, impl="rbg") for s in seeds])
     t0 = time.perf_counter()
@@ -461,12 +656,13 @@ def _run(
         name: np.concatenate([p[name] for p in parts], axis=1) if parts else np.zeros((1, 0))
         for name in (parts[0] if parts else {})
     }
-    per_seed = []
-    for i, s in enumerate(seeds):
-        d = out if len(seeds) == 1 else out / f"seed_{s}"
+    varying = [f for f in HYPER_FIELDS if len({getattr(c, f) for c in configs}) > 1]
+    per_member = []
+    for i, (c, rel) in enumerate(zip(configs, member_dirs(configs), strict=True)):
+        d = out / rel if rel else out
         d.mkdir(exist_ok=True)
         if d != out:
-            cfg.replace(seed=s).save(d / "config.yaml")
+            c.save(d / "config.yaml")
         params = {k: np.asarray(v[i]) for k, v in runner.params.items()}
         save_policy(params, d / POLICY_FILE, {"task": cfg.task, "obs_model": cfg.obs_model})
         seed_m = {k: v[i] for k, v in metrics.items()}
@@ -474,25 +670,30 @@ def _run(
             _metrics_csv(d / "metrics.csv", seed_m, rollout)
         tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
         tail = tail[np.isfinite(tail)]
-        res = {
-            "seed": s,
+        res: dict[str, Any] = {
+            "seed": c.seed,
             "status": status,
             "num_timesteps": steps,
             "train_ep_return_last10": float(tail.mean()) if tail.size else None,
         }
+        if varying:
+            res = {"dir": rel, "settings": {f: getattr(c, f) for f in varying}, **res}
         if d != out:
             _write_json(d / "results.json", res)
-        per_seed.append(res)
+        per_member.append(res)
     results = {
         "status": status,
         "trainer": "jax",
-        "seeds": seeds,
+        "seeds": list(dict.fromkeys(seeds)),
+        "members": len(configs),
         "num_timesteps": steps,
         "wall_s": wall,
         "compile_s": compile_s,
-        "env_steps_per_s": steps * len(seeds) / wall if wall > 0 else float("nan"),
-        "per_seed": per_seed,
+        "env_steps_per_s": steps * len(configs) / wall if wall > 0 else float("nan"),
+        "per_seed": per_member,  # one entry per member (per seed when there is no grid)
     }
+    if varying:
+        results["grid"] = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}
     _write_json(out / "results.json", results)
     rundir.write_status(out, status, steps, trainer="jax")
     if status == "interrupted":

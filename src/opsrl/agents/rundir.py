@@ -63,6 +63,7 @@ def _is_opsrl_entry(name: str) -> bool:
         name in OPSRL_ENTRIES
         or (name.startswith(".") and name.endswith(".tmp"))
         or (name.startswith("seed_") and name[5:].isdigit())  # jax trainer: one per seed
+        or (name.startswith("member_") and name[7:].isdigit())  # jax trainer: grid members
     )
 
 
