@@ -41,7 +41,7 @@ from __future__ import annotations
 import itertools
 import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -465,7 +465,7 @@ _FREE_FIELDS = frozenset({"seed", "trainer", "torch_threads", "checkpoint_every"
 def expand_grid(
     cfg: TrainConfig,
     seeds: Sequence[int] | None = None,
-    grid: dict[str, Sequence[float]] | None = None,
+    grid: Mapping[str, Sequence[float]] | None = None,
 ) -> list[TrainConfig]:
     """The members of ``cfg`` x ``grid`` x ``seeds``: settings outer, seeds inner.
 
@@ -545,7 +545,7 @@ def train(
     out: Path,
     *,
     seeds: Sequence[int] | None = None,
-    grid: dict[str, Sequence[float]] | None = None,
+    grid: Mapping[str, Sequence[float]] | None = None,
     force: bool = False,
     progress: bool = True,
     chunk: int = 32,
