@@ -768,6 +768,10 @@ def _add_study_parser(sub: Any) -> None:
         q.add_argument("--address", metavar="HOST:PORT", help="Ray cluster (--backend ray)")
         q.add_argument("--workers", type=int, help="processes (default: CPU count)")
         q.add_argument("--no-progress", action="store_true", help="no progress bar")
+        if name == "sensitivity":
+            q.add_argument("--trainer", default="sb3", choices=("sb3", "jax"),
+                           help="jax: the jobs of one n_steps train as one vectorised program "
+                           "(default: sb3)")  # fmt: skip
         if name == "robustness":
             q.add_argument("--agents-from", dest="agents_from", metavar="DIR",
                            help="take the agents from an `opsrl compare` directory")  # fmt: skip
@@ -785,7 +789,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.study == "sensitivity":
         from opsrl.studies.sensitivity import sensitivity
 
-        sensitivity(args.task, args.preset, out, **common)
+        sensitivity(args.task, args.preset, out, trainer=args.trainer, **common)
         table = "table3.md"
     elif args.study == "robustness":
         from opsrl.studies.robustness import robustness

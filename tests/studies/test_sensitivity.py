@@ -39,3 +39,56 @@ def test_tiny_sensitivity_study(tmp_path: Path) -> None:
     # resume: nothing runs again
     res2 = sensitivity("stationkeep", pr, out, workers=2, progress=False)
     assert res2["hyperparameters"] == res["hyperparameters"]
+
+
+def test_jax_sensitivity_batches_jobs_of_one_shape(tmp_path: Path) -> None:
+    """``trainer: jax``: the jobs of one n_steps train as one program (a runner job each),
+    yet every (config, seed) job is recorded as before and the study resumes job by job."""
+    from opsrl.agents import jax_ppo
+    from opsrl.agents.evaluate import evaluate
+    from opsrl.config import from_dict
+    from opsrl.studies.sensitivity import EVAL_SEED, batch_jobs
+
+    pr = Preset(timesteps=24 * 64, seeds=2, episodes=10,
+                grid=(("gamma", (0.9, 0.99)), ("n_steps", (32, 64))))  # fmt: skip
+    out = tmp_path / "sens"
+    rows = jobs_for("stationkeep", pr, out, trainer="jax")
+    batches = batch_jobs(rows, out)
+    # n_steps 64: gamma 0.9 and the baseline (gamma 0.99 = n_steps 64) x 2 seeds; n_steps 32
+    assert sorted(len(m) for _, m in batches) == [2, 4]
+    res = sensitivity("stationkeep", pr, out, workers=2, progress=False, trainer="jax")
+    assert res["trainer"] == "jax" and res["finished"] == 6 and not res["failed"]
+    for b, members in batches:
+        assert (out / "jobs" / f"{b.id}.json").exists()
+        for k, job in enumerate(members):
+            rec = json.loads((out / "jobs" / f"{job.id}.json").read_text())
+            assert rec["config"] == job.config and rec["result"]["batch"] == b.id
+            # the recorded result is the evaluation of this member's own policy
+            configs = [from_dict(m["train"]) for m in b.config["members"]]
+            rel = jax_ppo.member_dirs(configs)[k]
+            cfg, pol = jax_ppo.load_run(Path(b.config["run_dir"]) / rel)
+            assert cfg == configs[k] and cfg.trainer == "jax"
+            ev = evaluate(pol, "stationkeep", episodes=10, ic="random", seed=EVAL_SEED)
+            assert ev.mean == rec["result"]["mean"]
+    by_value: dict[float, list[float]] = {}
+    for name, v, job in rows:
+        if name == "gamma":
+            by_value.setdefault(v, []).append(
+                json.loads((out / "jobs" / f"{job.id}.json").read_text())["result"]["mean"]
+            )
+    for p in res["hyperparameters"]["gamma"]["values"]:
+        np.testing.assert_allclose(p["mean"], np.mean(by_value[p["value"]]))
+    # killed after the batch record, before its members' records: the rerun rebuilds the
+    # same batch (same id), finds its result and records the members without training
+    small = next(m for _, m in batches if len(m) == 2)
+    before = {j.id: json.loads((out / "jobs" / f"{j.id}.json").read_text()) for j in small}
+    for j in small:
+        (out / "jobs" / f"{j.id}.json").unlink()
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "runs").rglob("policy.safetensors")}
+    res2 = sensitivity("stationkeep", pr, out, workers=2, progress=False, trainer="jax")
+    assert res2["hyperparameters"] == res["hyperparameters"]
+    for j in small:
+        assert json.loads((out / "jobs" / f"{j.id}.json").read_text()) == before[j.id]
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "runs").rglob("policy.safetensors")}
+    assert after == mtimes  # nothing trained again
+    assert batch_jobs(rows, out) == []  # every job has its result: nothing left to run

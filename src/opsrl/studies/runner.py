@@ -33,7 +33,15 @@ from typing import Any
 
 from opsrl.errors import ConfigError
 
-__all__ = ["Job", "StudyResult", "job_id", "run_job", "run_study"]
+__all__ = [
+    "Job",
+    "StudyResult",
+    "job_id",
+    "load_results",
+    "record_result",
+    "run_job",
+    "run_study",
+]
 
 BACKENDS = ("local", "ray")
 
@@ -199,6 +207,25 @@ class _Book:
         self.failed[jid] = {**rec, "path": str(path)}
         self.ran.append(jid)
         self._tick()
+
+
+def load_results(study_dir: Path, jobs: Iterable[Job]) -> dict[str, dict[str, Any]]:
+    """The results recorded under ``study_dir/jobs`` for those of ``jobs`` that have one."""
+    out = {}
+    for job in jobs:
+        path = Path(study_dir) / "jobs" / f"{job.id}.json"
+        if path.exists():
+            out[job.id] = json.loads(path.read_text())["result"]
+    return out
+
+
+def record_result(study_dir: Path, job: Job, result: dict[str, Any]) -> None:
+    """Record ``job``'s result atomically as :func:`run_study` does (a rerun skips the job).
+
+    For a study that runs several jobs as one (a batched program) and records each.
+    """
+    rec = {"fn": job.fn, "config": job.config, "result": result}
+    _write_json(Path(study_dir) / "jobs" / f"{job.id}.json", rec)
 
 
 def run_study(

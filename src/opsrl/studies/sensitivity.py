@@ -7,8 +7,16 @@ random ICs (seeds 1000, ...). Per value: mean and 1 sigma (over seeds) of the ev
 reward; per hyperparameter: a least-squares line (``scipy.stats.linregress``, slope and r^2)
 through all (value, seed reward) points, as the paper's Figs. 10-11 draw.
 
-The trainer is a job parameter (``trainer: sb3``: :func:`opsrl.agents.ppo.train`) so another
-trainer can plug in with the same job records.
+The trainer is a job parameter: ``trainer: sb3`` (:func:`opsrl.agents.ppo.train`, the
+default) or ``trainer: jax`` (:mod:`opsrl.agents.jax_ppo`). With ``jax`` the pending jobs that
+share array shapes (every field but gamma, clip range, entropy and the other
+:data:`~opsrl.agents.jax_ppo.HYPER_FIELDS`, and the seed: here one group per ``n_steps``)
+train as one vectorised program, one runner job (:func:`train_and_evaluate_batch`); when it
+returns, each of its (config, seed) jobs is recorded atomically under ``jobs/<id>.json`` as if
+it had run alone, so the tables, the job files and resuming are the same as with ``sb3`` (a
+member of a batch trains as its config alone would, to float32 rounding: tested in
+tests/agents/test_jax_ppo.py). A batch's own record is ``jobs/<batch id>.json``; its run
+directory ``runs/<batch id>/`` holds one ``member_<k>/`` (or ``seed_<s>/``) per job.
 """
 
 from __future__ import annotations
@@ -22,12 +30,13 @@ from typing import Any
 import numpy as np
 
 from opsrl.errors import ConfigError
-from opsrl.studies.runner import Job, run_study
+from opsrl.studies.runner import Job, load_results, record_result, run_study
 
 SCHEMA = "opsrl-sensitivity/1"
 EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.sensitivity:train_and_evaluate"
-TRAINERS = ("sb3",)
+BATCH_FN = "opsrl.studies.sensitivity:train_and_evaluate_batch"
+TRAINERS = ("sb3", "jax")
 
 # Table 3 ranges, with the baseline inside each grid.
 PAPER_GRID: dict[str, tuple[float, ...]] = {
@@ -64,27 +73,39 @@ PRESETS = {
 }
 
 
+def _evaluate(policy: Any, tc: Any, episodes: int) -> Any:
+    from opsrl.agents.evaluate import evaluate
+
+    return evaluate(policy, tc.task, episodes=episodes, ic="random", obs_model=tc.obs_model,
+                    seed=EVAL_SEED)  # fmt: skip
+
+
 def train_and_evaluate(cfg: dict[str, Any]) -> dict[str, Any]:
     """Study job: train one configuration, evaluate it on random ICs; plain-data result.
 
-    ``cfg`` holds ``trainer`` (``sb3``), ``train`` (TrainConfig fields), ``run_dir`` and
-    ``episodes``. Returns the evaluated mean / std / failure rate and the training summary.
+    ``cfg`` holds ``trainer`` (``sb3`` or ``jax``), ``train`` (TrainConfig fields),
+    ``run_dir`` and ``episodes``. Returns the evaluated mean / std / failure rate and the
+    training summary.
     """
-    from opsrl.agents.evaluate import evaluate
-    from opsrl.agents.policy import SB3Policy
-    from opsrl.agents.ppo import load_run, train
     from opsrl.config import from_dict
 
-    if cfg.get("trainer", "sb3") not in TRAINERS:
-        raise ConfigError("trainer", cfg.get("trainer"), f"choose one of {list(TRAINERS)}")
+    trainer = cfg.get("trainer", "sb3")
+    if trainer not in TRAINERS:
+        raise ConfigError("trainer", trainer, f"choose one of {list(TRAINERS)}")
     tc = from_dict(cfg["train"], source="sensitivity job")
     run_dir = Path(cfg["run_dir"])
-    summary = train(tc, run_dir, force=True, progress=False)
-    _, model = load_run(run_dir)
-    res = evaluate(
-        SB3Policy(model), tc.task, episodes=int(cfg["episodes"]), ic="random",
-        obs_model=tc.obs_model, seed=EVAL_SEED,
-    )  # fmt: skip
+    if trainer == "jax":
+        from opsrl.agents import jax_ppo
+
+        summary = jax_ppo.train(tc, run_dir, force=True, progress=False)
+        policy: Any = jax_ppo.load_run(run_dir)[1]
+    else:
+        from opsrl.agents.policy import SB3Policy
+        from opsrl.agents.ppo import load_run, train
+
+        summary = train(tc, run_dir, force=True, progress=False)
+        policy = SB3Policy(load_run(run_dir)[1])
+    res = _evaluate(policy, tc, int(cfg["episodes"]))
     return {
         "mean": res.mean,
         "std": res.std,
@@ -92,6 +113,83 @@ def train_and_evaluate(cfg: dict[str, Any]) -> dict[str, Any]:
         "train_wall_s": summary["wall_s"],
         "timesteps": summary["num_timesteps"],
     }
+
+
+def train_and_evaluate_batch(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Study job: train the jobs of ``cfg["members"]`` as one jax program, evaluate each.
+
+    ``cfg`` holds ``members`` (a list of ``{"id": job id, "train": TrainConfig fields}``,
+    configs that :func:`opsrl.agents.jax_ppo.check_members` accepts), ``run_dir`` and
+    ``episodes``. Returns ``{"members": {job id: the result train_and_evaluate would give},
+    ...}``; each member's ``train_wall_s`` is its share of the program's wall time.
+    """
+    from opsrl.agents import jax_ppo
+    from opsrl.config import from_dict
+
+    configs = [from_dict(m["train"], source="sensitivity job") for m in cfg["members"]]
+    run_dir = Path(cfg["run_dir"])
+    summary = jax_ppo.train_members(configs, run_dir, force=True, progress=False)
+    out = {}
+    for m, tc, rel in zip(cfg["members"], configs, jax_ppo.member_dirs(configs), strict=True):
+        _, policy = jax_ppo.load_run(run_dir / rel if rel else run_dir)
+        res = _evaluate(policy, tc, int(cfg["episodes"]))
+        out[m["id"]] = {
+            "mean": res.mean,
+            "std": res.std,
+            "failure_rate": res.failure_rate,
+            "train_wall_s": summary["wall_s"] / len(configs),
+            "timesteps": summary["num_timesteps"],
+        }
+    return {"members": out, "train_wall_s": summary["wall_s"],
+            "compile_s": summary["compile_s"], "members_n": len(configs)}  # fmt: skip
+
+
+def batch_jobs(rows: list[tuple[str, Any, Job]], out: Path) -> list[tuple[Job, list[Job]]]:
+    """The jax batches of ``rows``' jobs that have no result yet under ``out/jobs``.
+
+    One batch per group of configs that differ only in :data:`HYPER_FIELDS` and the seed
+    (here: per ``n_steps``), members in the rows' order, duplicates once. Returns
+    (batch job, its member jobs).
+    """
+    from opsrl.agents.jax_ppo import HYPER_FIELDS, SHAPE_FIELDS
+
+    unique = {j.id: j for _, _, j in rows}
+    done = load_results(out, unique.values())
+    groups: dict[str, list[Job]] = {}
+    for jid, job in unique.items():
+        if jid in done:
+            continue
+        t = job.config["train"]
+        key = {k: v for k, v in t.items() if k not in HYPER_FIELDS and k != "seed"}
+        groups.setdefault(json.dumps(key, sort_keys=True, default=str), []).append(job)
+    batches = []
+    for members in groups.values():
+        conf: dict[str, Any] = {
+            "trainer": "jax",
+            "members": [{"id": j.id, "train": j.config["train"]} for j in members],
+            "episodes": members[0].config["episodes"],
+            "shape": {k: members[0].config["train"][k] for k in SHAPE_FIELDS},
+        }
+        conf["run_dir"] = str(out / "runs" / Job(BATCH_FN, conf).id)
+        batches.append((Job(BATCH_FN, conf), members))
+    return batches
+
+
+def _run_batched(
+    rows: list[tuple[str, Any, Job]], out: Path, **kw: Any
+) -> tuple[dict[str, Any], list[str]]:
+    """Run the pending jax batches; record each member as a job; (results, failed ids)."""
+    batches = batch_jobs(rows, out)
+    res = run_study([b for b, _ in batches], out, **kw)
+    failed: list[str] = []
+    for batch, members in batches:
+        if batch.id not in res.results:
+            failed += [j.id for j in members]
+            continue
+        got, wall = res.results[batch.id]["members"], res.results[batch.id]["wall_s"]
+        for j in members:  # wall_s: the member's share of the batch job's
+            record_result(out, j, {**got[j.id], "batch": batch.id, "wall_s": wall / len(members)})
+    return load_results(out, [j for _, _, j in rows]), failed
 
 
 def jobs_for(task: str, pr: Preset, out: Path, trainer: str = "sb3") -> list[tuple[str, Any, Job]]:
@@ -105,7 +203,8 @@ def jobs_for(task: str, pr: Preset, out: Path, trainer: str = "sb3") -> list[tup
             raise ConfigError("grid", name, "not a TrainConfig field")
         for v in values:
             for seed in range(pr.seeds):
-                tc = base.replace(**{name: type(getattr(base, name))(v), "seed": seed})
+                tc = base.replace(**{name: type(getattr(base, name))(v), "seed": seed},
+                                  trainer=trainer)  # fmt: skip
                 conf = {"trainer": trainer, "train": tc.to_dict(), "episodes": pr.episodes}
                 probe = Job(JOB_FN, conf)
                 conf["run_dir"] = str(out / "runs" / probe.id)
@@ -198,15 +297,24 @@ def sensitivity(
     pr = PRESETS[preset] if isinstance(preset, str) else preset
     out = Path(out)
     rows = jobs_for(task, pr, out, trainer)
-    res = run_study([j for _, _, j in rows], out, backend=backend, address=address,
-                    workers=workers, progress=progress)  # fmt: skip
-    summary = summarise(rows, res.results)
-    walls = [r["wall_s"] for r in res.results.values()]
+    kw: dict[str, Any] = {
+        "backend": backend,
+        "address": address,
+        "workers": workers,
+        "progress": progress,
+    }
+    if trainer == "jax":
+        found, failed = _run_batched(rows, out, **kw)
+    else:
+        res = run_study([j for _, _, j in rows], out, **kw)
+        found, failed = res.results, sorted(res.failed)
+    summary = summarise(rows, found)
+    walls = [r["wall_s"] for r in found.values()]
     results = {
         "schema": SCHEMA, "task": task,
         "preset": preset if isinstance(preset, str) else "custom", "preset_values": asdict(pr),
         "trainer": trainer, "eval_seed": EVAL_SEED, "hyperparameters": summary,
-        "jobs": len(rows), "finished": len(res.results), "failed": sorted(res.failed),
+        "jobs": len(rows), "finished": len(found), "failed": sorted(failed),
         "job_wall_s": {"mean": float(np.mean(walls)) if walls else None, "sum": float(sum(walls))},
     }  # fmt: skip
     (out / "results.json").write_text(json.dumps(results, indent=1))
