@@ -160,6 +160,12 @@ def per_member(f: Callable[..., Any]) -> Callable[..., Any]:
 
     @g.def_vmap
     def rule(axis_size: int, in_batched: Any, *args: Any) -> tuple[Any, Any]:
+        if axis_size == 1:  # one member: no loop (the draws of one key batched are its own)
+            one = jax.tree_util.tree_map(
+                lambda b, a: a[0] if b else a, list(in_batched), list(args)
+            )
+            out = jax.tree_util.tree_map(lambda a: a[None], g(*one))
+            return out, jax.tree_util.tree_map(lambda _: True, out)
         args = jax.tree_util.tree_map(
             lambda b, a: a if b else jnp.broadcast_to(a, (axis_size, *jnp.shape(a))),
             list(in_batched),
@@ -234,7 +240,6 @@ def _make_env_step(
         logp_all = jax.nn.log_softmax(logits)
         action, noise, fresh, fresh_obs = draw(key, logits)
         logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
-        v = value(params, c.obs)
         modes = action
         intervened = jnp.zeros(n, bool)
         disallowed = jnp.zeros(n, bool)
@@ -260,7 +265,7 @@ def _make_env_step(
             jnp.where(done, 0.0, ep_return),
         )
         ep_ret = jnp.where(done, ep_return, 0.0)
-        out = (c.obs, action, logp, v, reward, done, trunc, obs, ep_ret, intervened, disallowed)
+        out = (c.obs, action, logp, reward, done, trunc, obs, ep_ret, intervened, disallowed)
         return carry, out
 
     return env_step
@@ -331,10 +336,12 @@ def make_parts(
         """
         h = hyper(r)
         key, step_keys, k_perm = rollout_keys(r.key)
-        env_c, (obs, action, logp, v, rew, done, trunc, final_obs, ep_ret, hit, bad) = jax.lax.scan(
+        env_c, (obs, action, logp, rew, done, trunc, final_obs, ep_ret, hit, bad) = jax.lax.scan(
             partial(env_step, r.params, h), r.env, step_keys
         )
+        # values of the whole rollout in one pass (the parameters do not change inside it);
         # SB3 bootstraps truncated episodes: r += gamma V(final observation)
+        v = value(r.params, obs.reshape(batch, -1)).reshape(t_len, n)
         v_final = value(r.params, final_obs.reshape(batch, -1)).reshape(t_len, n)
         rew = rew + h.gamma * jax.lax.stop_gradient(v_final) * trunc
         last_v = value(r.params, env_c.obs)
@@ -637,7 +644,7 @@ def _run(
     compile_s = time.perf_counter() - t0
     parts: list[dict[str, Any]] = []
     done_updates, status = 0, "done"
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     try:
         while done_updates < total:
             k = min(chunk, total - done_updates)
@@ -649,7 +656,7 @@ def _run(
                 print(f"update {done_updates}/{total}  ep_return {ret:.4f}", flush=True)
     except KeyboardInterrupt:
         status = "interrupted"
-    wall = time.perf_counter() - t1
+    wall, cpu = time.perf_counter() - t1, time.process_time() - c1
     rollout = cfg.n_envs * cfg.n_steps
     steps = done_updates * rollout
     metrics = {
@@ -689,6 +696,7 @@ def _run(
         "num_timesteps": steps,
         "wall_s": wall,
         "compile_s": compile_s,
+        "cpu_s": cpu,  # process CPU time of the training (all threads): a load-robust measure
         "env_steps_per_s": steps * len(configs) / wall if wall > 0 else float("nan"),
         "per_seed": per_member,  # one entry per member (per seed when there is no grid)
     }
