@@ -226,11 +226,25 @@ def _make_env_step(
     n = cfg.n_envs
 
     @per_member
-    def draw(key: Any, logits: Any) -> tuple[Any, Any, Any, Any]:
-        """The step's random draws: action sample, sensor noise, fresh initial conditions."""
+    def draw(key: Any, logits: Any) -> tuple[Any, Any, Any]:
+        """The step's random draws: action sample, sensor noise, and the key of the resets."""
         k_act, k_noise, k_reset = jax.random.split(key, 3)
         action = jax.random.categorical(k_act, logits)
-        return (action, env.noise(k_noise, n), *env.sample(k_reset, n))
+        return action, env.noise(k_noise, n), k_reset
+
+    @per_member
+    def fresh_ics(key: Any, done: Any) -> tuple[Any, Any]:
+        """Initial conditions for the environments that reset, drawn only when one does.
+
+        Most steps reset none (episodes run ``max_steps`` decisions); their reset key's draws
+        are skipped, which changes no other draw (each has its own key).
+        """
+
+        def none(k: Any) -> Any:
+            shapes = jax.eval_shape(lambda kk: env.sample(kk, n), k)
+            return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+        return jax.lax.cond(jnp.any(done), lambda k: env.sample(k, n), none, key)
 
     def env_step(
         params: Params, h: Hyper, c: EnvCarry, key: Any
@@ -238,7 +252,7 @@ def _make_env_step(
         penalty = h.intervention_penalty if shield is not None else 0.0
         logits = policy_logits(params, c.obs)
         logp_all = jax.nn.log_softmax(logits)
-        action, noise, fresh, fresh_obs = draw(key, logits)
+        action, noise, k_reset = draw(key, logits)
         logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
         modes = action
         intervened = jnp.zeros(n, bool)
@@ -255,6 +269,7 @@ def _make_env_step(
         trunc = (t >= env.max_steps) & ~term
         done = term | trunc
         ep_return = c.ep_return + reward
+        fresh, fresh_obs = fresh_ics(k_reset, done)
         state = jax.tree_util.tree_map(
             lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, new
         )
