@@ -10,11 +10,13 @@ Load (``os.getloadavg``) is printed with every figure.
     python bench/jax_ppo_throughput.py parity [--task stationkeep] [--timesteps 300000]
         [--seeds 5] [--shield] [--sb3-parity-timesteps 1000000]
 
-``throughput``: env steps/s including learning (all seeds together) and compile time,
-medians of ``--repeats``; SB3 over ``--sb3-timesteps`` after a warm-up. ``parity``: trains
-``--seeds`` SB3 runs one after another and one vectorised jax run of the same seeds, then
-evaluates every policy deterministically on 100 random ICs (seeds 1000-1099): mean reward per
-seed, mean and sigma across seeds, and wall times (jax: compile + training).
+``throughput``: env steps/s including learning (all seeds together), compile time and the
+training's process CPU time per seed and update (all threads; steadier than wall time on a
+loaded machine), each of ``--repeats`` runs; SB3 over ``--sb3-timesteps`` after a warm-up.
+``parity``: trains ``--seeds`` SB3 runs one after another and one vectorised jax run of the
+same seeds (each seed of which trains exactly as it would alone), then evaluates every policy
+deterministically on 100 random ICs (seeds 1000-1099): mean reward per seed, mean and sigma
+across seeds, and wall times (jax: compile + training).
 """
 
 from __future__ import annotations
@@ -64,12 +66,14 @@ def sb3_rate(args: argparse.Namespace, timesteps: int, seed: int) -> float:
     return float(res["env_steps_per_s"])
 
 
-def jax_rate(args: argparse.Namespace, timesteps: int, seeds: list[int]) -> tuple[float, float]:
+def jax_rate(args: argparse.Namespace, timesteps: int, seeds: list[int]) -> dict[str, float]:
+    """Env steps/s (all members), compile s, and CPU ms (all threads) per member update."""
+    cfg = _cfg(args, timesteps, "jax")
     with tempfile.TemporaryDirectory() as d:
-        res = jax_ppo.train(
-            _cfg(args, timesteps, "jax"), Path(d) / "run", seeds=seeds, progress=False
-        )
-    return float(res["env_steps_per_s"]), float(res["compile_s"])
+        res = jax_ppo.train(cfg, Path(d) / "run", seeds=seeds, progress=False)
+    updates = res["num_timesteps"] / (cfg.n_envs * cfg.n_steps) * len(seeds)
+    return {"rate": float(res["env_steps_per_s"]), "compile_s": float(res["compile_s"]),
+            "cpu_ms_per_update": 1e3 * float(res["cpu_s"]) / updates}  # fmt: skip
 
 
 def _subprocess(argv: list[str]) -> dict[str, Any]:
@@ -91,11 +95,11 @@ def throughput(args: argparse.Namespace) -> None:
         sr = _subprocess(
             ["_sb3", *common, "--timesteps", str(args.sb3_timesteps), "--seed", str(r)]
         )["rate"]
-        jr, comp = j["rate"], j["compile_s"]
+        jr, comp, cpu = j["rate"], j["compile_s"], j["cpu_ms_per_update"]
         print(
             f"[{_load()}] {args.task} ({args.backend or 'default'}) seeds={args.seeds}: "
-            f"jax {jr:,.0f} env steps/s (compile {comp:.1f} s), sb3 {sr:,.0f}: "
-            f"ratio {jr / sr:.2f}",
+            f"jax {jr:,.0f} env steps/s (compile {comp:.1f} s, {cpu:.2f} CPU ms per seed "
+            f"and update), sb3 {sr:,.0f}: ratio {jr / sr:.2f}",
             flush=True,
         )
 
@@ -186,8 +190,7 @@ def main() -> None:
     ap.add_argument("--shield", action="store_true")
     args = ap.parse_args()
     if args.what == "_jax":
-        rate, comp = jax_rate(args, args.timesteps, list(range(args.seeds)))
-        print(json.dumps({"rate": rate, "compile_s": comp}))
+        print(json.dumps(jax_rate(args, args.timesteps, list(range(args.seeds)))))
     elif args.what == "_sb3":
         sb3_rate(args, 3072, args.seed)  # warm-up: numba / JAX caches, torch init
         print(json.dumps({"rate": sb3_rate(args, args.timesteps, args.seed)}))
