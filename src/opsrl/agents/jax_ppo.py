@@ -23,17 +23,28 @@ global-norm clipping are a few lines of jax.numpy each, written here and tested 
 hand-computed values; ``optax==0.2.8`` (``optax.chain(optax.clip_by_global_norm(0.5),
 optax.adam(2.5e-4, eps=1e-5))``) would replace :func:`adam_update` once it is pinned.
 
-Many seeds train as one program (:func:`train`, ``--seeds 0-4``): the environments of all
-seeds step as one batch (``vmap``), the gradient steps run seed after seed inside the same
-program (``lax.map``; vmapped 64x64 MLPs were 2x slower on XLA:CPU). Environment randomness
-comes from ``jax.random`` (:mod:`.jax_envs`, XLA's ``rbg`` generator, seed s -> key(s)): the
-episodes of a jax-trained seed differ from those of the SB3 trainer with the same seed.
+Many members train as one program (:func:`train`, ``--seeds 0-4 [--grid ent_coef=0,0.1]``;
+:func:`train_members` for any list of configs that :func:`check_members` accepts): members
+are seeds x settings of the :data:`HYPER_FIELDS` (gamma, GAE lambda, clip, entropy and value
+coefficients, learning rate, max grad norm, intervention penalty), which enter as traced
+per-member float32 values where they differ (:class:`Hyper`); fields that change shapes
+(:data:`SHAPE_FIELDS`: n_steps, n_envs, minibatches, epochs, net_arch, timesteps) or the
+environment stay one per program. The environments of all members step as one batch
+(``vmap``); the gradient steps run member after member inside the same program (``lax.map``;
+vmapped 64x64 MLPs were 2x slower on XLA:CPU). Environment randomness comes from
+``jax.random`` (:mod:`.jax_envs`, XLA's ``rbg`` generator, seed s -> key(s)): the episodes of
+a jax-trained seed differ from those of the SB3 trainer with the same seed. ``rbg`` bits drawn
+under ``vmap`` are not those drawn for the same key alone, so the random draws run member by
+member (:func:`per_member`): a member trains exactly as its config alone would (bit for bit
+without a grid; to float32 rounding of the traced hyperparameters with one), whatever else
+shares its program.
 
 A run directory (:func:`train`) holds ``config.yaml`` (``trainer: jax``), ``status.json``,
-``results.json`` (per seed and overall) and, per seed, ``policy.safetensors`` (plain float32
-arrays, never pickled) and ``metrics.csv``; with several seeds each one is in ``seed_<s>/``
-(a run directory of its own). :class:`JaxMLPPolicy` loads it as a Policy for
-:mod:`opsrl.agents.evaluate` (``opsrl evaluate --run DIR``).
+``results.json`` (per member and overall) and, per member, ``policy.safetensors`` (plain
+float32 arrays, never pickled) and ``metrics.csv``; with several members each one is in
+``seed_<s>/`` (seeds only) or ``member_<k>/`` (a grid; its ``config.yaml`` and
+``results.json`` name its settings), a run directory of its own. :class:`JaxMLPPolicy`
+loads it as a Policy for :mod:`opsrl.agents.evaluate` (``opsrl evaluate --run DIR``).
 """
 
 from __future__ import annotations
