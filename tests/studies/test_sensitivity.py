@@ -36,9 +36,18 @@ def test_tiny_sensitivity_study(tmp_path: Path) -> None:
     np.testing.assert_allclose(fit["r2"], r**2, atol=1e-9)
     assert (out / "fig10.png").stat().st_size > 1000
     assert "gamma" in (out / "table3.md").read_text()
-    # resume: nothing runs again
-    res2 = sensitivity("stationkeep", pr, out, workers=2, progress=False)
+    # resume: nothing runs again, also after the study directory was moved
+    moved = tmp_path / "elsewhere" / "sens"
+    moved.parent.mkdir()
+    out.rename(moved)
+    stamps = {p: p.stat().st_mtime_ns for p in moved.rglob("*") if p.is_file()}
+    res2 = sensitivity("stationkeep", pr, moved, workers=2, progress=False)
     assert res2["hyperparameters"] == res["hyperparameters"]
+    assert res2["jobs"] == res2["finished"] == 4
+    for p, t in stamps.items():  # no job retrained or re-recorded (results.json is rewritten)
+        if p.parent.name == "jobs" or "runs" in p.parts:
+            assert p.stat().st_mtime_ns == t, p
+    assert not out.exists()
 
 
 def test_jax_sensitivity_batches_jobs_of_one_shape(tmp_path: Path) -> None:
@@ -66,7 +75,7 @@ def test_jax_sensitivity_batches_jobs_of_one_shape(tmp_path: Path) -> None:
             # the recorded result is the evaluation of this member's own policy
             configs = [from_dict(m["train"]) for m in b.config["members"]]
             rel = jax_ppo.member_dirs(configs)[k]
-            cfg, pol = jax_ppo.load_run(Path(b.config["run_dir"]) / rel)
+            cfg, pol = jax_ppo.load_run(Path(b.context["run_dir"]) / rel)
             assert cfg == configs[k] and cfg.trainer == "jax"
             ev = evaluate(pol, "stationkeep", episodes=10, ic="random", seed=EVAL_SEED)
             assert ev.mean == rec["result"]["mean"]

@@ -60,6 +60,14 @@ class Job:
     """Importable function, ``"package.module:function"``."""
     config: dict[str, Any] = field(default_factory=dict)
     """JSON-able keyword configuration passed as the function's single argument."""
+    context: dict[str, Any] = field(default_factory=dict, compare=False)
+    """JSON-able entries added to ``config`` when the job runs but not part of its identity:
+    where it writes (a run directory inside the study), so a moved study still finds its
+    finished jobs."""
+
+    def call_config(self) -> dict[str, Any]:
+        """The function's argument: ``config`` and ``context`` together."""
+        return {**self.config, **self.context}
 
     @property
     def id(self) -> str:
@@ -280,7 +288,9 @@ def _run_local(
         with concurrent.futures.ProcessPoolExecutor(
             n, mp_context=ctx, initializer=_worker_init
         ) as ex:
-            futs = {ex.submit(run_job, book.jobs[j].fn, book.jobs[j].config): j for j in queue}
+            futs = {
+                ex.submit(run_job, book.jobs[j].fn, book.jobs[j].call_config()): j for j in queue
+            }
             for fut in concurrent.futures.as_completed(futs):
                 jid = futs[fut]
                 try:
@@ -317,7 +327,7 @@ def _run_ray(
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False)(_ray_job)
-        refs = {remote.remote(book.jobs[j].fn, book.jobs[j].config): j for j in todo}
+        refs = {remote.remote(book.jobs[j].fn, book.jobs[j].call_config()): j for j in todo}
         pending = list(refs)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)

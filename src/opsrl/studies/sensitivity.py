@@ -170,8 +170,8 @@ def batch_jobs(rows: list[tuple[str, Any, Job]], out: Path) -> list[tuple[Job, l
             "episodes": members[0].config["episodes"],
             "shape": {k: members[0].config["train"][k] for k in SHAPE_FIELDS},
         }
-        conf["run_dir"] = str(out / "runs" / Job(BATCH_FN, conf).id)
-        batches.append((Job(BATCH_FN, conf), members))
+        run_dir = str(out / "runs" / Job(BATCH_FN, conf).id)
+        batches.append((Job(BATCH_FN, conf, context={"run_dir": run_dir}), members))
     return batches
 
 
@@ -206,9 +206,8 @@ def jobs_for(task: str, pr: Preset, out: Path, trainer: str = "sb3") -> list[tup
                 tc = base.replace(**{name: type(getattr(base, name))(v), "seed": seed},
                                   trainer=trainer)  # fmt: skip
                 conf = {"trainer": trainer, "train": tc.to_dict(), "episodes": pr.episodes}
-                probe = Job(JOB_FN, conf)
-                conf["run_dir"] = str(out / "runs" / probe.id)
-                rows.append((name, v, Job(JOB_FN, conf)))
+                probe = Job(JOB_FN, conf)  # the run directory is no part of the job's id
+                rows.append((name, v, Job(JOB_FN, conf, {"run_dir": str(out / "runs" / probe.id)})))
     return rows
 
 
@@ -314,7 +313,7 @@ def sensitivity(
         "schema": SCHEMA, "task": task,
         "preset": preset if isinstance(preset, str) else "custom", "preset_values": asdict(pr),
         "trainer": trainer, "eval_seed": EVAL_SEED, "hyperparameters": summary,
-        "jobs": len(rows), "finished": len(found), "failed": sorted(failed),
+        "jobs": len({j.id for _, _, j in rows}), "finished": len(found), "failed": sorted(failed),
         "job_wall_s": {"mean": float(np.mean(walls)) if walls else None, "sum": float(sum(walls))},
     }  # fmt: skip
     (out / "results.json").write_text(json.dumps(results, indent=1))
