@@ -141,6 +141,67 @@ def test_gae_equals_sb3_rollout_buffer():
     np.testing.assert_allclose(np.asarray(got), buf.advantages, rtol=1e-5, atol=1e-6)
 
 
+def _sb3_params(model):
+    """An SB3 MlpPolicy's weights as the jax trainer's parameter dict (weights transposed)."""
+    sd = {k: v.detach().numpy() for k, v in model.policy.state_dict().items()}
+    p = {}
+    for net, src in (("pi", "mlp_extractor.policy_net"), ("vf", "mlp_extractor.value_net")):
+        for k in range(2):  # Linear, Tanh, Linear, Tanh: the Linears are modules 0 and 2
+            p[f"{net}/{k}/w"] = sd[f"{src}.{2 * k}.weight"].T
+            p[f"{net}/{k}/b"] = sd[f"{src}.{2 * k}.bias"]
+    for net, head in (("pi", "action_net"), ("vf", "value_net")):
+        p[f"{net}/out/w"], p[f"{net}/out/b"] = sd[f"{head}.weight"].T, sd[f"{head}.bias"]
+    return {k: np.array(v, np.float32) for k, v in p.items()}
+
+
+def test_ppo_update_equals_sb3_train(monkeypatch):
+    """Three PPO updates (advantage normalisation per minibatch, clipped surrogate, value and
+    entropy terms, gradient clipping, Adam state carried over) from SB3's own rollouts, with
+    SB3's minibatch permutations: the jax trainer's loss and optimiser give SB3's parameters.
+    The LEO episodes are cut to 10 decisions so the rollouts hold truncations (bootstrapped)."""
+    from functools import partial
+
+    from opsrl.agents import ppo
+
+    torch.manual_seed(0)
+    cfg = TrainConfig(
+        task="leo", seed=0, n_envs=4, n_steps=32, n_minibatches=4, n_epochs=2,
+        timesteps=128, checkpoint_every=0, task_params={"n_decisions": 10},
+    )  # fmt: skip
+    venv = ppo.make_vec_env(cfg)
+    venv.seed(0)
+    model = ppo.build_model(cfg, venv, 0)
+    _, callback = model._setup_learn(cfg.timesteps, None)
+    grad_fn = jax.jit(jax.value_and_grad(partial(jax_ppo._ppo_loss, cfg), has_aux=True))
+    adam = jax.jit(jax_ppo.adam_update, static_argnums=(3, 4))
+    params = {k: jnp.asarray(v) for k, v in _sb3_params(model).items()}
+    opt = jax_ppo.adam_init(params)
+    perms: list[np.ndarray] = []
+    permutation = np.random.permutation
+
+    def recorded(n):  # SB3's RolloutBuffer.get draws one permutation per epoch
+        perms.append(permutation(n))
+        return perms[-1]
+
+    monkeypatch.setattr(np.random, "permutation", recorded)
+    for _ in range(3):
+        model.collect_rollouts(venv, callback, model.rollout_buffer, cfg.n_steps)
+        perms.clear()
+        model.train()  # flattens the buffer in place: the arrays the minibatches index
+        buf = model.rollout_buffer
+        flat = [buf.observations, buf.actions[:, 0].astype(np.int64)]
+        flat += [buf.log_probs[:, 0], buf.advantages[:, 0], buf.returns[:, 0]]
+        assert len(perms) == cfg.n_epochs
+        for perm in perms:
+            for idx in perm.reshape(cfg.n_minibatches, cfg.batch_size):
+                (_, _), g = grad_fn(params, tuple(jnp.asarray(x[idx]) for x in flat))
+                params, opt, _ = adam(g, opt, params, cfg.learning_rate, cfg.max_grad_norm)
+        want = _sb3_params(model)
+        for k, v in want.items():  # float32 arithmetic in another order: a few ulps
+            np.testing.assert_allclose(np.asarray(params[k]), v, rtol=0, atol=2e-6, err_msg=k)
+    assert int(opt.count) == 3 * cfg.n_epochs * cfg.n_minibatches
+
+
 def test_init_is_orthogonal_with_sb3_gains():
     p = jax_ppo.init_params(jax.random.PRNGKey(0), 4, 3, (64, 64))
     assert sorted(p) == sorted(
