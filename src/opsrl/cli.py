@@ -280,6 +280,7 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
                 "backend": args.backend or cfg.backend,
                 "task_params": dict(cfg.task_params),
                 "lam": cfg.shield_lambda if (cfg.shield or args.shield) else None,
+                "shield_file": cfg.shield_file,
             }
         from opsrl.agents.ppo import load_run
 

@@ -174,11 +174,6 @@ class TrainConfig:
         if self.trainer == "jax" and self.action_masking:
             raise ConfigError("action_masking", True, "is not supported by trainer: jax")
         if self.shield_file is not None:
-            if self.trainer == "jax":
-                raise ConfigError(
-                    "shield_file", self.shield_file, "is not supported by trainer: jax "
-                    "(its jitted shield is the task's default one; use trainer: sb3)",
-                )  # fmt: skip
             if not isinstance(self.shield_file, str) or not self.shield_file:
                 raise ConfigError("shield_file", self.shield_file, "must be a file path")
             if self.shield_lambda != 1.0:

@@ -20,9 +20,8 @@ from opsrl import astro
 from opsrl.agents import jax_envs, jax_ppo
 from opsrl.cli import main
 from opsrl.config import TrainConfig
-from opsrl.tasks.stationkeep import dynamics
 from opsrl.tasks.stationkeep.params import StationkeepParams
-from opsrl.tasks.stationkeep.task import StationkeepBackend
+from opsrl.tasks.stationkeep.task import BatchState, StationkeepBackend
 from opsrl.xp import jax_numpy
 
 jnp = jax_numpy()
@@ -44,7 +43,7 @@ def test_stationkeep_jax_env_equals_numpy_backend():
     n = 12
     state, obs = jax.jit(env.sample, static_argnums=1)(jax.random.PRNGKey(0), n)
     ref = StationkeepBackend(p, n, array="numpy")
-    np_state = dynamics.StationkeepState(*(np.asarray(a) for a in state))
+    np_state = BatchState(*(np.asarray(a) for a in state))  # with the fix clock
     np.testing.assert_allclose(np.asarray(obs), ref.observe(np_state, "ldr"), rtol=1e-6)
     step = jax.jit(env.step)
     rng = np.random.default_rng(1)
@@ -55,6 +54,9 @@ def test_stationkeep_jax_env_equals_numpy_backend():
         np_state, out = ref.step(np_state, modes, noise, "ldr")
         for a, b in zip(state, np_state, strict=True):
             np.testing.assert_allclose(np.asarray(a), b, rtol=1e-10, atol=1e-9)
+        want = ref.summary(np_state)
+        for k, v in env.summary(state).items():  # the shield's labels, clock included
+            np.testing.assert_allclose(np.asarray(v), want[k], rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(np.asarray(reward), out.reward, rtol=1e-10, atol=1e-12)
         np.testing.assert_array_equal(np.asarray(failure), out.failure)
         np.testing.assert_allclose(np.asarray(obs), out.obs, rtol=1e-5, atol=1e-6)

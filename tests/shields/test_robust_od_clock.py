@@ -8,6 +8,7 @@ fails at 100x J2 (where the nominal shield fails every demonstration episode).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -208,3 +209,49 @@ def test_without_the_fix_clock_the_robust_region_is_empty(abstraction: str | Non
     res = synthesize_file(task="stationkeep", abstraction=abstraction, episodes=24, steps=100,
                           robust={"j2_scale": (0.1, 100.0), "q_scale": (0.1, 100.0)})  # fmt: skip
     assert not any(st["value"] == 1.0 for st in res.document["states"])
+
+
+def test_jax_trainer_trains_behind_the_robust_shield_file(
+    robust_file: Path, tmp_path: Path
+) -> None:
+    """trainer: jax with the od_clock shield file: its jitted lookup equals the numpy shield on
+    clock summaries, and training at 100x J2 never runs a mode the shield disallows."""
+    pytest.importorskip("jax")
+    import pandas as pd
+
+    from opsrl.agents import jax_envs, jax_ppo
+    from opsrl.config import TrainConfig
+    from opsrl.errors import ConfigError
+
+    shield = task_shield_from_file(robust_file, "stationkeep")
+    js = jax_envs.JaxShield.from_shield(shield)
+    rng = np.random.default_rng(4)
+    n = 4000
+    summ = {
+        "control_error_km": rng.uniform(0, 150, n),
+        "sigma_pos_km": rng.uniform(0, 20, n),
+        "state_error_km": rng.uniform(0, 150, n),
+        "decisions_since_fix": rng.integers(0, 6, n).astype(float),
+        "fix_sigma_pos_km": rng.choice([SIGMA_POST, SIGMA_P0], n),
+    }
+    actions = rng.integers(0, 3, n)
+    want_modes, want_hit = shield.filter(summ, actions)
+    got_modes, got_hit = js.filter(summ, actions)
+    np.testing.assert_array_equal(np.asarray(got_modes), want_modes)
+    np.testing.assert_array_equal(np.asarray(got_hit), want_hit)
+    assert 0 < want_hit.sum() < n
+
+    cfg = TrainConfig(task="stationkeep", trainer="jax", shield=True,
+                      shield_file=str(robust_file), timesteps=4 * 16 * 12, n_envs=4,
+                      n_steps=16, n_minibatches=2, n_epochs=1,
+                      task_params={"j2_scale": 100.0})  # fmt: skip
+    jax_ppo.train(cfg, tmp_path / "run", progress=False)
+    m = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    assert m["interventions"].sum() > 0
+    assert m["disallowed_modes_run"].sum() == 0
+
+    env, _ = jax_ppo.make_env(cfg.replace(shield_file=None, shield=False))
+    blind = dataclasses.replace(env, summary=lambda s: {
+        k: v for k, v in env.summary(s).items() if k != "fix_sigma_pos_km"})  # fmt: skip
+    with pytest.raises(ConfigError, match=r"shield_file.*fix_sigma_pos_km.*trainer: sb3"):
+        jax_ppo._file_shield(str(robust_file), "stationkeep", blind)

@@ -16,7 +16,9 @@ run sees different (identically distributed) episodes than an SB3 run of the sam
 
 * stationkeeping: :meth:`StationkeepParams.sample` re-expressed with ``jax.random`` (same
   distributions: a, e, i, RAAN, argp, f uniform; reference offsets uniform; estimate error
-  N(0, P0)); OD noise is drawn for every spacecraft each step (only OD uses it).
+  N(0, P0)); OD noise is drawn for every spacecraft each step (only OD uses it). The state
+  is the backend's :class:`~opsrl.tasks.stationkeep.task.BatchState`, fix clock included, so
+  the summary also gives the ``od_clock`` abstraction's labels (robust shield files).
 * LEO surrogate: initial conditions are drawn uniformly from a pool of ``ic_pool`` states
   sampled once with :meth:`LEOParams.sample` and :func:`surrogate.initial_state` (numpy,
   seeded by the run's first seed; all seeds of a run share it), an empirical approximation
@@ -149,6 +151,7 @@ def _stationkeep_env(params: Any, obs_model: str) -> JaxEnv:
     import jax
 
     from opsrl.tasks.stationkeep import dynamics
+    from opsrl.tasks.stationkeep.task import BatchState
 
     jnp = _jnp()
     consts = dynamics.make_consts(params)
@@ -175,21 +178,30 @@ def _stationkeep_env(params: Any, obs_model: str) -> JaxEnv:
             x = elements_to_rv(mu, a, e, inc, raan, argp, f)
             xr = elements_to_rv(mu, a + da, e, inc, raan, argp, f + df)
             xe = x + jax.random.normal(kz, (n, 6), dtype=jnp.float64) * p0_std
-        s = dynamics.StationkeepState(x, xr, xe, jnp.broadcast_to(p0, (n, 6)))
+        pd = jnp.broadcast_to(p0, (n, 6))
+        s = BatchState(x, xr, xe, pd, jnp.zeros(n), jnp.sqrt(jnp.sum(pd[:, :3], axis=-1)))
         return s, observe(s)
 
     def noise(key: Any, n: int) -> Any:
         return jax.random.normal(key, (n, 6), dtype=jnp.float64)
 
     def step(s: Any, modes: Any, nz: Any) -> tuple[Any, Any, Any, Any]:
-        new, reward, failure, _ = dynamics.step(s, modes, nz, consts, jnp)
-        return new, observe(new), reward, failure
+        dyn = dynamics.StationkeepState(*s[:4])
+        new, reward, failure, info = dynamics.step(dyn, modes, nz, consts, jnp)
+        # the fix clock (BatchState's rule): a converged orbit determination resets it
+        fixed = (modes == dynamics.ORBIT_DETERMINATION) & ~info["mode_inoperative"]
+        age = jnp.where(fixed, 0.0, s.od_age + 1.0)
+        fix = jnp.where(fixed, info["sigma_pos_km"], s.fix_sigma)
+        nxt = BatchState(*new, age, fix)
+        return nxt, observe(nxt), reward, failure
 
     def summary(s: Any) -> dict[str, Any]:
         return {
             "control_error_km": dynamics.norm3(s.x_est - s.x_ref, jnp),
             "sigma_pos_km": jnp.sqrt(jnp.sum(s.p_diag[:, :3], axis=-1)),
             "state_error_km": dynamics.norm3(s.x_true - s.x_ref, jnp),
+            "decisions_since_fix": s.od_age,
+            "fix_sigma_pos_km": s.fix_sigma,
         }
 
     dim = dynamics.OBSERVATIONS.dims[obs_model]

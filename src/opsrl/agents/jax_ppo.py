@@ -471,9 +471,32 @@ def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]
     params = resolve_params(task, None, None, cfg.task_params)
     env = make_jax_env(cfg.task, params, cfg.obs_model, cfg.backend, seed=seed)
     shield = None
-    if cfg.shield:
+    if cfg.shield_file is not None:
+        shield = _file_shield(cfg.shield_file, cfg.task, env)
+    elif cfg.shield:
         shield = JaxShield.from_shield(default_shield(cfg.task, cfg.shield_lambda))
     return env, shield
+
+
+def _file_shield(path: str, task: str, env: JaxEnv) -> JaxShield:
+    """A shield file's runtime shield as lookup arrays, if the jitted env computes its labels.
+
+    ConfigError (field ``shield_file``) for a file the task refuses
+    (:func:`~opsrl.envs.shield_workflow.task_shield_from_file`) or whose abstraction reads a
+    summary key the jitted environment does not give.
+    """
+    jax, _ = _jax()
+    from opsrl.envs.shield_workflow import task_shield_from_file
+
+    shield = task_shield_from_file(path, task)
+    have = jax.eval_shape(lambda k: env.summary(env.sample(k, 1)[0]), jax.random.key(0))
+    missing = [v.key for v in shield.abstraction.variables if v.key not in have]
+    if missing:
+        raise ConfigError(
+            "shield_file", path, f"its abstraction reads {missing}, which trainer: jax's "
+            f"{task} environment does not compute (it gives {sorted(have)}); use trainer: sb3",
+        )  # fmt: skip
+    return JaxShield.from_shield(shield)
 
 
 # -- run directory ---------------------------------------------------------------------
