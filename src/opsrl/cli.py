@@ -124,25 +124,42 @@ def _grid(items: list[str] | None) -> dict[str, list[float]] | None:
     return out
 
 
-def _train_jax(cfg: Any, args: argparse.Namespace, seeds: list[int] | None) -> int:
-    """``opsrl train --trainer jax``: :func:`opsrl.agents.jax_ppo.train` (all members at once)."""
-    from opsrl.agents import jax_ppo
+def _train_jax(
+    cfg: Any, args: argparse.Namespace, seeds: list[int] | None, *, resume: bool = False
+) -> int:
+    """``opsrl train --trainer jax``: :func:`opsrl.agents.jax_ppo.train` (all members at once).
 
-    if not args.out:
+    ``resume``: continue the run ``--resume DIR`` (its stored members, ``cfg.timesteps``).
+    """
+    from opsrl.agents import jax_ppo
+    from opsrl.agents.interrupt import Interrupted
+
+    out = Path(args.resume if resume else args.out or "")
+    if not resume and not args.out:
         raise ConfigError("out", None, "--out DIR is required")
-    res = jax_ppo.train(
-        cfg,
-        Path(args.out),
-        seeds=seeds,
-        grid=_grid(args.grid),
-        force=args.force,
-        progress=not args.no_progress,
-    )
+    try:
+        if resume:
+            members = jax_ppo.stored_members(out, cfg.timesteps)
+            res = jax_ppo.train_members(
+                members, out, progress=not args.no_progress, resume=True, report=_say
+            )
+        else:
+            res = jax_ppo.train(
+                cfg,
+                out,
+                seeds=seeds,
+                grid=_grid(args.grid),
+                force=args.force,
+                progress=not args.no_progress,
+            )
+    except Interrupted as e:
+        _say(_interrupted_message(e))
+        return e.exit_code
     _say(
         f"trained {res['members']} member(s) ({len(res['seeds'])} seed(s)) x "
-        f"{res['num_timesteps']} steps in "
+        f"{res['trained_timesteps']} steps ({res['num_timesteps']} in all) in "
         f"{res['wall_s']:.1f} s + {res['compile_s']:.1f} s compile "
-        f"({res['env_steps_per_s']:.0f} env steps/s) -> {args.out}"
+        f"({res['env_steps_per_s']:.0f} env steps/s) -> {out}"
     )
     return 0
 
@@ -228,9 +245,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.resume:
         from opsrl.agents.jax_policy import is_jax_run
 
-        if is_jax_run(Path(args.resume)):
-            raise ConfigError("resume", args.resume, "a --trainer jax run cannot be resumed")
+        for flag, given in (("seeds", args.seeds), ("grid", args.grid)):
+            if given:
+                raise ConfigError(
+                    flag, given, "a resume continues the stored members; drop --" + flag
+                )
         cfg = _resume_config(args)
+        if is_jax_run(Path(args.resume)):
+            return _train_jax(cfg, args, None, resume=True)
         out = Path(args.resume)
     else:
         if seeds:

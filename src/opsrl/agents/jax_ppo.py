@@ -51,6 +51,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import shutil
+import signal
 import time
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
@@ -60,7 +62,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.agents import rundir
+from opsrl.agents import jax_checkpoint, rundir
+from opsrl.agents.interrupt import Interrupted, Signals
 from opsrl.agents.jax_envs import JaxEnv, JaxShield, make_jax_env
 from opsrl.agents.jax_policy import (
     POLICY_FILE,
@@ -582,15 +585,21 @@ def train(
     force: bool = False,
     progress: bool = True,
     chunk: int = 32,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Train one policy per seed and per setting of a grid as one program.
 
     ``seeds`` default to ``[cfg.seed]``; ``grid`` is ``{"ent_coef": [0.0, 0.1], ...}``
     (:data:`HYPER_FIELDS` only). Members are settings x seeds (:func:`expand_grid`); see
-    :func:`train_members`.
+    :func:`train_members` (also for ``resume``; :func:`stored_members` gives a run's own).
     """
     return train_members(
-        expand_grid(cfg, seeds, grid), out, force=force, progress=progress, chunk=chunk
+        expand_grid(cfg, seeds, grid),
+        out,
+        force=force,
+        progress=progress,
+        chunk=chunk,
+        resume=resume,
     )
 
 
@@ -601,6 +610,8 @@ def train_members(
     force: bool = False,
     progress: bool = True,
     chunk: int = 32,
+    resume: bool = False,
+    report: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Train one policy per config as one jitted program (:func:`check_members`).
 
@@ -612,13 +623,23 @@ def train_members(
     the same seed start from the same network and see the same first episodes.
 
     The program runs in chunks of ``chunk`` updates (one compiled function, the last chunk
-    masked) so that progress is printed and Ctrl-C saves the policies reached so far.
+    masked): progress shows after each, and the whole training state is checkpointed
+    (:mod:`.jax_checkpoint`) every ``checkpoint_every`` timesteps (rounded up to whole chunks),
+    at the end, and on Ctrl-C or SIGTERM, which then raise
+    :class:`~opsrl.agents.interrupt.Interrupted` (nothing trained is lost). ``resume``:
+    continue run ``out`` from its checkpoint (from update 0 without one); ``configs`` must be
+    its members (:func:`stored_members`) up to ``timesteps`` and ``checkpoint_every``, and the
+    result is bit for bit that of one uninterrupted run of the same length. ``report``
+    receives messages meant for a user (where a resume starts).
     """
     jax, jnp = _jax()
     out = Path(out)
     configs = [c if c.trainer == "jax" else c.replace(trainer="jax") for c in configs]
     check_members(configs)
-    rundir.check_out(out, force=force)  # opsrl's own run directories only; nothing written
+    if resume:
+        _check_resume(out, configs)
+    else:
+        rundir.check_out(out, force=force)  # opsrl's own run directories only; nothing written
     cfg = configs[0]
     traced = len({hyper_of(c) for c in configs}) > 1
     env, shield = make_env(cfg, seed=cfg.seed)  # validates before any write
@@ -641,54 +662,302 @@ def train_members(
     def v_init(keys: Any) -> Runner:
         return jax.lax.map(init, keys)._replace(hp=hp)  # member by member: see per_member
 
-    with rundir.claim(out, force=force):  # the marker, the lock; deletes only opsrl's files
-        cfg.save(out / rundir.CONFIG)
-        rundir.write_status(out, "running", 0, trainer="jax")
-        return _run(configs, out, jax.jit(v_init), jax.jit(run_chunk), total, chunk, progress)
+    program = _Program(jax.jit(v_init), jax.jit(run_chunk), total, chunk)
+    say = report or (lambda _msg: None)
+    return _session(configs, out, program, force=force, resume=resume, progress=progress, say=say)
+
+
+def stored_members(run_dir: Path, timesteps: int | None = None) -> list[TrainConfig]:
+    """The member configs of jax run ``run_dir`` (``members.json``), with a new ``timesteps``.
+
+    What ``train_members(..., resume=True)`` continues: ``opsrl train --resume DIR``.
+    """
+    configs = jax_checkpoint.load_members(Path(run_dir))
+    return [c.replace(timesteps=timesteps) for c in configs] if timesteps else configs
+
+
+def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
+    """ConfigError unless ``configs`` are the stored members of run ``out`` (up to resumables)."""
+    from opsrl.agents.ppo import RESUMABLE_CHANGES
+
+    if not rundir.is_run_dir(out):
+        raise ConfigError(
+            "resume", str(out), f"not an opsrl run directory (no {rundir.STATUS} marker)"
+        )
+    stored = jax_checkpoint.load_members(out)
+    where = str(out / jax_checkpoint.MEMBERS)
+    if len(stored) != len(configs):
+        raise ConfigError(
+            "config", where, f"the run trains {len(stored)} members, {len(configs)} were given"
+        )
+    for k, (c, s) in enumerate(zip(configs, stored, strict=True)):
+        now, was = c.to_dict(), s.to_dict()
+        diff = [
+            f"{f}={now.get(f)!r} (stored: {v!r})"
+            for f, v in was.items()
+            if f not in RESUMABLE_CHANGES and now.get(f) != v
+        ]
+        if diff:
+            raise ConfigError(
+                "config",
+                where,
+                f"member {k} differs from the stored run: {', '.join(diff)}; a resume "
+                "continues the stored members and may only change timesteps",
+            )
+
+
+class _Program(NamedTuple):
+    """The compiled pieces of one jax training program (:func:`train_members`)."""
+
+    v_init: Any  # member keys -> stacked Runner
+    v_chunk: Any  # (Runner, n_active) -> (Runner, metrics (members, chunk))
+    total: int  # updates to reach cfg.timesteps
+    chunk: int
+
+
+class _Start(NamedTuple):
+    """Where a session starts: a Runner, the metrics so far, the updates done, time spent."""
+
+    runner: Any
+    metrics: dict[str, NDArray[Any]]
+    n_updates: int
+    state: dict[str, Any]
+
+
+def _member_keys(configs: Sequence[TrainConfig]) -> Any:
+    jax, jnp = _jax()
+    # XLA's RngBitGenerator keys ("rbg"): ~20 % faster training than threefry on CPU
+    return jnp.stack([jax.random.key(c.seed, impl="rbg") for c in configs])
+
+
+def _session(
+    configs: list[TrainConfig],
+    out: Path,
+    program: _Program,
+    *,
+    force: bool,
+    resume: bool,
+    progress: bool,
+    say: Callable[[str], None],
+) -> dict[str, Any]:
+    """Claim (or reopen) run ``out``, load a resume's checkpoint, train; Ctrl-C: Interrupted."""
+    jax, _ = _jax()
+    cfg = configs[0]
+    ckpt_path = out / rundir.CHECKPOINT
+    lock: rundir.RunLock | None = None
+    claimed = False
+    with Signals() as signals:
+        try:
+            with signals.deferred():
+                start = None
+                if resume:
+                    lock = rundir.open_for_resume(out)
+                    if ckpt_path.exists():  # checked against this program before any write
+                        template = jax.eval_shape(program.v_init, _member_keys(configs))
+                        runner, metrics, state = jax_checkpoint.load(ckpt_path, template)
+                        start = _Start(runner, metrics, state["n_updates"], state)
+                    else:  # stopped before its first chunk: train from update 0
+                        _clear_members(out, configs)
+                else:
+                    lock = rundir.claim(out, force=force)  # marker, lock; deletes opsrl's files
+                claimed = True
+                cfg.save(out / rundir.CONFIG)  # records a resume's new timesteps
+                jax_checkpoint.save_members(out, configs, member_dirs(configs))
+                rollout = cfg.n_envs * cfg.n_steps
+                done = start.n_updates * rollout if start else 0
+                rundir.write_status(out, "running", done, trainer="jax", checkpoint=bool(start))
+            if resume:
+                at = f"at step {done:,}" if start else f"from step 0 (no {rundir.CHECKPOINT} yet)"
+                say(f"resuming {out} {at}; training to {program.total * rollout:,} timesteps")
+            return _run(configs, out, program, progress, signals, start)
+        except KeyboardInterrupt as e:
+            stop = _interrupted(e)
+            stop.run_dir = out if claimed else None
+            if claimed and stop.checkpoint_timesteps is None:  # stopped before the chunk loop
+                st = rundir.read_status(out) or {}
+                ckpt, steps = bool(st.get("checkpoint")), int(st.get("num_timesteps", 0))
+                stop.checkpoint_timesteps = steps if ckpt else None
+                if st.get("status") == "running":
+                    rundir.write_status(out, "interrupted", steps, trainer="jax", checkpoint=ckpt)
+            raise stop from None
+        finally:
+            if lock is not None:
+                lock.release()
+
+
+def _interrupted(e: KeyboardInterrupt) -> Interrupted:
+    """``e`` as an :class:`Interrupted` (a plain Ctrl-C outside the main thread: SIGINT)."""
+    return e if isinstance(e, Interrupted) else Interrupted(getattr(e, "signum", signal.SIGINT))
+
+
+def _clear_members(out: Path, configs: Sequence[TrainConfig]) -> None:
+    """Forget the outputs of a run that never checkpointed (it starts again from update 0)."""
+    rundir.clear_progress(out)
+    for rel in member_dirs(configs):
+        if rel:
+            shutil.rmtree(out / rel, ignore_errors=True)
+    for name in (POLICY_FILE, "metrics.csv"):
+        (out / name).unlink(missing_ok=True)
 
 
 def _run(
     configs: list[TrainConfig],
     out: Path,
-    v_init: Any,
-    v_chunk: Any,
-    total: int,
-    chunk: int,
+    program: _Program,
     progress: bool,
+    signals: Signals,
+    start: _Start | None,
 ) -> dict[str, Any]:
-    """Compile, run the chunks, and write the policies, metrics and results of every member."""
-    jax, jnp = _jax()
+    """Compile, run the chunks (checkpointing), and write every member's outputs.
+
+    Each chunk's results are committed (Runner, metrics, update count together, signals held
+    back) only once computed, so a checkpoint always holds one consistent state.
+    """
+    jax, _ = _jax()
+    cfg = configs[0]
+    rollout = cfg.n_envs * cfg.n_steps
+    total, chunk = program.total, program.chunk
+    t0 = time.perf_counter()
+    runner = start.runner if start else program.v_init(_member_keys(configs))
+    jax.block_until_ready(runner)
+    done0 = start.n_updates if start else 0
+    if done0 < total:
+        jax.block_until_ready(program.v_chunk(runner, 0))  # compile (masked chunk: no update)
+    compile_s = time.perf_counter() - t0
+    parts: list[dict[str, NDArray[Any]]] = [start.metrics] if start and start.n_updates else []
+    done, saved = done0, (done0 if start else None)
+    prior = start.state if start else {}
+    every = cfg.checkpoint_every
+    next_at = (done * rollout // every + 1) * every if every else 0
+    status, stop = "done", None
+    t1, c1 = time.perf_counter(), time.process_time()
+
+    def clock() -> dict[str, float]:
+        return {
+            "train_wall_s": prior.get("train_wall_s", 0.0) + time.perf_counter() - t1,
+            "train_cpu_s": prior.get("train_cpu_s", 0.0) + time.process_time() - c1,
+        }
+
+    bar = _Bar(progress, total, done, rollout)
+    try:
+        with bar:
+            while done < total:
+                k = min(chunk, total - done)
+                new, m = program.v_chunk(runner, k)
+                part = {name: np.asarray(a)[:, :k] for name, a in m.items()}
+                jax.block_until_ready(new)
+                with signals.deferred():  # one consistent state, whatever signal comes
+                    runner, done = new, done + k
+                    parts.append(part)
+                bar.advance(done, part)
+                if every and done * rollout >= next_at:
+                    with signals.deferred():
+                        _checkpoint(out, runner, parts, done, rollout, clock(), "running")
+                        saved = done
+                    next_at = (done * rollout // every + 1) * every
+    except KeyboardInterrupt as e:
+        status = "interrupted"
+        stop = _interrupted(e)
+    with signals.deferred():
+        if done and saved != done:
+            _checkpoint(out, runner, parts, done, rollout, clock(), status)
+            saved = done
+        metrics = _concat(parts)
+        timing = {"compile_s": compile_s, "t1": t1, "c1": c1, "done0": done0, **clock()}
+        results = _write_outputs(configs, out, runner, metrics, done, status, timing)
+    if stop is not None:
+        stop.checkpoint_timesteps = saved * rollout if saved else None
+        raise stop
+    return results
+
+
+def _concat(parts: list[dict[str, NDArray[Any]]]) -> dict[str, NDArray[Any]]:
+    """The per-member metrics of the chunks so far, (members, updates) each."""
+    if not parts:
+        return {}
+    return {name: np.concatenate([p[name] for p in parts], axis=1) for name in parts[0]}
+
+
+def _checkpoint(
+    out: Path,
+    runner: Runner,
+    parts: list[dict[str, NDArray[Any]]],
+    done: int,
+    rollout: int,
+    clock: dict[str, float],
+    status: str,
+) -> None:
+    """The whole training state after ``done`` updates, then the marker that points at it."""
+    state = {"n_updates": done, "num_timesteps": done * rollout, **clock}
+    jax_checkpoint.save(out / rundir.CHECKPOINT, runner, _concat(parts), state)
+    parts[:] = [_concat(parts)]  # one array per metric from now on: no quadratic copying
+    rundir.write_status(out, status, done * rollout, trainer="jax", checkpoint=True)
+
+
+class _Bar:
+    """The progress bar of the chunk loop (rich, on stderr, with an ETA); off: silent."""
+
+    def __init__(self, on: bool, total: int, done: int, rollout: int) -> None:
+        self.rollout = rollout
+        self._bar: Any = None
+        self._task: Any = None
+        if on:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            self._bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("updates"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=Console(stderr=True),
+            )
+            self._task = self._bar.add_task("training", total=total, completed=done)
+
+    def __enter__(self) -> _Bar:
+        if self._bar is not None:
+            self._bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def advance(self, done: int, part: dict[str, NDArray[Any]]) -> None:
+        """Show ``done`` updates and the members' mean episode return of the last one."""
+        if self._bar is None:
+            return
+        last = part["ep_return_mean"][:, -1]
+        ret = float(np.nanmean(last)) if np.isfinite(last).any() else float("nan")
+        desc = f"{done * self.rollout:,} steps  ep_return {ret:.4f}"
+        self._bar.update(self._task, completed=done, description=desc)
+
+
+def _write_outputs(
+    configs: list[TrainConfig],
+    out: Path,
+    runner: Runner,
+    metrics: dict[str, NDArray[Any]],
+    done: int,
+    status: str,
+    timing: dict[str, Any],
+) -> dict[str, Any]:
+    """Every member's policy, metrics and results, the run's results and its marker."""
     cfg = configs[0]
     seeds = [c.seed for c in configs]
-    # XLA's RngBitGenerator keys ("rbg"): ~20 % faster training than threefry on CPU
-    keys = jnp.stack([jax.random.key(s, impl="rbg") for s in seeds])
-    t0 = time.perf_counter()
-    runner = v_init(keys)
-    jax.block_until_ready(runner)
-    runner_c, _ = v_chunk(runner, 0)  # compile (a masked chunk: no update runs)
-    jax.block_until_ready(runner_c)
-    compile_s = time.perf_counter() - t0
-    parts: list[dict[str, Any]] = []
-    done_updates, status = 0, "done"
-    t1, c1 = time.perf_counter(), time.process_time()
-    try:
-        while done_updates < total:
-            k = min(chunk, total - done_updates)
-            runner, m = v_chunk(runner, k)
-            parts.append({name: np.asarray(a)[:, :k] for name, a in m.items()})
-            done_updates += k
-            if progress:
-                ret = np.nanmean(parts[-1]["ep_return_mean"][:, -1])
-                print(f"update {done_updates}/{total}  ep_return {ret:.4f}", flush=True)
-    except KeyboardInterrupt:
-        status = "interrupted"
-    wall, cpu = time.perf_counter() - t1, time.process_time() - c1
+    wall, cpu = time.perf_counter() - timing["t1"], time.process_time() - timing["c1"]
     rollout = cfg.n_envs * cfg.n_steps
-    steps = done_updates * rollout
-    metrics = {
-        name: np.concatenate([p[name] for p in parts], axis=1) if parts else np.zeros((1, 0))
-        for name in (parts[0] if parts else {})
-    }
+    steps = done * rollout
     varying = [f for f in HYPER_FIELDS if len({getattr(c, f) for c in configs}) > 1]
     per_member = []
     for i, (c, rel) in enumerate(zip(configs, member_dirs(configs), strict=True)):
@@ -699,7 +968,7 @@ def _run(
         params = {k: np.asarray(v[i]) for k, v in runner.params.items()}
         save_policy(params, d / POLICY_FILE, {"task": cfg.task, "obs_model": cfg.obs_model})
         seed_m = {k: v[i] for k, v in metrics.items()}
-        if parts:
+        if metrics:
             _metrics_csv(d / "metrics.csv", seed_m, rollout)
         tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
         tail = tail[np.isfinite(tail)]
@@ -714,24 +983,25 @@ def _run(
         if d != out:
             _write_json(d / "results.json", res)
         per_member.append(res)
+    trained = (done - timing["done0"]) * rollout
     results = {
         "status": status,
         "trainer": "jax",
         "seeds": list(dict.fromkeys(seeds)),
         "members": len(configs),
         "num_timesteps": steps,
+        "trained_timesteps": trained,  # by this session (a resume continues from the rest)
         "wall_s": wall,
-        "compile_s": compile_s,
+        "compile_s": timing["compile_s"],
         "cpu_s": cpu,  # process CPU time of the training (all threads): a load-robust measure
-        "env_steps_per_s": steps * len(configs) / wall if wall > 0 else float("nan"),
+        "env_steps_per_s": trained * len(configs) / wall if wall > 0 else float("nan"),
+        "train_wall_s": timing["train_wall_s"],  # all sessions together
         "per_seed": per_member,  # one entry per member (per seed when there is no grid)
     }
     if varying:
         results["grid"] = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}
     _write_json(out / "results.json", results)
-    rundir.write_status(out, status, steps, trainer="jax")
-    if status == "interrupted":
-        raise KeyboardInterrupt
+    rundir.write_status(out, status, steps, trainer="jax", checkpoint=done > 0)
     return results
 
 

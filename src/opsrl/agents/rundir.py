@@ -53,7 +53,7 @@ OPSRL_ENTRIES = frozenset(
     {STATUS, CONFIG, CHECKPOINT, METRICS, RESULTS, TENSORBOARD, SB3_EXPORT, LOCK}
     | {"demo_results.json"}
     | {"procedure.json", "procedure.csv", "timeline.png", "summary.txt"}  # opsrl plan
-    | {"policy.safetensors"}  # the jax trainer (opsrl.agents.jax_policy)
+    | {"policy.safetensors", "members.json"}  # the jax trainer (opsrl.agents.jax_ppo)
 )
 """Entries opsrl writes into a run directory: the only ones ``--force`` deletes."""
 
