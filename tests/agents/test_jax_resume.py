@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import shutil
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,3 +238,64 @@ def test_pytree_round_trip_with_rbg_keys_and_metrics(tmp_path):
     with pytest.raises(ConfigError, match="metrics loss do not hold 2 updates"):
         jax_checkpoint.save(path, tree, metrics, {"n_updates": 2})
         jax_checkpoint.load(path, jax.eval_shape(lambda: tree))
+
+
+def test_a_grid_run_resumes_bit_for_bit(tmp_path, monkeypatch):
+    """``--grid ent_coef=0,0.1``: the traced hyperparameters are part of the checkpointed
+    Runner, and members.json brings back the member_<k> layout and settings."""
+    cfg = BASE.replace(timesteps=4 * ROLLOUT)
+    grid = {"ent_coef": [0.0, 0.1]}
+    jax_ppo.train(cfg, tmp_path / "straight", seeds=[0], grid=grid, progress=False, chunk=2)
+    out = tmp_path / "run"
+    _stop_at(monkeypatch, 1, KeyboardInterrupt())
+    with pytest.raises(Interrupted) as e:
+        jax_ppo.train(cfg, out, seeds=[0], grid=grid, progress=False, chunk=2)
+    assert e.value.checkpoint_timesteps == 2 * ROLLOUT
+    monkeypatch.undo()
+    members = jax_ppo.stored_members(out)
+    assert [(c.ent_coef, c.seed) for c in members] == [(0.0, 0), (0.1, 0)]
+    res = jax_ppo.train_members(members, out, progress=False, chunk=2, resume=True)
+    assert res["grid"] == grid and [m["dir"] for m in res["per_seed"]] == ["member_0", "member_1"]
+    _same_run(tmp_path / "straight", out, dirs=("member_0", "member_1"))
+
+
+@pytest.mark.slow
+def test_a_real_sigint_mid_run_resumes_to_the_straight_run(tmp_path, capsys):
+    """``python -m opsrl.cli train --trainer jax`` stopped by SIGINT at some chunk: exit 130,
+    the message names the checkpoint, and its resume equals one straight run of that length
+    (chunks of 32 updates in all three programs)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    import opsrl
+
+    src = str(Path(opsrl.__file__).resolve().parents[1])
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump({**SMALL, "timesteps": 10**6, "checkpoint_every": 2048}))
+    run = tmp_path / "run"
+    argv = ["train", "--trainer", "jax", "--seeds", "0-1", "--config", str(cfg), "--no-progress"]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "opsrl.cli", *argv, "--out", str(run)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": src},
+    )
+    try:
+        t0 = time.monotonic()
+        while not ((run / "status.json").exists() and _status(run).get("checkpoint")):
+            assert time.monotonic() - t0 < 300 and p.poll() is None, "no checkpoint"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        p.kill()
+    assert p.returncode == 130, err
+    saved = jax_checkpoint.read_state(run / "checkpoint.safetensors")["num_timesteps"]
+    assert f"interrupted by SIGINT: checkpoint of step {saved:,} saved in {run}" in err, err
+    assert "Traceback" not in err and _status(run)["status"] == "interrupted"
+    total = saved + 2048
+    assert main(["train", "--resume", str(run), "--timesteps", str(total), "--no-progress"]) == 0
+    jax_ppo.train(BASE.replace(timesteps=total), tmp_path / "straight", seeds=SEEDS, progress=False)
+    _same_run(tmp_path / "straight", run)

@@ -45,6 +45,11 @@ float32 arrays, never pickled) and ``metrics.csv``; with several members each on
 ``seed_<s>/`` (seeds only) or ``member_<k>/`` (a grid; its ``config.yaml`` and
 ``results.json`` name its settings), a run directory of its own. :class:`JaxMLPPolicy`
 loads it as a Policy for :mod:`opsrl.agents.evaluate` (``opsrl evaluate --run DIR``).
+It also holds ``members.json`` (the members' configs) and ``checkpoint.safetensors``, the whole
+training state of every member (:mod:`.jax_checkpoint`), written every ``checkpoint_every``
+timesteps, at the end and on Ctrl-C / SIGTERM: ``opsrl train --resume DIR [--timesteps N]``
+(``train_members(stored_members(DIR, N), DIR, resume=True)``) continues it, bit for bit the
+run that was never stopped.
 """
 
 from __future__ import annotations
@@ -832,11 +837,19 @@ def _run(
     status, stop = "done", None
     t1, c1 = time.perf_counter(), time.process_time()
 
-    def clock() -> dict[str, float]:
-        return {
-            "train_wall_s": prior.get("train_wall_s", 0.0) + time.perf_counter() - t1,
-            "train_cpu_s": prior.get("train_cpu_s", 0.0) + time.process_time() - c1,
-        }
+    def save(status: str) -> dict[str, Any]:
+        """Checkpoint (unless done already) and every member's outputs, signals held back."""
+        nonlocal saved
+        with signals.deferred():
+            clock = {
+                "train_wall_s": prior.get("train_wall_s", 0.0) + time.perf_counter() - t1,
+                "train_cpu_s": prior.get("train_cpu_s", 0.0) + time.process_time() - c1,
+            }
+            if done and saved != done:
+                _checkpoint(out, runner, parts, done, rollout, clock)
+                saved = done
+            timing = {"compile_s": compile_s, "t1": t1, "c1": c1, "done0": done0, **clock}
+            return _write_outputs(configs, out, runner, _concat(parts), done, status, timing)
 
     bar = _Bar(progress, total, done, rollout)
     try:
@@ -851,20 +864,12 @@ def _run(
                     parts.append(part)
                 bar.advance(done, part)
                 if every and done * rollout >= next_at:
-                    with signals.deferred():
-                        _checkpoint(out, runner, parts, done, rollout, clock(), "running")
-                        saved = done
+                    save("running")  # a killed run keeps this, evaluable and resumable
                     next_at = (done * rollout // every + 1) * every
     except KeyboardInterrupt as e:
         status = "interrupted"
         stop = _interrupted(e)
-    with signals.deferred():
-        if done and saved != done:
-            _checkpoint(out, runner, parts, done, rollout, clock(), status)
-            saved = done
-        metrics = _concat(parts)
-        timing = {"compile_s": compile_s, "t1": t1, "c1": c1, "done0": done0, **clock()}
-        results = _write_outputs(configs, out, runner, metrics, done, status, timing)
+    results = save(status)
     if stop is not None:
         stop.checkpoint_timesteps = saved * rollout if saved else None
         raise stop
@@ -885,13 +890,11 @@ def _checkpoint(
     done: int,
     rollout: int,
     clock: dict[str, float],
-    status: str,
 ) -> None:
-    """The whole training state after ``done`` updates, then the marker that points at it."""
+    """The whole training state after ``done`` updates (:mod:`.jax_checkpoint`)."""
     state = {"n_updates": done, "num_timesteps": done * rollout, **clock}
     jax_checkpoint.save(out / rundir.CHECKPOINT, runner, _concat(parts), state)
     parts[:] = [_concat(parts)]  # one array per metric from now on: no quadratic copying
-    rundir.write_status(out, status, done * rollout, trainer="jax", checkpoint=True)
 
 
 class _Bar:

@@ -9,6 +9,8 @@ Layout (``opsrl train --out DIR``)::
     metrics.csv              one row per PPO iteration (stable-baselines3's CSV logger)
     tb/                      TensorBoard event files
     results.json             summary of the last training session
+    members.json             jax trainer (``--trainer jax``): the members' configs, for a resume;
+                             its checkpoint holds every member's state (opsrl.agents.jax_checkpoint)
     model.zip                only with ``--export-sb3``: a stable-baselines3 zip for SB3 users;
                              it contains pickles (trusted input only) and opsrl never reads it
     .opsrl.lock              the lock of the process writing the directory
