@@ -111,7 +111,7 @@ def test_ctrl_c_inside_a_chunk_saves_a_checkpoint_that_resumes_bit_for_bit(
     _same_run(straight, out)
 
 
-def test_a_crash_resumes_from_the_last_periodic_checkpoint(straight, tmp_path, monkeypatch):
+def test_a_crash_resumes_from_the_last_periodic_checkpoint(straight, tmp_path, monkeypatch, capsys):
     """checkpoint_every=96 steps, chunks of 64: checkpoints at whole chunks (128 steps); a
     crash (no Ctrl-C: no final checkpoint) in the 3rd chunk leaves the one of step 128."""
     out = tmp_path / "run"
@@ -120,10 +120,14 @@ def test_a_crash_resumes_from_the_last_periodic_checkpoint(straight, tmp_path, m
         jax_ppo.train(BASE.replace(checkpoint_every=96), out, seeds=SEEDS, progress=False, chunk=2)
     st = _status(out)
     assert (st["status"], st["num_timesteps"], st["checkpoint"]) == ("running", 128, True)
+    assert jax_checkpoint.read_state(out / "checkpoint.safetensors")["n_updates"] == 4
     monkeypatch.undo()
     members = jax_ppo.stored_members(out)
     assert [(c.seed, c.checkpoint_every) for c in members] == [(0, 96), (1, 96)]
-    jax_ppo.train_members(members, out, progress=False, chunk=2, resume=True)
+    capsys.readouterr()
+    jax_ppo.train_members(members, out, progress=True, chunk=2, resume=True)
+    bar = capsys.readouterr().err  # the progress bar: updates of the whole run, an ETA
+    assert "6/6 updates" in bar and "192 steps" in bar and "ETA" in bar, bar
     _same_run(straight, out)
 
 
@@ -219,6 +223,8 @@ def test_pytree_round_trip_with_rbg_keys_and_metrics(tmp_path):
     """Any pytree: keys go to uint32 words and back (same draws), dtypes and shapes kept."""
     keys = jnp.stack([jax.random.key(s, impl="rbg") for s in (3, 4)])
     tree = {"a": jnp.arange(6.0).reshape(2, 3), "k": keys, "n": (jnp.int32(7), jnp.ones(2, bool))}
+    tree = jax.jit(lambda t: {**t, "w": 0.5})(tree)  # a Python number: a weakly typed leaf
+    assert tree["w"].weak_type
     path = tmp_path / "c.safetensors"
     metrics = {"loss": np.arange(6, dtype=np.float32).reshape(2, 3)}
     jax_checkpoint.save(path, tree, metrics, {"n_updates": 3})
@@ -226,6 +232,8 @@ def test_pytree_round_trip_with_rbg_keys_and_metrics(tmp_path):
     assert state == {"n_updates": 3}
     np.testing.assert_array_equal(m["loss"], metrics["loss"])
     assert got["n"][0].dtype == jnp.int32 and got["n"][1].dtype == bool
+    assert got["w"].weak_type and (jnp.float32(1) * got["w"]).dtype == jnp.float32
+    assert not got["a"].weak_type
     np.testing.assert_array_equal(got["a"], tree["a"])
     draw = jax.vmap(lambda k: jax.random.uniform(k, (4,)))
     np.testing.assert_array_equal(draw(got["k"]), draw(keys))

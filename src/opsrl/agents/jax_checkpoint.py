@@ -43,6 +43,18 @@ def _is_key(leaf: Any) -> bool:
     return bool(jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key))
 
 
+def _weak(a: NDArray[Any]) -> Any:
+    """``a`` as a weakly typed jax array, as a Python number traced into the Runner would be.
+
+    A weak leaf loaded as a strong one would change the dtypes the program promotes to (a
+    float64 scalar times float32 arrays), so it is restored weak (jax has no public call).
+    """
+    _, jnp = _jax()
+    from jax._src.lax import lax as jax_lax
+
+    return jax_lax._convert_element_type(jnp.asarray(a), np.dtype(a.dtype), weak_type=True)
+
+
 def _digest(arrays: Mapping[str, NDArray[Any]]) -> str:
     h = hashlib.sha256()
     for k in sorted(arrays):
@@ -145,7 +157,7 @@ def load(path: Path, template: Any) -> tuple[Any, dict[str, NDArray[Any]], dict[
         else:
             exp = t
             ok = a.shape == tuple(t.shape) and a.dtype == np.dtype(t.dtype)
-            leaf = jnp.asarray(a) if ok else None
+            leaf = (_weak(a) if getattr(t, "weak_type", False) else jnp.asarray(a)) if ok else None
             have, need = a.dtype, np.dtype(t.dtype)
         if not ok or entry.get("path") != name:
             raise _bad(

@@ -837,8 +837,12 @@ def _run(
     status, stop = "done", None
     t1, c1 = time.perf_counter(), time.process_time()
 
-    def save(status: str) -> dict[str, Any]:
-        """Checkpoint (unless done already) and every member's outputs, signals held back."""
+    def save(status: str, outputs: bool = True) -> dict[str, Any]:
+        """Checkpoint (unless done already), then every member's outputs or just the marker.
+
+        Signals are held back meanwhile. The periodic checkpoints write no outputs: those
+        (pandas CSVs) cost ~20 ms per member, the checkpoint ~8 ms for five members.
+        """
         nonlocal saved
         with signals.deferred():
             clock = {
@@ -848,6 +852,9 @@ def _run(
             if done and saved != done:
                 _checkpoint(out, runner, parts, done, rollout, clock)
                 saved = done
+            if not outputs:
+                rundir.write_status(out, status, done * rollout, trainer="jax", checkpoint=True)
+                return {}
             timing = {"compile_s": compile_s, "t1": t1, "c1": c1, "done0": done0, **clock}
             return _write_outputs(configs, out, runner, _concat(parts), done, status, timing)
 
@@ -864,7 +871,7 @@ def _run(
                     parts.append(part)
                 bar.advance(done, part)
                 if every and done * rollout >= next_at:
-                    save("running")  # a killed run keeps this, evaluable and resumable
+                    save("running", outputs=False)  # what a killed run resumes from
                     next_at = (done * rollout // every + 1) * every
     except KeyboardInterrupt as e:
         status = "interrupted"
