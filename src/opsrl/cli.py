@@ -134,9 +134,9 @@ def _train_jax(
     from opsrl.agents import jax_ppo
     from opsrl.agents.interrupt import Interrupted
 
-    out = Path(args.resume if resume else args.out or "")
     if not resume and not args.out:
         raise ConfigError("out", None, "--out DIR is required")
+    out = Path(args.resume if resume else args.out)
     try:
         if resume:
             members = jax_ppo.stored_members(out, cfg.timesteps)
