@@ -137,7 +137,12 @@ def _train_jax(cfg: Any, args: argparse.Namespace, seeds: list[int] | None) -> i
         grid=_grid(args.grid),
         force=args.force,
         progress=not args.no_progress,
+        subspace_dim=args.subspace_dim,
+        projection=args.projection,
     )
+    if "subspace" in res:
+        sp = res["subspace"]
+        _say(f"random subspace: d = {sp['d']} of D = {sp['D']} ({sp['projection']} projection)")
     _say(
         f"trained {res['members']} member(s) ({len(res['seeds'])} seed(s)) x "
         f"{res['num_timesteps']} steps in "
@@ -242,6 +247,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise ConfigError("seeds", args.seeds, "several seeds need --trainer jax")
         if args.grid:
             raise ConfigError("grid", args.grid, "a grid in one program needs --trainer jax")
+        if args.subspace_dim is not None:
+            raise ConfigError("subspace_dim", args.subspace_dim, "needs --trainer jax")
         if not args.out:
             raise ConfigError("out", None, "--out DIR is required (or --resume DIR)")
         out = Path(args.out)
@@ -611,6 +618,21 @@ def _add_train_parser(sub: Any) -> None:
         "intervention_penalty; repeatable: the product; members settings x seeds, each in "
         "DIR/member_<k>) (default: none)",
     )
+    t.add_argument(
+        "--subspace-dim",
+        dest="subspace_dim",
+        type=int,
+        metavar="D",
+        help="jax trainer: random-subspace PPO (paper Sec. II.C), only D numbers trained, "
+        "theta = theta0 + P theta_d (default: the full network)",
+    )
+    t.add_argument(
+        "--projection",
+        default="auto",
+        choices=("auto", "dense", "fastfood"),
+        help="with --subspace-dim: the random projection P; auto: dense while (network "
+        "parameters) x D <= 2^22, else fastfood (default: 'auto')",
+    )
     t.set_defaults(func=cmd_train)
 
 
@@ -776,6 +798,13 @@ def _add_study_parser(sub: Any) -> None:
             q.add_argument("--trainer", default="sb3", choices=("sb3", "jax"),
                            help="jax: the jobs of one n_steps train as one vectorised program "
                            "(default: sb3)")  # fmt: skip
+        if name == "intrinsic-dim":
+            q.add_argument("--trainer", default="jax", choices=("jax", "sb3"),
+                           help="jax: the seeds of one d train as one program (default); sb3: "
+                           "stable-baselines3, one job per seed")  # fmt: skip
+            q.add_argument("--projection", default="auto", choices=("auto", "dense", "fastfood"),
+                           help="the random D x d projection (jax; sb3: dense only); auto: dense "
+                           "while D * d <= 2^22, else fastfood")  # fmt: skip
         if name == "robustness":
             q.add_argument("--agents-from", dest="agents_from", metavar="DIR",
                            help="take the agents from an `opsrl compare` directory")  # fmt: skip
@@ -830,7 +859,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     else:
         from opsrl.studies.intrinsic_dim import intrinsic_dim
 
-        intrinsic_dim(args.task, args.preset, out, **common)
+        intrinsic_dim(args.task, args.preset, out, trainer=args.trainer,
+                      projection=args.projection, **common)  # fmt: skip
         table = "table6.md"
     print((out / table).read_text())
     return 0

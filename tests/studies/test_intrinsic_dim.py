@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import torch
 
@@ -73,3 +76,44 @@ def test_subspace_ppo_trains_only_theta_d() -> None:
         delta = flat - sub.theta0
         np.testing.assert_allclose(delta, sub.P @ (sub.P.T @ delta), atol=1e-5)
         np.testing.assert_allclose(delta, sub.P @ sub.theta_d, atol=1e-5)
+
+
+def test_jax_intrinsic_dim_study_runs_and_resumes(tmp_path: Path) -> None:
+    """``trainer: jax``: one job per d trains both seeds as one program; each seed's result is
+    the evaluation of its own policy; a rerun trains nothing; the tables and report render."""
+    from opsrl.agents import jax_ppo
+    from opsrl.agents.evaluate import evaluate
+    from opsrl.studies.intrinsic_dim import EVAL_SEED, Preset, intrinsic_dim, jobs_for
+
+    pr = Preset(dims=(5, 2000), timesteps=24 * 64, seeds=2, episodes=5)
+    out = tmp_path / "idim"
+    res = intrinsic_dim("stationkeep", pr, out, obs_models=("ldr",), workers=2, progress=False,
+                        trainer="jax")  # fmt: skip
+    rows = jobs_for("stationkeep", pr, out, ("ldr",), "jax", "auto")
+    assert len(rows) == 3 and all(j.config["seeds"] == [0, 1] for *_, j in rows)
+    r = res["obs_models"]["ldr"]
+    assert r["projections"] == {"5": "dense", "2000": "fastfood"}  # D * 2000 > 2^22
+    for om, d, job in rows:
+        rec = json.loads((out / "jobs" / f"{job.id}.json").read_text())["result"]
+        assert [s["seed"] for s in rec["per_seed"]] == [0, 1] and rec["D"] == r["D"]
+        run = Path(job.context["run_dir"])
+        sub = json.loads((run / "results.json").read_text()).get("subspace")
+        assert (sub is None) == (d is None) and (d is None or sub["d"] == d)
+        _, pol = jax_ppo.load_run(run / "seed_1")
+        ev = evaluate(pol, "stationkeep", episodes=5, ic="random", obs_model=om, seed=EVAL_SEED)
+        assert ev.mean == rec["per_seed"][1]["mean"]
+    base = r["per_seed"]["None"]
+    np.testing.assert_allclose(r["baseline"]["mean"], np.mean([s["mean"] for s in base]))
+    assert [c["d"] for c in r["curve"]] == [5, 2000]
+    assert all((out / f).exists() for f in ("results.json", "table6.md", "fig14.png"))
+    mtimes = {str(p): p.stat().st_mtime_ns for p in (out / "runs").rglob("policy.safetensors")}
+    assert len(mtimes) == 6
+    res2 = intrinsic_dim("stationkeep", pr, out, obs_models=("ldr",), workers=2,
+                         progress=False, trainer="jax")  # fmt: skip
+    assert res2 == res
+    after = {str(p): p.stat().st_mtime_ns for p in (out / "runs").rglob("policy.safetensors")}
+    assert after == mtimes  # nothing trained again
+    from opsrl.report import intrinsic_dim_html
+
+    html = intrinsic_dim_html(res)
+    assert "ldr" in html and f"{r['D']:,}" in html

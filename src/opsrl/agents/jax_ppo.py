@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
@@ -82,9 +83,11 @@ from opsrl.tasks.base import ConfigError, get_task
 __all__ = [
     "HYPER_FIELDS",
     "POLICY_FILE",
+    "PROJECTIONS",
     "SHAPE_FIELDS",
     "Hyper",
     "JaxMLPPolicy",
+    "Subspace",
     "check_members",
     "expand_grid",
     "init_params",
@@ -136,6 +139,174 @@ def adam_update(
         denom = jnp.sqrt(nu[k]) / jnp.sqrt(bc2) + eps
         new[k] = params[k] - (lr / bc1) * mu[k] / denom
     return new, AdamState(t, mu, nu), norm
+
+
+# -- random-subspace training (paper Sec. II.C; Li et al. 2018) ----------------------------------
+PROJECTIONS = ("auto", "dense", "fastfood")
+DENSE_MAX = 2**22
+"""``projection="auto"``: dense while D * d <= this many floats (16 MiB a member), else fastfood."""
+_SUBSPACE_SALT = 0x5B5
+"""``fold_in`` constant of the projection's key (the member's key itself is left unsplit)."""
+
+
+class SubState(NamedTuple):
+    """A member's subspace: ``theta = theta0 + P theta_d`` (:func:`expand`).
+
+    ``proj`` is ``(P,)`` (dense, D x d) or ``(B, perm, G)`` (fastfood, length L each).
+    """
+
+    theta_d: Any
+    theta0: Any
+    proj: tuple[Any, ...]
+
+
+def fwht(x: Any) -> Any:
+    """Unnormalised Walsh-Hadamard transform of the last axis (length L = 2^k): ``H_L x``.
+
+    ``H_L`` is Sylvester's ``[[H, H], [H, -H]]`` (``scipy.linalg.hadamard``); log2 L butterfly
+    stages, each a reshape to (..., L / 2h, 2, h) and ``(a + b, a - b)``: O(L log L).
+    """
+    _, jnp = _jax()
+    n = x.shape[-1]
+    if n & (n - 1):
+        raise ValueError(f"fwht needs a power-of-two length, got {n}")
+    lead, h = x.shape[:-1], 1
+    while h < n:
+        y = x.reshape(*lead, n // (2 * h), 2, h)
+        a, b = y[..., 0, :], y[..., 1, :]
+        x = jnp.stack([a + b, a - b], axis=-2).reshape(*lead, n)
+        h *= 2
+    return x
+
+
+def fastfood_len(n_params: int) -> int:
+    """L = 2^ceil(log2 D): the padded length of the fastfood transform."""
+    return 1 << max(0, (int(n_params) - 1).bit_length())
+
+
+def choose_projection(n_params: int, d: int, projection: str = "auto") -> str:
+    """The projection used: ``auto`` is ``dense`` when D * d <= :data:`DENSE_MAX`, else fastfood.
+
+    ConfigError for an unknown name or a d outside [1, D] (dense) / [1, L] (fastfood).
+    """
+    if projection not in PROJECTIONS:
+        raise ConfigError("projection", projection, f"choose one of {list(PROJECTIONS)}")
+    if projection == "auto":
+        projection = "dense" if n_params * d <= DENSE_MAX else "fastfood"
+    top = n_params if projection == "dense" else fastfood_len(n_params)
+    if isinstance(d, bool) or not isinstance(d, int) or not 1 <= d <= top:
+        raise ConfigError("subspace_dim", d, f"must be an integer in [1, {top}] ({projection})")
+    return projection
+
+
+def make_projection(key: Any, n_params: int, d: int, kind: str) -> tuple[Any, ...]:
+    """The random arrays of a D x d projection (``kind`` ``dense`` or ``fastfood``).
+
+    dense: ``(P,)`` with P the Q of the reduced QR of a D x d standard-normal matrix
+    (orthonormal columns; D * d floats). fastfood: ``(B, perm, G)``, B random +-1, perm a
+    random permutation of range(L), G standard normal (3 L numbers); see :func:`project`.
+    """
+    jax, jnp = _jax()
+    if kind == "dense":
+        q, _ = jnp.linalg.qr(jax.random.normal(key, (n_params, d), jnp.float32))
+        return (q,)
+    n = fastfood_len(n_params)
+    kb, kp, kg = jax.random.split(key, 3)
+    b = jax.random.rademacher(kb, (n,), jnp.float32)
+    g = jax.random.normal(kg, (n,), jnp.float32)
+    return b, jax.random.permutation(kp, n).astype(jnp.int32), g
+
+
+def project(proj: tuple[Any, ...], theta_d: Any, n_params: int) -> Any:
+    """``P theta_d`` (length D) for the arrays of :func:`make_projection`.
+
+    Fastfood (Li et al. 2018, after Le, Sarlos & Smola 2013): pad theta_d to L, then
+    ``V x = H G Pi H B x`` (H unnormalised Walsh-Hadamard, :func:`fwht`), keep the first D
+    entries. Column j of V is ``H G Pi (b_j H e_j)``: ``Pi H B e_j`` has entries +-1, so
+    ``||V e_j||^2 = (G u)^T H^T H (G u) = L sum(G^2)`` exactly (H^T H = L I). Dividing by
+    ``sqrt(L sum(G^2))`` makes every column in R^L unit norm; keeping D of its L entries
+    leaves an expected squared norm D / L, so a further ``1 / sqrt(D / L)`` gives column norms
+    ~1 (together: ``1 / sqrt(D sum(G^2))``). Columns are only nearly orthogonal (unlike dense).
+    """
+    _, jnp = _jax()
+    if len(proj) == 1:
+        return proj[0] @ theta_d
+    b, perm, g = proj
+    n = b.shape[0]
+    x = jnp.zeros(n, theta_d.dtype).at[: theta_d.shape[0]].set(theta_d)
+    x = fwht(g * fwht(b * x)[perm])[:n_params]
+    return x / jnp.sqrt(n_params * jnp.sum(g * g))
+
+
+def _flat_layout(params: Params) -> list[tuple[str, tuple[int, ...]]]:
+    """(name, shape) in the fixed flattening order: sorted names (pi before vf)."""
+    return [(k, tuple(params[k].shape)) for k in sorted(params)]
+
+
+def flatten_params(params: Params) -> Any:
+    """The network's D parameters as one vector (:func:`_flat_layout` order)."""
+    _, jnp = _jax()
+    return jnp.concatenate([params[k].reshape(-1) for k, _ in _flat_layout(params)])
+
+
+def unflatten_params(flat: Any, layout: Sequence[tuple[str, tuple[int, ...]]]) -> Params:
+    """Inverse of :func:`flatten_params` for the layout of a template network."""
+    out, i = {}, 0
+    for k, shape in layout:
+        n = math.prod(shape)
+        out[k] = flat[i : i + n].reshape(shape)
+        i += n
+    return out
+
+
+def count_params(obs_dim: int, n_modes: int, net_arch: Sequence[int]) -> int:
+    """D: the number of parameters of the policy and value networks together."""
+    sizes = [obs_dim, *net_arch]
+    hidden = sum((i + 1) * o for i, o in itertools.pairwise(sizes))
+    return 2 * hidden + (sizes[-1] + 1) * (n_modes + 1)
+
+
+class Subspace(NamedTuple):
+    """Random-subspace PPO of a program: ``d`` trained numbers, ``projection`` dense/fastfood.
+
+    Every member trains ``theta_d`` (d numbers, zero at the start) with
+    ``theta = theta0 + P theta_d``: theta0 is the member's usual initialisation (the one the
+    full network of that seed starts from) and P is drawn from ``fold_in(member key,
+    0x5B5)`` (the member key is ``jax.random.key(seed, impl="rbg")``; folding leaves the
+    key's own draws, the network and the episodes, unchanged). Use :meth:`of`.
+    """
+
+    d: int
+    projection: str
+    n_params: int
+
+    @classmethod
+    def of(cls, d: int, projection: str, obs_dim: int, n_modes: int, arch: Sequence[int]) -> Any:
+        """The program's subspace (the projection chosen by :func:`choose_projection`)."""
+        n = count_params(obs_dim, n_modes, arch)
+        return cls(int(d), choose_projection(n, d, projection), n)
+
+    def info(self) -> dict[str, Any]:
+        """What results.json records: d, D, the projection and how P is seeded."""
+        return {"d": self.d, "D": self.n_params, "projection": self.projection,
+                "auto_rule": f"dense if D * d <= {DENSE_MAX} else fastfood",
+                "projection_key": "fold_in(jax.random.key(seed, impl='rbg'), 0x5B5)"}  # fmt: skip
+
+    def start(self, key: Any, params: Params) -> SubState:
+        """The member's SubState: theta_d = 0, theta0 = ``params`` flattened, P from ``key``."""
+        _, jnp = _jax()
+        proj = make_projection(jax_fold(key), self.n_params, self.d, self.projection)
+        return SubState(jnp.zeros(self.d, jnp.float32), flatten_params(params), proj)
+
+    def expand(self, s: SubState, theta_d: Any, layout: Any) -> Params:
+        """The network parameters ``theta0 + P theta_d`` (differentiable in theta_d)."""
+        return unflatten_params(s.theta0 + project(s.proj, theta_d, self.n_params), layout)
+
+
+def jax_fold(key: Any) -> Any:
+    """The projection's key of a member key (:class:`Subspace`)."""
+    jax, _ = _jax()
+    return jax.random.fold_in(key, _SUBSPACE_SALT)
 
 
 # -- the training program ---------------------------------------------------------------
@@ -227,6 +398,7 @@ class Runner(NamedTuple):
     env: EnvCarry
     key: Any
     hp: Hyper | None = None  # traced per-member hyperparameters (None: the config's constants)
+    sub: SubState | None = None  # random-subspace training: params = theta0 + P theta_d
 
 
 def _make_env_step(
@@ -316,8 +488,47 @@ def _ppo_loss(h: Hyper, params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[
     return loss, (pg, v_loss, ent, clip_frac, approx_kl)
 
 
+def _start(
+    subspace: Subspace | None, member: Any, params: Params
+) -> tuple[AdamState, SubState | None]:
+    """Adam's state of the trained numbers and the SubState (P from fold_in(member key))."""
+    if subspace is None:
+        return adam_init(params), None
+    sub = subspace.start(member, params)
+    return adam_init({"theta_d": sub.theta_d}), sub
+
+
+def _trained_loss(
+    h: Hyper, r: Runner, subspace: Subspace | None, layout: Any
+) -> tuple[Params, Callable[[Params, Any], Any]]:
+    """The trained numbers and their minibatch loss: the network's, or theta_d's through P."""
+    if subspace is None or r.sub is None:
+        return r.params, partial(_ppo_loss, h)
+    sub = r.sub
+
+    def loss(p: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[Any, ...]]:
+        return _ppo_loss(h, subspace.expand(sub, p["theta_d"], layout), b)
+
+    return {"theta_d": sub.theta_d}, loss
+
+
+def _materialise(
+    trained: Params, r: Runner, subspace: Subspace | None, layout: Any
+) -> tuple[Params, SubState | None]:
+    """(network parameters, SubState) after an update: ``theta0 + P theta_d`` in a subspace."""
+    if subspace is None or r.sub is None:
+        return trained, r.sub
+    sub = r.sub._replace(theta_d=trained["theta_d"])
+    return subspace.expand(sub, sub.theta_d, layout), sub
+
+
 def make_parts(
-    cfg: TrainConfig, env: JaxEnv, shield: JaxShield | None = None, *, traced: bool = False
+    cfg: TrainConfig,
+    env: JaxEnv,
+    shield: JaxShield | None = None,
+    *,
+    traced: bool = False,
+    subspace: Subspace | None = None,
 ) -> Parts:
     """The traceable pieces of training: ``init``, ``update`` and ``update_seeds``.
 
@@ -325,22 +536,29 @@ def make_parts(
     PPO update of ``n_epochs`` x ``n_minibatches`` gradient steps; ``update_seeds``: the same
     for a Runner stacked over members (seeds x settings). No Python runs per step or
     minibatch. ``traced``: the :data:`HYPER_FIELDS` come from ``Runner.hp`` (set it after
-    ``init``; one value per member), not from ``cfg``.
+    ``init``; one value per member), not from ``cfg``. ``subspace``: only ``Runner.sub.theta_d``
+    trains (Adam and gradient clipping on its gradient, which flows through P); ``Runner.params``
+    is ``theta0 + P theta_d``, materialised after every update for the next rollout.
     """
     jax, jnp = _jax()
     n, t_len = cfg.n_envs, cfg.n_steps
     batch = n * t_len
     mb = batch // cfg.n_minibatches
 
-    def init(key: Any) -> Runner:
-        k_net, k_env, key = jax.random.split(key, 3)
+    def init(member: Any) -> Runner:
+        k_net, k_env, key = jax.random.split(member, 3)
         params = init_params(k_net, env.obs_dim, env.n_modes, cfg.net_arch)
         state, obs = env.sample(k_env, n)
         carry = EnvCarry(state, obs, jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.float32))
-        return Runner(params, adam_init(params), carry, key)
+        opt, sub = _start(subspace, member, params)
+        return Runner(params, opt, carry, key, sub=sub)
 
     env_step = _make_env_step(cfg, env, shield)
     const = hyper_of(cfg)
+    layout = _flat_layout(
+        jax.eval_shape(lambda: init_params(jax.random.key(0), env.obs_dim, env.n_modes,
+                                           cfg.net_arch))
+    )  # fmt: skip
 
     @per_member
     def rollout_keys(key: Any) -> tuple[Any, Any, Any]:
@@ -381,7 +599,8 @@ def make_parts(
         """The PPO2 update: n_epochs x n_minibatches clipped-surrogate Adam steps."""
         flat, k_perm, (rew, done, ep_ret, hit, bad) = data
         h = hyper(r)
-        grad_fn = jax.value_and_grad(partial(_ppo_loss, h), has_aux=True)
+        start, loss_fn = _trained_loss(h, r, subspace, layout)
+        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
         def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
             perm = jax.random.permutation(k, batch)
@@ -395,8 +614,9 @@ def make_parts(
             return jax.lax.scan(sgd, c, mbs)
 
         (params, opt), aux = jax.lax.scan(
-            epoch, (r.params, r.opt), jax.random.split(k_perm, cfg.n_epochs)
+            epoch, (start, r.opt), jax.random.split(k_perm, cfg.n_epochs)
         )
+        params, sub = _materialise(params, r, subspace, layout)
         n_ep = jnp.sum(done)
         metrics = {
             "episodes": n_ep,
@@ -413,7 +633,7 @@ def make_parts(
                 )
             },
         }
-        return r._replace(params=params, opt=opt), metrics
+        return r._replace(params=params, opt=opt, sub=sub), metrics
 
     def update(r: Runner) -> tuple[Runner, dict[str, Any]]:
         return learn(*rollout(r))
@@ -582,16 +802,19 @@ def train(
     force: bool = False,
     progress: bool = True,
     chunk: int = 32,
+    subspace_dim: int | None = None,
+    projection: str = "auto",
 ) -> dict[str, Any]:
     """Train one policy per seed and per setting of a grid as one program.
 
     ``seeds`` default to ``[cfg.seed]``; ``grid`` is ``{"ent_coef": [0.0, 0.1], ...}``
     (:data:`HYPER_FIELDS` only). Members are settings x seeds (:func:`expand_grid`); see
-    :func:`train_members`.
+    :func:`train_members` (also for ``subspace_dim`` and ``projection``).
     """
     return train_members(
-        expand_grid(cfg, seeds, grid), out, force=force, progress=progress, chunk=chunk
-    )
+        expand_grid(cfg, seeds, grid), out, force=force, progress=progress, chunk=chunk,
+        subspace_dim=subspace_dim, projection=projection,
+    )  # fmt: skip
 
 
 def train_members(
@@ -601,6 +824,8 @@ def train_members(
     force: bool = False,
     progress: bool = True,
     chunk: int = 32,
+    subspace_dim: int | None = None,
+    projection: str = "auto",
 ) -> dict[str, Any]:
     """Train one policy per config as one jitted program (:func:`check_members`).
 
@@ -613,6 +838,12 @@ def train_members(
 
     The program runs in chunks of ``chunk`` updates (one compiled function, the last chunk
     masked) so that progress is printed and Ctrl-C saves the policies reached so far.
+
+    ``subspace_dim`` d (paper Sec. II.C, intrinsic dimension): random-subspace PPO, each
+    member training d numbers theta_d with ``theta = theta0 + P theta_d`` (:class:`Subspace`;
+    ``projection``: ``dense``, ``fastfood`` or ``auto``, :func:`choose_projection`). The saved
+    ``policy.safetensors`` is the materialised theta in the usual layout; results.json adds
+    ``subspace`` (d, D, the projection used).
     """
     jax, jnp = _jax()
     out = Path(out)
@@ -622,7 +853,10 @@ def train_members(
     cfg = configs[0]
     traced = len({hyper_of(c) for c in configs}) > 1
     env, shield = make_env(cfg, seed=cfg.seed)  # validates before any write
-    init, _, update_seeds = make_parts(cfg, env, shield, traced=traced)
+    sub = None
+    if subspace_dim is not None:
+        sub = Subspace.of(subspace_dim, projection, env.obs_dim, env.n_modes, cfg.net_arch)
+    init, _, update_seeds = make_parts(cfg, env, shield, traced=traced, subspace=sub)
     total = n_updates(cfg)
     chunk = max(1, min(chunk, total))
 
@@ -644,7 +878,11 @@ def train_members(
     with rundir.claim(out, force=force):  # the marker, the lock; deletes only opsrl's files
         cfg.save(out / rundir.CONFIG)
         rundir.write_status(out, "running", 0, trainer="jax")
-        return _run(configs, out, jax.jit(v_init), jax.jit(run_chunk), total, chunk, progress)
+        res = _run(configs, out, jax.jit(v_init), jax.jit(run_chunk), total, chunk, progress)
+        if sub is not None:
+            res["subspace"] = sub.info()
+            _write_json(out / "results.json", res)
+        return res
 
 
 def _run(

@@ -8,9 +8,18 @@ torch module (its parameters become plain tensors recomputed from ``theta_d``);
 :class:`SubspacePolicy` is stable-baselines3's ``MlpPolicy`` wrapped that way, so PPO's own
 update trains ``theta_d``. ``P`` is regenerated from its seed, never stored (D x d floats).
 
-The study sweeps d, trains each (d, seed) as one job (:mod:`opsrl.studies.runner`) next to the
-full network (the baseline, 100 %), evaluates on 100 random ICs and reports
-``d_int90`` = the smallest d whose mean reward (over seeds) reaches 90 % of the baseline's.
+The study sweeps d next to the full network (the baseline, 100 %), evaluates every trained
+policy on 100 random ICs (seeds 1000, ...) and reports ``d_int90`` = the smallest d whose mean
+reward (over seeds) reaches 90 % of the baseline's. Two trainers:
+
+* ``jax`` (default): one study job per (observation model, d) trains all its seeds as one
+  program (:func:`opsrl.agents.jax_ppo.train_members` with ``subspace_dim``: theta0 is the
+  seed's usual initialisation, P drawn from the seed's key; ``projection`` ``dense`` (QR, as
+  here), ``fastfood`` (Li et al.'s O(D) transform) or ``auto``: dense while D * d <= 2^22);
+  its run directory ``runs/<job id>/seed_<s>/`` holds each seed's materialised policy
+  (:func:`train_subspace_jax`);
+* ``sb3``: one job per (observation model, d, seed), stable-baselines3 with
+  :class:`SubspacePolicy` (:func:`train_subspace`; dense projection only).
 """
 
 from __future__ import annotations
@@ -31,6 +40,8 @@ from opsrl.studies.runner import Job, run_study
 SCHEMA = "opsrl-intrinsic-dim/1"
 EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.intrinsic_dim:train_subspace"
+JAX_FN = "opsrl.studies.intrinsic_dim:train_subspace_jax"
+TRAINERS = ("jax", "sb3")
 
 # Paper Table 6 (d_int90).
 PAPER_TABLE6 = {
@@ -157,7 +168,7 @@ PRESETS = {
 
 
 def train_subspace(cfg: dict[str, Any]) -> dict[str, Any]:
-    """Study job: PPO in a d-dimensional subspace (``d`` None: the full network), evaluated.
+    """Study job (sb3): PPO in a d-dimensional subspace (``d`` None: the full network), evaluated.
 
     ``cfg``: ``train`` (TrainConfig fields), ``d``, ``episodes``.
     """
@@ -194,6 +205,39 @@ def train_subspace(cfg: dict[str, Any]) -> dict[str, Any]:
             "D": int(n_params), "trained_params": int(n_total)}  # fmt: skip
 
 
+def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Study job: all seeds of one d as one jax program (``d`` None: the full network).
+
+    ``cfg``: ``train`` (TrainConfig fields), ``seeds``, ``d``, ``projection``, ``episodes``
+    and ``run_dir``. Returns ``per_seed`` (seed, mean, std, failure_rate of the evaluation on
+    random ICs), ``D``, the ``projection`` used (None for the full network) and the program's
+    wall / compile seconds.
+    """
+    from opsrl.agents import jax_ppo
+    from opsrl.agents.evaluate import evaluate
+    from opsrl.config import from_dict
+
+    tc = from_dict(cfg["train"], source="intrinsic-dim job")
+    configs = [tc.replace(seed=int(s), trainer="jax") for s in cfg["seeds"]]
+    run_dir = Path(cfg["run_dir"])
+    d = cfg["d"]
+    summary = jax_ppo.train_members(configs, run_dir, force=True, progress=False,
+                                    subspace_dim=None if d is None else int(d),
+                                    projection=cfg.get("projection") or "auto")  # fmt: skip
+    per_seed = []
+    for c, rel in zip(configs, jax_ppo.member_dirs(configs), strict=True):
+        _, policy = jax_ppo.load_run(run_dir / rel if rel else run_dir)
+        res = evaluate(policy, c.task, episodes=int(cfg["episodes"]), ic="random",
+                       obs_model=c.obs_model, seed=EVAL_SEED)  # fmt: skip
+        per_seed.append({"seed": c.seed, "mean": res.mean, "std": res.std,
+                         "failure_rate": res.failure_rate})  # fmt: skip
+    sub = summary.get("subspace")
+    n_params = sum(int(np.prod(v.shape)) for v in policy.params.values())
+    return {"per_seed": per_seed, "D": n_params, "projection": sub["projection"] if sub else None,
+            "trained_params": int(d) if d is not None else n_params,
+            "train_wall_s": summary["wall_s"], "compile_s": summary["compile_s"]}  # fmt: skip
+
+
 def d_int90(dims: list[int], means: list[float], baseline: float) -> int | None:
     """Smallest d whose mean reward reaches 90 % of the baseline (None: none does)."""
     level = baseline - 0.1 * abs(baseline)
@@ -201,6 +245,45 @@ def d_int90(dims: list[int], means: list[float], baseline: float) -> int | None:
         if m >= level:
             return int(d)
     return None
+
+
+def jobs_for(
+    task: str, pr: Preset, out: Path, obs_models: tuple[str, ...], trainer: str, projection: str
+) -> list[tuple[str, int | None, Job]]:
+    """(observation model, d, job) of the sweep; d None is the full network.
+
+    ``jax``: one job per (observation model, d), all seeds inside (its run directory under
+    ``out/runs/``; the projection is part of a subspace job's identity). ``sb3``: one job per
+    (observation model, d, seed), as before the jax trainer existed.
+    """
+    from opsrl.config import TrainConfig
+
+    rows: list[tuple[str, int | None, Job]] = []
+    for om in obs_models:
+        for d in (None, *pr.dims):
+            if trainer == "jax":
+                tc = TrainConfig(task=task, obs_model=om, timesteps=pr.timesteps, seed=0,
+                                 trainer="jax")  # fmt: skip
+                conf = {"trainer": "jax", "train": tc.to_dict(), "seeds": list(range(pr.seeds)),
+                        "d": d, "projection": None if d is None else projection,
+                        "episodes": pr.episodes}  # fmt: skip
+                run_dir = str(out / "runs" / Job(JAX_FN, conf).id)
+                rows.append((om, d, Job(JAX_FN, conf, {"run_dir": run_dir})))
+                continue
+            for seed in range(pr.seeds):
+                tc = TrainConfig(task=task, obs_model=om, timesteps=pr.timesteps, seed=seed)
+                conf = {"train": tc.to_dict(), "d": d, "episodes": pr.episodes}
+                rows.append((om, d, Job(JOB_FN, conf)))
+    return rows
+
+
+def _seed_results(rows: list[tuple[str, int | None, Job]], found: dict[str, Any]) -> Any:
+    """(observation model, d) -> the per-seed results (a jax job's ``per_seed``, else jobs)."""
+    per: dict[tuple[str, int | None], list[dict[str, Any]]] = {}
+    for om, d, j in rows:
+        r = found[j.id]
+        per.setdefault((om, d), []).extend(r["per_seed"] if "per_seed" in r else [r])
+    return per
 
 
 def intrinsic_dim(
@@ -213,35 +296,39 @@ def intrinsic_dim(
     address: str | None = None,
     workers: int | None = None,
     progress: bool = True,
+    trainer: str = "jax",
+    projection: str = "auto",
 ) -> dict[str, Any]:
     """Run (or resume) the sweep into ``out``: results.json, table6.md, fig14.png.
 
     ``obs_models`` default: stationkeeping ``full``, ``error_vector`` and ``ldr``; else ``ldr``.
+    ``trainer``: ``jax`` (default; ``projection`` ``auto``, ``dense`` or ``fastfood``) or
+    ``sb3`` (dense projection only).
     """
-    from opsrl.config import TrainConfig
+    from opsrl.agents.jax_ppo import PROJECTIONS
 
     if isinstance(preset, str) and preset not in PRESETS:
         raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
+    if trainer not in TRAINERS:
+        raise ConfigError("trainer", trainer, f"choose one of {list(TRAINERS)}")
+    if projection not in PROJECTIONS or (trainer == "sb3" and projection == "fastfood"):
+        raise ConfigError("projection", projection,
+                          "choose auto, dense or fastfood (sb3: auto or dense)")  # fmt: skip
     pr = PRESETS[preset] if isinstance(preset, str) else preset
     if obs_models is None:
         obs_models = ("full", "error_vector", "ldr") if task == "stationkeep" else ("ldr",)
-    rows = []
-    for om in obs_models:
-        for d in (None, *pr.dims):
-            for seed in range(pr.seeds):
-                tc = TrainConfig(task=task, obs_model=om, timesteps=pr.timesteps, seed=seed)
-                conf = {"train": tc.to_dict(), "d": d, "episodes": pr.episodes}
-                rows.append((om, d, Job(JOB_FN, conf)))
     out = Path(out)
+    rows = jobs_for(task, pr, out, obs_models, trainer, projection)
     res = run_study([j for *_, j in rows], out, backend=backend, address=address,
                     workers=workers, progress=progress)  # fmt: skip
     res.raise_if_failed()
+    seeds = _seed_results(rows, res.results)
     per: dict[str, Any] = {}
     for om in obs_models:
-        base = [res.results[j.id]["mean"] for o, d, j in rows if o == om and d is None]
+        base = [r["mean"] for r in seeds[(om, None)]]
         curve = []
         for d in pr.dims:
-            ms = [res.results[j.id]["mean"] for o, dd, j in rows if o == om and dd == d]
+            ms = [r["mean"] for r in seeds[(om, d)]]
             curve.append({"d": d, "mean": float(np.mean(ms)), "std": float(np.std(ms))})
         D = next(res.results[j.id]["D"] for o, d, j in rows if o == om)
         bm = float(np.mean(base))
@@ -250,8 +337,13 @@ def intrinsic_dim(
             "baseline": {"mean": bm, "std": float(np.std(base))},
             "curve": curve,
             "d_int90": d_int90([int(c["d"]) for c in curve], [c["mean"] for c in curve], bm),
+            "per_seed": {str(d): seeds[(om, d)] for d in (None, *pr.dims)},
         }
-    results = {"schema": SCHEMA, "task": task, "preset_values": asdict(pr), "obs_models": per,
+        if trainer == "jax":
+            per[om]["projections"] = {str(d): res.results[j.id]["projection"]
+                                      for o, d, j in rows if o == om and d is not None}  # fmt: skip
+    results = {"schema": SCHEMA, "task": task, "trainer": trainer, "projection": projection,
+               "eval_seed": EVAL_SEED, "preset_values": asdict(pr), "obs_models": per,
                "paper_table6": PAPER_TABLE6}  # fmt: skip
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "table6.md").write_text(markdown(results))
