@@ -45,6 +45,12 @@ float32 arrays, never pickled) and ``metrics.csv``; with several members each on
 ``seed_<s>/`` (seeds only) or ``member_<k>/`` (a grid; its ``config.yaml`` and
 ``results.json`` name its settings), a run directory of its own. :class:`JaxMLPPolicy`
 loads it as a Policy for :mod:`opsrl.agents.evaluate` (``opsrl evaluate --run DIR``).
+
+Random-subspace PPO (paper Sec. II.C, the intrinsic dimension of Sec. V.D; Li et al. 2018):
+``train(..., subspace_dim=d, projection=...)`` trains d numbers per member, ``theta = theta0 +
+P theta_d`` (:class:`Subspace`; P dense with orthonormal columns, or the O(D) fastfood
+transform, :func:`project`); Adam and gradient clipping act on theta_d alone, as SB3 with the
+torch ``SubspacePolicy`` of :mod:`opsrl.studies.intrinsic_dim` (whose only parameter is theta_d).
 """
 
 from __future__ import annotations
@@ -232,8 +238,7 @@ def project(proj: tuple[Any, ...], theta_d: Any, n_params: int) -> Any:
     if len(proj) == 1:
         return proj[0] @ theta_d
     b, perm, g = proj
-    n = b.shape[0]
-    x = jnp.zeros(n, theta_d.dtype).at[: theta_d.shape[0]].set(theta_d)
+    x = jnp.pad(theta_d, (0, b.shape[0] - theta_d.shape[0]))
     x = fwht(g * fwht(b * x)[perm])[:n_params]
     return x / jnp.sqrt(n_params * jnp.sum(g * g))
 
