@@ -6,8 +6,10 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
+from opsrl.errors import ConfigError
 from opsrl.studies.intrinsic_dim import Subspace, d_int90, projection
 
 
@@ -117,3 +119,32 @@ def test_jax_intrinsic_dim_study_runs_and_resumes(tmp_path: Path) -> None:
 
     html = intrinsic_dim_html(res)
     assert "ldr" in html and f"{r['D']:,}" in html
+
+
+def test_cli_wiring_of_the_trainer_and_projection(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``opsrl study intrinsic-dim`` defaults to the jax trainer and passes --projection on;
+    ``opsrl train --subspace-dim`` needs --trainer jax."""
+    from opsrl import cli
+    from opsrl.studies import intrinsic_dim as idim
+
+    args = cli.build_parser().parse_args(
+        ["study", "intrinsic-dim", "--task", "stationkeep", "--out", "x"]
+    )
+    assert (args.trainer, args.projection) == ("jax", "auto")
+    seen: dict[str, object] = {}
+    real = idim.intrinsic_dim
+
+    def fake(task: str, preset: str, out: Path, **kw: object) -> None:
+        seen.update(kw, task=task)
+        (Path(out) / "table6.md").write_text("t")
+
+    monkeypatch.setattr(idim, "intrinsic_dim", fake)
+    argv = ["study", "intrinsic-dim", "--task", "stationkeep", "--out", str(tmp_path),
+            "--trainer", "sb3", "--projection", "dense"]  # fmt: skip
+    assert cli.main(argv) == 0
+    assert seen["trainer"] == "sb3" and seen["projection"] == "dense"
+    assert cli.main(["train", "--subspace-dim", "3", "--out", str(tmp_path / "r")]) == 2
+    with pytest.raises(ConfigError):
+        real("stationkeep", "quick", tmp_path / "s", trainer="sb3", projection="fastfood")
