@@ -618,6 +618,12 @@ def _add_train_parser(sub: Any) -> None:
         "intervention_penalty; repeatable: the product; members settings x seeds, each in "
         "DIR/member_<k>) (default: none)",
     )
+    _add_subspace_args(t)
+    t.set_defaults(func=cmd_train)
+
+
+def _add_subspace_args(t: Any) -> None:
+    """``opsrl train --subspace-dim D [--projection ...]`` (jax trainer; paper Sec. II.C)."""
     t.add_argument(
         "--subspace-dim",
         dest="subspace_dim",
@@ -633,7 +639,6 @@ def _add_train_parser(sub: Any) -> None:
         help="with --subspace-dim: the random projection P; auto: dense while (network "
         "parameters) x D <= 2^22, else fastfood (default: 'auto')",
     )
-    t.set_defaults(func=cmd_train)
 
 
 def _add_evaluate_parser(sub: Any) -> None:

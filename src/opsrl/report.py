@@ -432,9 +432,20 @@ def intrinsic_dim_html(r: dict[str, Any]) -> str:
         f"<tr><td>{html.escape(k)}</td><td class='paper'>{html.escape(v)}</td></tr>"
         for k, v in r.get("paper_table6", {}).items()
     ]
+    how = ""
+    if "trainer" in r:  # studies written since the jax trainer: which trainer and projection
+        proj = {p for d in r["obs_models"].values() for p in d.get("projections", {}).values()}
+        used = f" (used: {', '.join(sorted(proj))})" if proj else ""
+        proj_txt = html.escape(f"{r.get('projection')}{used}")
+        how = f"<p><small>trainer {html.escape(r['trainer'])}; projection {proj_txt}</small></p>"
     return (
-        '<table class="table6">' + "\n".join(rows) + "</table><p></p>"
-        '<table class="table6-paper">' + "\n".join(paper) + "</table>"
+        '<table class="table6">'
+        + "\n".join(rows)
+        + "</table><p></p>"
+        + how
+        + '<table class="table6-paper">'
+        + "\n".join(paper)
+        + "</table>"
     )
 
 

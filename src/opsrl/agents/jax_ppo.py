@@ -248,6 +248,13 @@ def _flat_layout(params: Params) -> list[tuple[str, tuple[int, ...]]]:
     return [(k, tuple(params[k].shape)) for k in sorted(params)]
 
 
+def _net_layout(obs_dim: int, n_modes: int, net_arch: Sequence[int]) -> list[Any]:
+    """The :func:`_flat_layout` of the networks of :func:`init_params` (shapes only)."""
+    jax, _ = _jax()
+    shapes = jax.eval_shape(lambda: init_params(jax.random.key(0), obs_dim, n_modes, net_arch))
+    return _flat_layout(shapes)
+
+
 def flatten_params(params: Params) -> Any:
     """The network's D parameters as one vector (:func:`_flat_layout` order)."""
     _, jnp = _jax()
@@ -542,8 +549,7 @@ def make_parts(
     for a Runner stacked over members (seeds x settings). No Python runs per step or
     minibatch. ``traced``: the :data:`HYPER_FIELDS` come from ``Runner.hp`` (set it after
     ``init``; one value per member), not from ``cfg``. ``subspace``: only ``Runner.sub.theta_d``
-    trains (Adam and gradient clipping on its gradient, which flows through P); ``Runner.params``
-    is ``theta0 + P theta_d``, materialised after every update for the next rollout.
+    trains (its gradient flows through P); ``Runner.params`` = theta0 + P theta_d after updates.
     """
     jax, jnp = _jax()
     n, t_len = cfg.n_envs, cfg.n_steps
@@ -560,10 +566,7 @@ def make_parts(
 
     env_step = _make_env_step(cfg, env, shield)
     const = hyper_of(cfg)
-    layout = _flat_layout(
-        jax.eval_shape(lambda: init_params(jax.random.key(0), env.obs_dim, env.n_modes,
-                                           cfg.net_arch))
-    )  # fmt: skip
+    layout = _net_layout(env.obs_dim, env.n_modes, cfg.net_arch)  # of the flat theta
 
     @per_member
     def rollout_keys(key: Any) -> tuple[Any, Any, Any]:
