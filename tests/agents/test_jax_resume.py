@@ -307,3 +307,23 @@ def test_a_real_sigint_mid_run_resumes_to_the_straight_run(tmp_path, capsys):
     assert main(["train", "--resume", str(run), "--timesteps", str(total), "--no-progress"]) == 0
     jax_ppo.train(BASE.replace(timesteps=total), tmp_path / "straight", seeds=SEEDS, progress=False)
     _same_run(tmp_path / "straight", run)
+
+
+def test_a_subspace_run_resumes_in_its_subspace(tmp_path, monkeypatch):
+    """members.json records subspace_dim / projection; the resumed run is the straight one."""
+    sub = {"subspace_dim": 40, "projection": "fastfood"}
+    cfg = BASE.replace(timesteps=4 * ROLLOUT)
+    straight = tmp_path / "straight"
+    jax_ppo.train(cfg, straight, seeds=SEEDS, progress=False, chunk=2, **sub)
+    run = tmp_path / "run"
+    _stop_at(monkeypatch, 1, KeyboardInterrupt())
+    with pytest.raises(Interrupted):
+        jax_ppo.train(cfg, run, seeds=SEEDS, progress=False, chunk=2, **sub)
+    monkeypatch.undo()
+    assert jax_ppo.stored_subspace(run) == sub
+    res = jax_ppo.train_members(
+        jax_ppo.stored_members(run), run, progress=False, chunk=2, resume=True,
+        **jax_ppo.stored_subspace(run),
+    )  # fmt: skip
+    assert res["subspace"]["d"] == 40 and res["subspace"]["projection"] == "fastfood"
+    _same_run(straight, run)

@@ -174,12 +174,22 @@ def load(path: Path, template: Any) -> tuple[Any, dict[str, NDArray[Any]], dict[
     return jax.tree_util.tree_unflatten(treedef, leaves), metrics, state
 
 
-def save_members(run_dir: Path, configs: Sequence[TrainConfig], dirs: Sequence[str]) -> None:
-    """``members.json``: each member's config and directory, in program order."""
-    data = {
+def save_members(
+    run_dir: Path,
+    configs: Sequence[TrainConfig],
+    dirs: Sequence[str],
+    extra: dict[str, Any] | None = None,
+) -> None:
+    """``members.json``: each member's config and directory, in program order.
+
+    ``extra``: the program's keywords beside the configs (``subspace_dim``, ``projection``).
+    """
+    data: dict[str, Any] = {
         "schema": MEMBERS_SCHEMA,
         "members": [{"dir": d, "config": c.to_dict()} for c, d in zip(configs, dirs, strict=True)],
     }
+    if extra:
+        data["program"] = dict(extra)
     rundir.atomic_write(Path(run_dir) / MEMBERS, json.dumps(data, indent=2))
 
 
@@ -202,3 +212,17 @@ def load_members(run_dir: Path) -> list[TrainConfig]:
         raise
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise ConfigError("members", str(path), f"not a members file opsrl wrote: {e}") from e
+
+
+PROGRAM_KEYS = ("subspace_dim", "projection")
+"""The keywords of :func:`~.jax_ppo.train_members` that ``members.json`` may record."""
+
+
+def load_extra(run_dir: Path) -> dict[str, Any]:
+    """The program keywords ``members.json`` recorded (``{}``: none; ConfigError if bad)."""
+    path = Path(run_dir) / MEMBERS
+    load_members(run_dir)  # the file exists and is one opsrl wrote
+    extra = json.loads(path.read_text()).get("program", {})
+    if not isinstance(extra, dict) or set(extra) - set(PROGRAM_KEYS):
+        raise ConfigError("members", str(path), f"its 'program' entry {extra!r} is not opsrl's")
+    return extra
