@@ -666,7 +666,7 @@ def _add_subspace_args(t: Any) -> None:
         default="auto",
         choices=("auto", "dense", "fastfood"),
         help="with --subspace-dim: the random projection P; auto: dense while (network "
-        "parameters) x D <= 2^22, else fastfood (default: 'auto')",
+        "parameters) x D <= 2^20, else fastfood (default: 'auto')",
     )
 
 
@@ -838,7 +838,7 @@ def _add_study_parser(sub: Any) -> None:
                            "stable-baselines3, one job per seed")  # fmt: skip
             q.add_argument("--projection", default="auto", choices=("auto", "dense", "fastfood"),
                            help="the random D x d projection (jax; sb3: dense only); auto: dense "
-                           "while D * d <= 2^22, else fastfood")  # fmt: skip
+                           "while D * d <= 2^20, else fastfood")  # fmt: skip
         if name == "robustness":
             q.add_argument("--agents-from", dest="agents_from", metavar="DIR",
                            help="take the agents from an `opsrl compare` directory")  # fmt: skip

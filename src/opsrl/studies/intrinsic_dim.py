@@ -15,7 +15,7 @@ reward (over seeds) reaches 90 % of the baseline's. Two trainers:
 * ``jax`` (default): one study job per (observation model, d) trains all its seeds as one
   program (:func:`opsrl.agents.jax_ppo.train_members` with ``subspace_dim``: theta0 is the
   seed's usual initialisation, P drawn from the seed's key; ``projection`` ``dense`` (QR, as
-  here), ``fastfood`` (Li et al.'s O(D) transform) or ``auto``: dense while D * d <= 2^22);
+  here), ``fastfood`` (Li et al.'s O(D) transform) or ``auto``: dense while D * d <= 2^20);
   its run directory ``runs/<job id>/seed_<s>/`` holds each seed's materialised policy
   (:func:`train_subspace_jax`);
 * ``sb3``: one job per (observation model, d, seed), stable-baselines3 with
