@@ -829,9 +829,10 @@ def _add_study_parser(sub: Any) -> None:
         q.add_argument("--workers", type=int, help="processes (default: CPU count)")
         q.add_argument("--no-progress", action="store_true", help="no progress bar")
         if name == "sensitivity":
-            q.add_argument("--trainer", default="sb3", choices=("sb3", "jax"),
+            q.add_argument("--trainer", default="jax", choices=("jax", "sb3"),
                            help="jax: the jobs of one n_steps train as one vectorised program "
-                           "(default: sb3)")  # fmt: skip
+                           "(default; learning parity with sb3 shown, README); sb3: "
+                           "stable-baselines3, one job per (config, seed)")  # fmt: skip
         if name == "intrinsic-dim":
             q.add_argument("--trainer", default="jax", choices=("jax", "sb3"),
                            help="jax: the seeds of one d train as one program (default); sb3: "

@@ -13,7 +13,7 @@ from opsrl.studies.sensitivity import Preset, jobs_for, sensitivity
 def test_tiny_sensitivity_study(tmp_path: Path) -> None:
     pr = Preset(timesteps=24 * 32, seeds=2, episodes=10, grid=(("gamma", (0.9, 0.99)),))
     out = tmp_path / "sens"
-    res = sensitivity("stationkeep", pr, out, workers=2, progress=False)
+    res = sensitivity("stationkeep", pr, out, workers=2, progress=False, trainer="sb3")
     assert res["finished"] == 4 and not res["failed"]
     rows = jobs_for("stationkeep", pr, out)
     # per value: mean and 1 sigma over the seeds' evaluated rewards, read back from job files
@@ -41,7 +41,7 @@ def test_tiny_sensitivity_study(tmp_path: Path) -> None:
     moved.parent.mkdir()
     out.rename(moved)
     stamps = {p: p.stat().st_mtime_ns for p in moved.rglob("*") if p.is_file()}
-    res2 = sensitivity("stationkeep", pr, moved, workers=2, progress=False)
+    res2 = sensitivity("stationkeep", pr, moved, workers=2, progress=False, trainer="sb3")
     assert res2["hyperparameters"] == res["hyperparameters"]
     assert res2["jobs"] == res2["finished"] == 4
     for p, t in stamps.items():  # no job retrained or re-recorded (results.json is rewritten)

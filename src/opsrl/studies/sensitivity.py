@@ -7,8 +7,8 @@ random ICs (seeds 1000, ...). Per value: mean and 1 sigma (over seeds) of the ev
 reward; per hyperparameter: a least-squares line (``scipy.stats.linregress``, slope and r^2)
 through all (value, seed reward) points, as the paper's Figs. 10-11 draw.
 
-The trainer is a job parameter: ``trainer: sb3`` (:func:`opsrl.agents.ppo.train`, the
-default) or ``trainer: jax`` (:mod:`opsrl.agents.jax_ppo`). With ``jax`` the pending jobs that
+The trainer is a job parameter: ``trainer: jax`` (:mod:`opsrl.agents.jax_ppo`, the study's
+default) or ``trainer: sb3`` (:func:`opsrl.agents.ppo.train`; a job record without the key). With ``jax`` the pending jobs that
 share array shapes (every field but gamma, clip range, entropy and the other
 :data:`~opsrl.agents.jax_ppo.HYPER_FIELDS`, and the seed: here one group per ``n_steps``)
 train as one vectorised program, one runner job (:func:`train_and_evaluate_batch`); when it
@@ -286,9 +286,13 @@ def sensitivity(
     address: str | None = None,
     workers: int | None = None,
     progress: bool = True,
-    trainer: str = "sb3",
+    trainer: str = "jax",
 ) -> dict[str, Any]:
-    """Run (or resume) the study into ``out``; writes results.json, table3.md, fig10.png."""
+    """Run (or resume) the study into ``out``; writes results.json, table3.md, fig10.png.
+
+    ``trainer``: ``jax`` (default: learning parity with stable-baselines3 shown on both tasks,
+    README) or ``sb3``.
+    """
     if isinstance(preset, str) and preset not in PRESETS:
         raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
     if trainer not in TRAINERS:
