@@ -208,6 +208,23 @@ def test_jax_and_numpy_agree():
     np.testing.assert_allclose(np.asarray(b[1]), a[1], rtol=1e-12)
 
 
+def test_component_rhs_equals_vectorised_rhs_bit_for_bit():
+    # the jitted form (per component, for XLA) does the numpy form's operations in its order
+    rng = np.random.default_rng(5)
+    ics = [P.sample(rng) for _ in range(6)]
+    x, xr, xe = (np.stack([getattr(i, k) for i in ics]) for k in ("x_true", "x_ref", "x_est"))
+    ctrl = np.array([True, False, True, False, True, False])
+    y = np.stack([xr, xe, np.where(ctrl[:, None], x - xe, x)], axis=1)
+    y = y + 1e-3 * rng.standard_normal(y.shape)  # not on any special orbit
+    ec = xe - xr
+    a = d._rhs_vectorised(y, ec, ctrl, C, np)
+    b = d._rhs_components(y, ec, ctrl, C, np)
+    assert a.shape == b.shape == (6, 3, 6)
+    np.testing.assert_array_equal(b, a)
+    mu_r2 = P.mu_km3_s2 / 7100.0**2  # the reference and estimate accelerate at ~mu / r^2
+    np.testing.assert_allclose(np.linalg.norm(a[:, :2, 3:], axis=-1), mu_r2, rtol=0.05)
+
+
 def test_params_validation_names_field():
     from opsrl.tasks.base import ConfigError
 

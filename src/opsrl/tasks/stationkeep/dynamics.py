@@ -139,8 +139,8 @@ def norm3(v: Any, xp: Any) -> Any:
     return xp.sqrt(xp.sum(v[..., :3] ** 2, axis=-1))
 
 
-def _rhs(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
-    """d/dt of the stacked (N, 3, 6) state [reference, estimate, truth-or-e_est]."""
+def _rhs_vectorised(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
+    """:func:`_rhs` on (N, 3, 3) position blocks: fewer, larger array calls (numpy)."""
     r = y[..., :3]
     cm = ctrl[:, None]
     xhat_r = r[:, 0] + ec[:, :3]  # the estimate's position in control mode (analytic e_c)
@@ -150,6 +150,53 @@ def _rhs(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
     a_true = g[:, 2] + j2_acceleration(p_true, c.j2_mu_r2, xp)
     a_third = a_true - xp.where(cm, g[:, 1], 0.0)  # e_est'' in control, x'' otherwise
     acc = xp.stack([g[:, 0], g[:, 1], a_third], axis=1)
+    return xp.concatenate([y[..., 3:], acc], axis=-1)
+
+
+def _rhs(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
+    """d/dt of the stacked (N, 3, 6) state [reference, estimate, truth-or-e_est].
+
+    Two forms of the same operations in the same order (equal bit for bit under numpy,
+    tested): eager numpy runs :func:`_rhs_vectorised` (fewer array calls: 2.2x faster than
+    the component form at N = 24), jitted JAX :func:`_rhs_components`.
+    """
+    return (_rhs_vectorised if xp is np else _rhs_components)(y, ec, ctrl, c, xp)
+
+
+def _rhs_components(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
+    """:func:`_rhs` per Cartesian component on (N,) arrays (for XLA).
+
+    The accelerations of :func:`two_body_acceleration` (Eq. 11) and :func:`j2_acceleration`
+    with the same operations in the same order, but no sums over the size-3 axis and no
+    broadcasts, so that XLA fuses a stage into a few loops (jitted, 64 steps of 24
+    spacecraft ran 2.5x faster than the vectorised form).
+    """
+    r = y[..., :3]
+    # positions per component j: reference, estimate (analytic e_c in control mode), truth
+    ref, est, true = [], [], []
+    for j in range(3):
+        xhat_j = r[:, 0, j] + ec[:, j]
+        ref.append(r[:, 0, j])
+        est.append(xp.where(ctrl, xhat_j, r[:, 1, j]))
+        true.append(xp.where(ctrl, xhat_j + r[:, 2, j], r[:, 2, j]))
+
+    def r2(p: list[Any]) -> Any:
+        return p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+
+    def two_body(p: list[Any]) -> list[Any]:
+        q = r2(p)
+        den = q * xp.sqrt(q)
+        return [-c.mu * pj / den for pj in p]
+
+    g_ref, g_est, g_true = two_body(ref), two_body(est), two_body(true)
+    q = r2(true)  # J2 at the truth's position, as j2_acceleration
+    z2_r2 = true[2] ** 2 / q
+    k = -1.5 * c.j2_mu_r2 / (q * q * xp.sqrt(q))
+    factor = (1.0 - 5.0 * z2_r2, 1.0 - 5.0 * z2_r2, 3.0 - 5.0 * z2_r2)
+    a_third = [  # e_est'' in control, x'' otherwise
+        g_true[j] + k * true[j] * factor[j] - xp.where(ctrl, g_est[j], 0.0) for j in range(3)
+    ]
+    acc = xp.stack([xp.stack(a, axis=-1) for a in (g_ref, g_est, a_third)], axis=1)
     return xp.concatenate([y[..., 3:], acc], axis=-1)
 
 
