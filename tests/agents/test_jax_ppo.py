@@ -154,6 +154,20 @@ def _sb3_params(model):
     return {k: np.array(v, np.float32) for k, v in p.items()}
 
 
+@pytest.mark.parametrize("impl", ["rbg", "threefry2x32"])
+def test_permutation_is_jax_random_permutation(impl):
+    # 1536: the default rollout (one sort round); 2000: two rounds (n > 1625)
+    f = jax.jit(jax_ppo.permutation, static_argnums=1)
+    for n in (1, 5, 1536, 2000):
+        for seed in range(3):
+            key = jax.random.key(seed, impl=impl)
+            want = np.asarray(jax.random.permutation(key, n))
+            got = np.asarray(f(key, n))
+            assert got.dtype == want.dtype
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(np.sort(got), np.arange(n))
+
+
 def test_ppo_update_equals_sb3_train(monkeypatch):
     """Three PPO updates (advantage normalisation per minibatch, clipped surrogate, value and
     entropy terms, gradient clipping, Adam state carried over) from SB3's own rollouts, with

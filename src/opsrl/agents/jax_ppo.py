@@ -159,6 +159,26 @@ def gae(values: Any, rewards: Any, dones: Any, last_value: Any, gamma: float, la
     return jax.lax.scan(step, init, (values, rewards, dones), reverse=True)[1]
 
 
+def permutation(key: Any, n: int) -> Any:
+    """``jax.random.permutation(key, n)``, the same integers, by a 4x faster sort on XLA:CPU.
+
+    jax sorts ``arange(n)`` by fresh random 32-bit keys (stable, ``ceil(3 ln n / ln
+    (2^32 - 1))`` rounds: one up to n = 1625). Here each round sorts one uint64 array of
+    ``bits << 32 | index`` (distinct, so the order is the stable one) instead of a key-value
+    pair: 0.06 instead of 0.25 ms for n = 1536, four times per PPO update (issue 11).
+    """
+    jax, jnp = _jax()
+    rounds = int(np.ceil(3 * np.log(max(1, n)) / np.log(np.iinfo(np.uint32).max)))
+    x = jnp.arange(n)
+    index = jnp.arange(n, dtype=jnp.uint64)
+    for _ in range(rounds):
+        key, sub = jax.random.split(key)
+        bits = jax.random.bits(sub, (n,), jnp.uint32)
+        order = jax.lax.sort((bits.astype(jnp.uint64) << 32) | index) & 0xFFFFFFFF
+        x = x[order.astype(jnp.int32)]
+    return x
+
+
 def per_member(f: Callable[..., Any]) -> Callable[..., Any]:
     """``f`` evaluated member by member under ``vmap`` (a ``lax.map`` loop), not batched.
 
@@ -384,7 +404,7 @@ def make_parts(
         grad_fn = jax.value_and_grad(partial(_ppo_loss, h), has_aux=True)
 
         def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
-            perm = jax.random.permutation(k, batch)
+            perm = permutation(k, batch)  # = jax.random.permutation(k, batch), faster
             mbs = tuple(x[perm].reshape(cfg.n_minibatches, mb, *x.shape[1:]) for x in flat)
 
             def sgd(c2: tuple[Params, AdamState], b: tuple[Any, ...]) -> tuple[Any, Any]:
