@@ -322,7 +322,10 @@ def _ppo_loss(h: Hyper, params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[
     jax, jnp = _jax()
     obs, action, old_logp, adv, ret = b
     logp_all = jax.nn.log_softmax(policy_logits(params, obs))
-    logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
+    # log pi(action) as a one-hot sum, the same numbers as take_along_axis (adds zeros), but
+    # its gradient is a product, not the scatter (a serial loop on XLA:CPU) of a gather's
+    one_hot = jax.nn.one_hot(action, logp_all.shape[-1], dtype=logp_all.dtype)
+    logp = jnp.sum(logp_all * one_hot, axis=-1)
     entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1)
     adv = (adv - adv.mean()) / (jnp.std(adv, ddof=1) + 1e-8)
     ratio = jnp.exp(logp - old_logp)
