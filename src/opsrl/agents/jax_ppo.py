@@ -352,6 +352,26 @@ def gae(values: Any, rewards: Any, dones: Any, last_value: Any, gamma: float, la
     return jax.lax.scan(step, init, (values, rewards, dones), reverse=True)[1]
 
 
+def permutation(key: Any, n: int) -> Any:
+    """``jax.random.permutation(key, n)``, the same integers, by a 4x faster sort on XLA:CPU.
+
+    jax sorts ``arange(n)`` by fresh random 32-bit keys (stable, ``ceil(3 ln n / ln
+    (2^32 - 1))`` rounds: one up to n = 1625). Here each round sorts one uint64 array of
+    ``bits << 32 | index`` (distinct, so the order is the stable one) instead of a key-value
+    pair: 0.06 instead of 0.25 ms for n = 1536, four times per PPO update (issue 11).
+    """
+    jax, jnp = _jax()
+    rounds = int(np.ceil(3 * np.log(max(1, n)) / np.log(np.iinfo(np.uint32).max)))
+    x = jnp.arange(n)
+    index = jnp.arange(n, dtype=jnp.uint64)
+    for _ in range(rounds):
+        key, sub = jax.random.split(key)
+        bits = jax.random.bits(sub, (n,), jnp.uint32)
+        order = jax.lax.sort((bits.astype(jnp.uint64) << 32) | index) & 0xFFFFFFFF
+        x = x[order.astype(jnp.int32)]
+    return x
+
+
 def per_member(f: Callable[..., Any]) -> Callable[..., Any]:
     """``f`` evaluated member by member under ``vmap`` (a ``lax.map`` loop), not batched.
 
@@ -496,7 +516,10 @@ def _ppo_loss(h: Hyper, params: Params, b: tuple[Any, ...]) -> tuple[Any, tuple[
     jax, jnp = _jax()
     obs, action, old_logp, adv, ret = b
     logp_all = jax.nn.log_softmax(policy_logits(params, obs))
-    logp = jnp.take_along_axis(logp_all, action[:, None], axis=1)[:, 0]
+    # log pi(action) as a one-hot sum, the same numbers as take_along_axis (adds zeros), but
+    # its gradient is a product, not the scatter (a serial loop on XLA:CPU) of a gather's
+    one_hot = jax.nn.one_hot(action, logp_all.shape[-1], dtype=logp_all.dtype)
+    logp = jnp.sum(logp_all * one_hot, axis=-1)
     entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1)
     adv = (adv - adv.mean()) / (jnp.std(adv, ddof=1) + 1e-8)
     ratio = jnp.exp(logp - old_logp)
@@ -621,7 +644,7 @@ def make_parts(
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
         def epoch(c: tuple[Params, AdamState], k: Any) -> tuple[Any, Any]:
-            perm = jax.random.permutation(k, batch)
+            perm = permutation(k, batch)  # = jax.random.permutation(k, batch), faster
             mbs = tuple(x[perm].reshape(cfg.n_minibatches, mb, *x.shape[1:]) for x in flat)
 
             def sgd(c2: tuple[Params, AdamState], b: tuple[Any, ...]) -> tuple[Any, Any]:
