@@ -11,12 +11,13 @@ The trainer is a job parameter: ``trainer: jax`` (:mod:`opsrl.agents.jax_ppo`, t
 default) or ``trainer: sb3`` (:func:`opsrl.agents.ppo.train`; a job record without the key).
 With ``jax`` the pending jobs that share array shapes (every field but gamma, clip range,
 entropy and the other :data:`~opsrl.agents.jax_ppo.HYPER_FIELDS`, and the seed: here one
-group per ``n_steps``) train as one vectorised program, one runner job (:func:`train_and_evaluate_batch`); when it
-returns, each of its (config, seed) jobs is recorded atomically under ``jobs/<id>.json`` as if
-it had run alone, so the tables, the job files and resuming are the same as with ``sb3`` (a
-member of a batch trains as its config alone would, to float32 rounding: tested in
-tests/agents/test_jax_ppo.py). A batch's own record is ``jobs/<batch id>.json``; its run
-directory ``runs/<batch id>/`` holds one ``member_<k>/`` (or ``seed_<s>/``) per job.
+group per ``n_steps``) train as one vectorised program, one runner job
+(:func:`train_and_evaluate_batch`); when it returns, each of its (config, seed) jobs is
+recorded atomically under ``jobs/<id>.json`` as if it had run alone, so the tables, the job
+files and resuming are the same as with ``sb3`` (a member of a batch trains as its config
+alone would, to float32 rounding: tested in tests/agents/test_jax_ppo.py). A batch's own
+record is ``jobs/<batch id>.json``; its run directory ``runs/<batch id>/`` holds one
+``member_<k>/`` (or ``seed_<s>/``) per job.
 """
 
 from __future__ import annotations
