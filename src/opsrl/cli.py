@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import functools
 import json
+import os
 import shutil
 import signal
 import sys
@@ -124,6 +125,25 @@ def _grid(items: list[str] | None) -> dict[str, list[float]] | None:
     return out
 
 
+XLA_THREADS_DEFAULT = "1"
+"""``OPSRL_XLA_CPU_THREADS`` for ``train --trainer jax`` and ``study`` unless the user set it.
+
+Measured on this 2-core machine, idle (2026-12-20, ``bench/jax_ppo_throughput.py throughput
+--timesteps 150000 --repeats 3``, medians): stationkeeping 152,407 env steps/s with XLA's own
+pool (two threads) vs 204,216 with one; LEO 137,375 vs 143,684. A study's workers are one
+process per core, so one thread each also avoids oversubscription.
+"""
+
+
+def _one_xla_thread_default() -> None:
+    """Start XLA:CPU with :data:`XLA_THREADS_DEFAULT` threads unless OPSRL_XLA_CPU_THREADS is set.
+
+    Effective only before the process first uses jax (:func:`opsrl.xp.jax_numpy`); inherited
+    by a study's worker processes.
+    """
+    os.environ.setdefault("OPSRL_XLA_CPU_THREADS", XLA_THREADS_DEFAULT)
+
+
 def _train_jax(
     cfg: Any, args: argparse.Namespace, seeds: list[int] | None, *, resume: bool = False
 ) -> int:
@@ -131,6 +151,7 @@ def _train_jax(
 
     ``resume``: continue the run ``--resume DIR`` (its stored members, ``cfg.timesteps``).
     """
+    _one_xla_thread_default()
     from opsrl.agents import jax_ppo
     from opsrl.agents.interrupt import Interrupted
 
@@ -857,6 +878,7 @@ def _add_study_parser(sub: Any) -> None:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """Run (or resume) one study; prints its table."""
+    _one_xla_thread_default()
     common = {"backend": args.backend, "address": args.address, "workers": args.workers,
               "progress": not args.no_progress}  # fmt: skip
     out = Path(args.out)
