@@ -21,3 +21,12 @@ def square(cfg: dict[str, Any]) -> dict[str, Any]:
         with open(log, "a") as f:
             f.write(f"{cfg['x']}\n")
     return {"x": cfg["x"], "y": cfg["x"] ** 2, "pid": os.getpid()}
+
+
+def sleepy(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Writes ``<dir>/<x>.started`` (its pid), then sleeps ``s`` seconds."""
+    import time
+
+    Path(cfg["dir"], f"{cfg['x']}.started").write_text(str(os.getpid()))
+    time.sleep(cfg["s"])
+    return {"x": cfg["x"]}

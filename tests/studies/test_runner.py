@@ -74,3 +74,46 @@ def test_ray_survives_a_killed_worker(tmp_path: Path) -> None:
     assert (tmp_path / "killed").exists()
     assert not res.failed
     _check_complete(tmp_path, study, jobs, res)
+
+
+INTERRUPTED_STUDY = """
+import sys
+from opsrl.studies.runner import Job, run_study
+d, s = sys.argv[1], float(sys.argv[2])
+jobs = [Job("tests.studies.runner_jobs:sleepy", {"x": i, "dir": d, "s": s}) for i in range(6)]
+try:
+    res = run_study(jobs, d + "/study", workers=2, progress=False)
+    print("done", len(res.results))
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+def test_ctrl_c_stops_the_pool_at_once_and_a_rerun_finishes(tmp_path: Path) -> None:
+    """Ctrl-C while two jobs run: the study stops in seconds (the running jobs' workers are
+    terminated, the queued jobs never start) instead of running the queue to its end."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), str(root / "src")])}
+    cmd = [sys.executable, "-c", INTERRUPTED_STUDY, str(tmp_path)]
+    proc = subprocess.Popen([*cmd, "60"], cwd=root, env=env, stdout=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while len(list(tmp_path.glob("*.started"))) < 2:
+        assert time.monotonic() - t0 < 120 and proc.poll() is None, "the jobs did not start"
+        time.sleep(0.2)
+    pids = [int(p.read_text()) for p in tmp_path.glob("*.started")]
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)  # the 60 s jobs are not waited for
+    assert out.strip() == "interrupted"
+    assert len(list(tmp_path.glob("*.started"))) == 2  # nothing queued ran after Ctrl-C
+    for pid in pids:  # the workers are gone
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    rerun = subprocess.run([*cmd, "0"], cwd=root, env=env, capture_output=True, text=True,
+                           timeout=120)  # fmt: skip
+    assert rerun.stdout.strip() == "done 6", rerun.stderr[-2000:]

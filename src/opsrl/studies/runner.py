@@ -291,15 +291,19 @@ def _run_local(
             futs = {
                 ex.submit(run_job, book.jobs[j].fn, book.jobs[j].call_config()): j for j in queue
             }
-            for fut in concurrent.futures.as_completed(futs):
-                jid = futs[fut]
-                try:
-                    book.done(jid, fut.result())
-                except BrokenProcessPool:
-                    broken.append(jid)  # a worker died: this job may or may not be the cause
-                except Exception as e:
-                    tb = "".join(traceback.format_exception(e))
-                    book.fail(jid, f"{type(e).__name__}: {e}", tb)
+            try:
+                for fut in concurrent.futures.as_completed(futs):
+                    jid = futs[fut]
+                    try:
+                        book.done(jid, fut.result())
+                    except BrokenProcessPool:
+                        broken.append(jid)  # a worker died: it may or may not be the cause
+                    except Exception as e:
+                        tb = "".join(traceback.format_exception(e))
+                        book.fail(jid, f"{type(e).__name__}: {e}", tb)
+            except BaseException:  # Ctrl-C / SIGTERM: stop now; finished jobs are on disk
+                _stop_workers(ex)
+                raise
         queue = []
         for jid in broken:
             crashes[jid] += 1
@@ -308,6 +312,20 @@ def _run_local(
                 book.fail(jid, why, "")
             else:
                 queue.append(jid)
+
+
+def _stop_workers(ex: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Cancel the queued jobs and terminate the running ones (their work is lost, not kept).
+
+    Without this, leaving the executor's ``with`` on an interrupt waits for every queued job
+    to run (``shutdown(wait=True)``), whose results would then not even be recorded.
+    """
+    workers = list((getattr(ex, "_processes", None) or {}).values())  # CPython's pid -> Process
+    ex.shutdown(wait=False, cancel_futures=True)
+    for w in workers:
+        w.terminate()
+    for w in workers:
+        w.join(timeout=10)
 
 
 def _run_ray(
