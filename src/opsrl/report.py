@@ -255,6 +255,7 @@ table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #bbb;paddin
 th{background:#eee}td.num{text-align:right}td.paper{color:#555;text-align:right}
 img{max-width:100%;border:1px solid #ddd;margin:4px 0}small{color:#777}
 p.incomplete{background:#fff3cd;border:1px solid #e0c36a;padding:6px}h2.study{margin-top:1.6em}
+pre#render-check{display:none}
 """
 
 _CHECK = """
