@@ -187,7 +187,7 @@ def _stationkeep_env(params: Any, obs_model: str) -> JaxEnv:
 
     def step(s: Any, modes: Any, nz: Any) -> tuple[Any, Any, Any, Any]:
         dyn = dynamics.StationkeepState(*s[:4])
-        new, reward, failure, info = dynamics.step(dyn, modes, nz, consts, jnp)
+        new, reward, failure, info = dynamics.step(dyn, modes, nz, consts, jnp, fused=True)
         # the fix clock (BatchState's rule): a converged orbit determination resets it
         fixed = (modes == dynamics.ORBIT_DETERMINATION) & ~info["mode_inoperative"]
         age = jnp.where(fixed, 0.0, s.od_age + 1.0)

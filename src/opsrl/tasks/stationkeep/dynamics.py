@@ -153,14 +153,19 @@ def _rhs_vectorised(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
     return xp.concatenate([y[..., 3:], acc], axis=-1)
 
 
-def _rhs(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
+def _rhs(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any, fused: bool = False) -> Any:
     """d/dt of the stacked (N, 3, 6) state [reference, estimate, truth-or-e_est].
 
     Two forms of the same operations in the same order (equal bit for bit under numpy,
-    tested): eager numpy runs :func:`_rhs_vectorised` (fewer array calls: 2.2x faster than
-    the component form at N = 24), jitted JAX :func:`_rhs_components`.
+    tested): :func:`_rhs_vectorised` (default: fewer array calls, 2.2x faster eagerly at
+    N = 24) and, with ``fused`` under jit, :func:`_rhs_components`, which XLA fuses (the jax
+    trainer's environment, :mod:`opsrl.agents.jax_envs`). Compiled, the fused form's last
+    bits depend on the batch size (XLA's fused loops differ for N = 1 and N = 3), so the
+    Gymnasium path keeps the vectorised form: a batch of N equals N single runs bit for bit
+    (tests/conformance).
     """
-    return (_rhs_vectorised if xp is np else _rhs_components)(y, ec, ctrl, c, xp)
+    form = _rhs_components if fused and xp is not np else _rhs_vectorised
+    return form(y, ec, ctrl, c, xp)
 
 
 def _rhs_components(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
@@ -207,24 +212,24 @@ def _control_error_at(ec0: Any, m: np.ndarray, xp: Any) -> Any:
     return xp.concatenate([pos, vel], axis=-1)
 
 
-def propagate(y: Any, ec0: Any, ctrl: Any, c: Consts, xp: Any) -> Any:
-    """RK4 over one decision interval of the stacked state; returns y(T)."""
+def propagate(y: Any, ec0: Any, ctrl: Any, c: Consts, xp: Any, fused: bool = False) -> Any:
+    """RK4 over one decision interval of the stacked state; returns y(T) (``fused``: _rhs)."""
     h = c.h
     tab = c.control_table
     for k in range(c.n_sub):
         e0 = _control_error_at(ec0, tab[2 * k], xp)
         e1 = _control_error_at(ec0, tab[2 * k + 1], xp)
         e2 = _control_error_at(ec0, tab[2 * k + 2], xp)
-        k1 = _rhs(y, e0, ctrl, c, xp)
-        k2 = _rhs(y + (0.5 * h) * k1, e1, ctrl, c, xp)
-        k3 = _rhs(y + (0.5 * h) * k2, e1, ctrl, c, xp)
-        k4 = _rhs(y + h * k3, e2, ctrl, c, xp)
+        k1 = _rhs(y, e0, ctrl, c, xp, fused)
+        k2 = _rhs(y + (0.5 * h) * k1, e1, ctrl, c, xp, fused)
+        k3 = _rhs(y + (0.5 * h) * k2, e1, ctrl, c, xp, fused)
+        k4 = _rhs(y + h * k3, e2, ctrl, c, xp, fused)
         y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return y
 
 
 def step(
-    state: StationkeepState, modes: Any, noise: Any, c: Consts, xp: Any
+    state: StationkeepState, modes: Any, noise: Any, c: Consts, xp: Any, fused: bool = False
 ) -> tuple[StationkeepState, Any, Any, dict[str, Any]]:
     """Advance every spacecraft one decision interval under its mode.
 
@@ -234,6 +239,7 @@ def step(
         noise: (N, 6) standard normals (used by orbit determination only).
         c: constants from :func:`make_consts`.
         xp: numpy or jax.numpy.
+        fused: under jit, the per-component right-hand side (:func:`_rhs`; the jax trainer).
 
     Returns:
         (new state, reward (N,), failure code (N,), info dict of (N,) arrays).
@@ -247,7 +253,7 @@ def step(
     od = want_od & (norm3(eest0, xp) <= c.od_limit)
 
     third = xp.where(ctrl[:, None], eest0, x)
-    y = propagate(xp.stack([xr, xh, third], axis=1), ec0, ctrl, c, xp)
+    y = propagate(xp.stack([xr, xh, third], axis=1), ec0, ctrl, c, xp, fused)
     xr_t = y[:, 0]
     xh_ctrl = xr_t + _control_error_at(ec0, c.control_table[-1], xp)
     x_t = xp.where(ctrl[:, None], xh_ctrl + y[:, 2], y[:, 2])
