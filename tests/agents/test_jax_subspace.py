@@ -169,6 +169,8 @@ def test_train_members_saves_the_materialised_params(tmp_path: Path) -> None:
     assert res["subspace"]["projection"] == "dense"
     stored = json.loads((tmp_path / "run" / "results.json").read_text())
     assert stored["subspace"] == res["subspace"]
+    member = json.loads((tmp_path / "run" / "seed_3" / "results.json").read_text())
+    assert member["subspace"] == res["subspace"]  # each member's record names it too
     init = jax_ppo.make_parts(cfg, env).init
     for seed in (0, 3):
         key = jax.random.key(seed, impl="rbg")

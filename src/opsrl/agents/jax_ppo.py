@@ -283,9 +283,7 @@ def unflatten_params(flat: Any, layout: Sequence[tuple[str, tuple[int, ...]]]) -
 
 def count_params(obs_dim: int, n_modes: int, net_arch: Sequence[int]) -> int:
     """D: the number of parameters of the policy and value networks together."""
-    sizes = [obs_dim, *net_arch]
-    hidden = sum((i + 1) * o for i, o in itertools.pairwise(sizes))
-    return 2 * hidden + (sizes[-1] + 1) * (n_modes + 1)
+    return sum(math.prod(shape) for _, shape in _net_layout(obs_dim, n_modes, net_arch))
 
 
 class Subspace(NamedTuple):
@@ -957,14 +955,10 @@ def train_members(
     program = _Program(jax.jit(v_init), jax.jit(run_chunk), total, chunk)
     say = report or (lambda _msg: None)
     extra = {"subspace_dim": subspace_dim, "projection": projection} if sub is not None else {}
-    res = _session(
+    return _session(
         configs, out, program, force=force, resume=resume, progress=progress, say=say,
-        extra=extra,
+        extra=extra, record={"subspace": sub.info()} if sub is not None else {},
     )  # fmt: skip
-    if sub is not None:
-        res["subspace"] = sub.info()
-        _write_json(out / "results.json", res)
-    return res
 
 
 def stored_members(run_dir: Path, timesteps: int | None = None) -> list[TrainConfig]:
@@ -983,7 +977,7 @@ def stored_subspace(run_dir: Path) -> dict[str, Any]:
 
 def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
     """ConfigError unless ``configs`` are the stored members of run ``out`` (up to resumables)."""
-    from opsrl.agents.ppo import RESUMABLE_CHANGES
+    from opsrl.agents.ppo import config_diff
 
     if not rundir.is_run_dir(out):
         raise ConfigError(
@@ -996,12 +990,7 @@ def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
             "config", where, f"the run trains {len(stored)} members, {len(configs)} were given"
         )
     for k, (c, s) in enumerate(zip(configs, stored, strict=True)):
-        now, was = c.to_dict(), s.to_dict()
-        diff = [
-            f"{f}={now.get(f)!r} (stored: {v!r})"
-            for f, v in was.items()
-            if f not in RESUMABLE_CHANGES and now.get(f) != v
-        ]
+        diff = config_diff(c, s.to_dict(), "stored")
         if diff:
             raise ConfigError(
                 "config",
@@ -1045,10 +1034,12 @@ def _session(
     progress: bool,
     say: Callable[[str], None],
     extra: dict[str, Any] | None = None,
+    record: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Claim (or reopen) run ``out``, load a resume's checkpoint, train; Ctrl-C: Interrupted.
 
-    ``extra``: program keywords beside the configs (the subspace) recorded in members.json.
+    ``extra``: program keywords beside the configs (the subspace) recorded in members.json;
+    ``record``: entries every results.json (the run's and each member's) adds.
     """
     jax, _ = _jax()
     cfg = configs[0]
@@ -1078,7 +1069,7 @@ def _session(
             if resume:
                 at = f"at step {done:,}" if start else f"from step 0 (no {rundir.CHECKPOINT} yet)"
                 say(f"resuming {out} {at}; training to {program.total * rollout:,} timesteps")
-            return _run(configs, out, program, progress, signals, start)
+            return _run(configs, out, program, progress, signals, start, record or {})
         except KeyboardInterrupt as e:
             stop = _interrupted(e)
             stop.run_dir = out if claimed else None
@@ -1116,6 +1107,7 @@ def _run(
     progress: bool,
     signals: Signals,
     start: _Start | None,
+    record: dict[str, Any],
 ) -> dict[str, Any]:
     """Compile, run the chunks (checkpointing), and write every member's outputs.
 
@@ -1160,7 +1152,9 @@ def _run(
                 rundir.write_status(out, status, done * rollout, trainer="jax", checkpoint=True)
                 return {}
             timing = {"compile_s": compile_s, "t1": t1, "c1": c1, "done0": done0, **clock}
-            return _write_outputs(configs, out, runner, _concat(parts), done, status, timing)
+            return _write_outputs(
+                configs, out, runner, _concat(parts), done, status, timing, record
+            )
 
     bar = _Bar(progress, total, done, rollout)
     try:
@@ -1265,8 +1259,12 @@ def _write_outputs(
     done: int,
     status: str,
     timing: dict[str, Any],
+    record: dict[str, Any],
 ) -> dict[str, Any]:
-    """Every member's policy, metrics and results, the run's results and its marker."""
+    """Every member's policy, metrics and results, the run's results and its marker.
+
+    ``record`` (e.g. the subspace) is added to the run's and every member's results.json.
+    """
     cfg = configs[0]
     seeds = [c.seed for c in configs]
     wall, cpu = time.perf_counter() - timing["t1"], time.process_time() - timing["c1"]
@@ -1295,7 +1293,7 @@ def _write_outputs(
         if varying:
             res = {"dir": rel, "settings": {f: getattr(c, f) for f in varying}, **res}
         if d != out:
-            _write_json(d / "results.json", res)
+            _write_json(d / "results.json", {**res, **record})
         per_member.append(res)
     trained = (done - timing["done0"]) * rollout
     results = {
@@ -1311,6 +1309,7 @@ def _write_outputs(
         "env_steps_per_s": trained * len(configs) / wall if wall > 0 else float("nan"),
         "train_wall_s": timing["train_wall_s"],  # all sessions together
         "per_seed": per_member,  # one entry per member (per seed when there is no grid)
+        **record,
     }
     if varying:
         results["grid"] = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}

@@ -209,6 +209,19 @@ def _load_tensors(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where:
         model.policy.optimizer.load_state_dict(sd)
 
 
+def config_diff(cfg: TrainConfig, stored: dict[str, Any], what: str) -> list[str]:
+    """``field=now (what: stored)`` for each field beyond :data:`RESUMABLE_CHANGES` that differs.
+
+    What a resume refuses (this trainer's and the jax trainer's).
+    """
+    now = cfg.to_dict()
+    return [
+        f"{k}={now.get(k)!r} ({what}: {v!r})"
+        for k, v in stored.items()
+        if k not in RESUMABLE_CHANGES and now.get(k) != v
+    ]
+
+
 def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
     """Refuse to resume with a config that differs from the stored one.
 
@@ -216,12 +229,7 @@ def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: st
     differs from ``stored``, the config of the checkpoint (or of ``config.yaml``) called
     ``what``.
     """
-    now = cfg.to_dict()
-    diff = [
-        f"{k}={now.get(k)!r} ({what}: {v!r})"
-        for k, v in stored.items()
-        if k not in RESUMABLE_CHANGES and now.get(k) != v
-    ]
+    diff = config_diff(cfg, stored, what)
     if diff:
         raise ConfigError(
             "config",
