@@ -511,15 +511,21 @@ def build_parser() -> argparse.ArgumentParser:
     cmp = sub.add_parser(
         "compare", help="paper Table 4 and Fig. 9: heuristic, GA, PPO, shielded PPO, random"
     )
-    cmp.add_argument("--task", required=True, help=_task_help())
+    cmp.add_argument("--task", required=True, help=f"{_task_help()} (required)")
     cmp.add_argument(
         "--preset",
         default="quick",
         help="budget: quick | paper (default: %(default)s)",
     )
-    cmp.add_argument("--out", required=True, help="directory; an interrupted compare resumes")
+    cmp.add_argument(
+        "--out", required=True, help="directory; an interrupted compare resumes (required)"
+    )
     cmp.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
-    cmp.add_argument("--workers", type=int, help="processes for Basilisk episodes")
+    cmp.add_argument(
+        "--workers",
+        type=int,
+        help="processes for Basilisk episodes (default: one per episode, at most the CPU count)",
+    )
     cmp.add_argument(
         "--param",
         action="append",
@@ -537,7 +543,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--study", action="append", default=[], metavar="DIR",
                      help="add a study directory (`opsrl study ... --out DIR`): its tables "
                      "and figures; repeatable (study directories inside the compare "
-                     "directory are added by themselves)")  # fmt: skip
+                     "directory are added by themselves) (default: none)")  # fmt: skip
     rep.set_defaults(func=cmd_report)
 
     from opsrl.procedures.cli import add_parsers as add_procedure_parsers
@@ -687,7 +693,7 @@ def _add_subspace_args(t: Any) -> None:
         default="auto",
         choices=("auto", "dense", "fastfood"),
         help="with --subspace-dim: the random projection P; auto: dense while (network "
-        "parameters) x D <= 2^20, else fastfood (default: 'auto')",
+        "parameters) x D <= 2^20, else fastfood (default: %(default)s)",
     )
 
 
@@ -842,31 +848,41 @@ def _add_study_parser(sub: Any) -> None:
     }
     for name, text in helps.items():
         q = kinds.add_parser(name, help=text)
-        q.add_argument("--task", required=True, help=_task_help())
-        q.add_argument("--preset", default="quick", choices=("quick", "paper"))
-        q.add_argument("--out", required=True, help="study directory; a rerun resumes")
-        q.add_argument("--backend", default="local", choices=("local", "ray"))
-        q.add_argument("--address", metavar="HOST:PORT", help="Ray cluster (--backend ray)")
-        q.add_argument("--workers", type=int, help="processes (default: CPU count)")
-        q.add_argument("--no-progress", action="store_true", help="no progress bar")
+        q.add_argument("--task", required=True, help=f"{_task_help()} (required)")
+        q.add_argument("--preset", default="quick", choices=("quick", "paper"),
+                       help="budget: quick | paper (default: %(default)s)")  # fmt: skip
+        q.add_argument("--out", required=True, help="study directory; a rerun resumes (required)")
+        q.add_argument("--backend", default="local", choices=("local", "ray"),
+                       help="where the jobs run: local processes or a Ray cluster "
+                       "(default: %(default)s)")  # fmt: skip
+        q.add_argument("--address", metavar="HOST:PORT", help="a running Ray cluster (--backend "
+                       "ray) (default: none: a new local Ray instance)")  # fmt: skip
+        q.add_argument("--workers", type=int, help="processes, or CPUs of a new local Ray "
+                       "instance (default: CPU count)")  # fmt: skip
+        q.add_argument("--no-progress", action="store_true",
+                       help="no progress bar (default: show it)")  # fmt: skip
         if name == "sensitivity":
             q.add_argument("--trainer", default="jax", choices=("jax", "sb3"),
                            help="jax: the jobs of one n_steps train as one vectorised program "
-                           "(default; learning parity with sb3 shown, README); sb3: "
-                           "stable-baselines3, one job per (config, seed)")  # fmt: skip
+                           "(learning parity with sb3 shown, README); sb3: "
+                           "stable-baselines3, one job per (config, seed) "
+                           "(default: %(default)s)")  # fmt: skip
         if name == "intrinsic-dim":
             q.add_argument("--trainer", default="jax", choices=("jax", "sb3"),
-                           help="jax: the seeds of one d train as one program (default); sb3: "
-                           "stable-baselines3, one job per seed")  # fmt: skip
+                           help="jax: the seeds of one d train as one program; sb3: "
+                           "stable-baselines3, one job per seed "
+                           "(default: %(default)s)")  # fmt: skip
             q.add_argument("--projection", default="auto", choices=("auto", "dense", "fastfood"),
                            help="the random D x d projection (jax; sb3: dense only); auto: dense "
-                           "while D * d <= 2^20, else fastfood")  # fmt: skip
+                           "while D * d <= 2^20, else fastfood (default: %(default)s)")  # fmt: skip
         if name == "robustness":
             q.add_argument("--agents-from", dest="agents_from", metavar="DIR",
-                           help="take the agents from an `opsrl compare` directory")  # fmt: skip
+                           help="take the agents from an `opsrl compare` directory "
+                           "(default: none: train them into OUT/agents)")  # fmt: skip
             q.add_argument("--shield-file", dest="shield_file", action="append", default=[],
                            metavar="PATH", help="also run PPO and always-science behind this "
-                           "shield file (e.g. a robust shield); repeatable")  # fmt: skip
+                           "shield file (e.g. a robust shield); repeatable "
+                           "(default: none)")  # fmt: skip
             q.add_argument("--basilisk-grid", dest="basilisk_grid",
                            choices=("coarse", "corners", "none"), default=None,
                            help="LEO: also evaluate every agent on Basilisk at these points "

@@ -163,57 +163,74 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser("shield", help="synthesize a safety shield, verify it with Storm")
     sub = p.add_subparsers(dest="shield_cmd", required=True)
     s = sub.add_parser("synth", help="solve the safety game, write the shield (JSON) and PRISM")
-    s.add_argument("--task", choices=task_names(), help="synthesize for this task")
+    s.add_argument("--task", choices=task_names(), help="synthesize for this task (default: none)")
     s.add_argument(
         "--from-prism",
         dest="from_prism",
         metavar="PATH",
-        help='import a PRISM mdp (label "fail" marks failure) instead of a task',
+        help='import a PRISM mdp (label "fail" marks failure) instead of a task (default: none)',
     )
     s.add_argument(
         "--lambda",
         dest="lam",
         type=float,
         default=1.0,
-        help="allow a iff q(s,a) >= lambda * max q(s,.) (default 1)",
+        help="allow a iff q(s,a) >= lambda * max q(s,.) (default: %(default)s)",
     )
     s.add_argument(
         "--kind",
         choices=("mdp", "game"),
         default=None,
-        help="mdp (default) or game: adversarial environment",
+        help="mdp or game: adversarial environment (default: mdp)",
     )
     s.add_argument(
         "--spec",
         default="G !fail",
-        help="conjunction of 'G lit' and 'G (lit -> X lit)' (default 'G !fail')",
+        help="conjunction of 'G lit' and 'G (lit -> X lit)' (default: %(default)s)",
     )
     s.add_argument(
         "--estimate",
         action="store_true",
-        help="estimate probabilities from simulated transitions of the task",
+        help="estimate probabilities from simulated transitions of the task (default: off: the "
+        "task's declared transitions)",
     )
-    s.add_argument("--episodes", type=int, default=256, help="parallel rollouts for --estimate")
-    s.add_argument("--steps", type=int, default=200, help="decisions per rollout (--estimate)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--episodes",
+        type=int,
+        default=256,
+        help="parallel rollouts for --estimate (default: %(default)s)",
+    )
+    s.add_argument(
+        "--steps",
+        type=int,
+        default=200,
+        help="decisions per rollout (--estimate) (default: %(default)s)",
+    )
+    s.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the simulations of --estimate / --robust (default: %(default)s)",
+    )
     s.add_argument(
         "--robust",
         metavar="NAME=LO:HI,...",
         help="robust shield: transitions pooled from simulations over these parameter ranges "
-        "(corners included), nature adversarial, e.g. j2_scale=0.1:100,q_scale=0.1:100",
+        "(corners included), nature adversarial, e.g. j2_scale=0.1:100,q_scale=0.1:100 "
+        "(default: none)",
     )
     s.add_argument(
         "--abstraction",
         help="a named variant of the task's abstraction (stationkeep: od_timer, od_clock) "
         "(default: the task's)",
     )
-    s.add_argument("--out", help="shield JSON to write")
+    s.add_argument("--out", help="shield JSON to write (default: none)")
     s.add_argument(
         "--prism",
         metavar="BASE",
-        help="also write BASE.smg.prism and BASE.mdp.prism (.prism suffix dropped)",
+        help="also write BASE.smg.prism and BASE.mdp.prism (.prism suffix dropped) (default: none)",
     )
-    s.add_argument("--force", action="store_true", help="replace existing outputs")
+    s.add_argument("--force", action="store_true", help="replace existing outputs (default: off)")
     s.set_defaults(func=cmd_synth)
     v = sub.add_parser("verify", help="check a shield with Storm: Pmax [F fail] per state")
     v.add_argument("shield", help="shield JSON written by `opsrl shield synth`")
@@ -221,8 +238,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--prism-mdp",
         dest="prism_mdp",
         metavar="PATH",
-        help="have Storm read this restricted MDP (from synth --prism) instead",
+        help="have Storm read this restricted MDP (from synth --prism) instead (default: none: "
+        "the shield's own)",
     )
-    v.add_argument("--max-rows", dest="max_rows", type=int, default=60)
+    v.add_argument(
+        "--max-rows",
+        dest="max_rows",
+        type=int,
+        default=60,
+        help="states listed in the printed table (default: %(default)s)",
+    )
     v.set_defaults(func=cmd_verify)
     return p

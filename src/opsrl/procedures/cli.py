@@ -22,11 +22,19 @@ def add_parsers(sub: Any) -> None:
     """Add ``plan``, ``verify-procedure`` and ``export`` to the subparsers ``sub``."""
     p = sub.add_parser("plan", help="plan an operations procedure with the ground simulator")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--run", help="a run directory (PPO; shielded if it was trained so)")
-    src.add_argument("--policy", help="a baseline: heuristic | random | always-science")
-    src.add_argument("--timeline", help="a GA timeline file (opsrl-timeline/1)")
-    p.add_argument("--task", help="task (needed with --policy; checked against --run)")
-    p.add_argument("--obs-model", dest="obs_model", help="observation model of --policy (ldr)")
+    src.add_argument(
+        "--run", help="a run directory (PPO; shielded if it was trained so) (default: none)"
+    )
+    src.add_argument(
+        "--policy", help="a baseline: heuristic | random | always-science (default: none)"
+    )
+    src.add_argument("--timeline", help="a GA timeline file (opsrl-timeline/1) (default: none)")
+    p.add_argument(
+        "--task", help="task (needed with --policy; checked against --run) (default: none)"
+    )
+    p.add_argument(
+        "--obs-model", dest="obs_model", help="observation model of --policy (default: ldr)"
+    )
     p.add_argument(
         "--shield",
         action="store_true",
@@ -34,29 +42,47 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--shield-lambda", dest="shield_lambda", type=float, default=1.0,
                    help="lambda of that shield (default: %(default)s)")  # fmt: skip
-    p.add_argument("--shield-file", dest="shield_file", help="behind this shield file instead")
-    p.add_argument("--start", default="demo", help="demo | random | STATE_FILE (default: demo)")
-    p.add_argument("--seed", type=int, default=0, help="seed of --start random (default: 0)")
-    p.add_argument("--horizon", default="3orbits", help="N decisions or <k>orbits (3orbits)")
+    p.add_argument(
+        "--shield-file", dest="shield_file", help="behind this shield file instead (default: none)"
+    )
+    p.add_argument(
+        "--start", default="demo", help="demo | random | STATE_FILE (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of --start random (default: %(default)s)"
+    )
+    p.add_argument(
+        "--horizon", default="3orbits", help="N decisions or <k>orbits (default: %(default)s)"
+    )
     p.add_argument("--backend", help="ground simulator (default: the task's, e.g. surrogate)")
-    p.add_argument("--out", required=True, help="procedure directory (PROC_DIR)")
-    p.add_argument("--force", action="store_true", help="replace a PROC_DIR opsrl made")
+    p.add_argument("--out", required=True, help="procedure directory (PROC_DIR) (required)")
+    p.add_argument(
+        "--force", action="store_true", help="replace a PROC_DIR opsrl made (default: off)"
+    )
     p.set_defaults(func=cmd_plan)
 
     v = sub.add_parser("verify-procedure", help="replay a procedure open loop against the limits")
     v.add_argument("procedure", help="procedure.json (from opsrl plan, or hand-edited)")
     v.add_argument("--backend", help="replay backend (default: the procedure's), e.g. basilisk")
-    v.add_argument("--dispersions", help="NAME=LO:HI,... uniform parameter dispersions")
-    v.add_argument("--samples", type=int, default=50, help="dispersion samples (default: 50)")
-    v.add_argument("--seed", type=int, default=0, help="seed of the samples (default: 0)")
+    v.add_argument(
+        "--dispersions", help="NAME=LO:HI,... uniform parameter dispersions (default: none)"
+    )
+    v.add_argument(
+        "--samples", type=int, default=50, help="dispersion samples (default: %(default)s)"
+    )
+    v.add_argument("--seed", type=int, default=0, help="seed of the samples (default: %(default)s)")
     v.add_argument("--jobs", type=int, help="worker processes (default: 2 for basilisk, else 1)")
-    v.add_argument("--no-progress", action="store_true", help="no progress bar")
+    v.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
     v.set_defaults(func=cmd_verify)
 
     e = sub.add_parser("export", help="export a run's policy (+ shield) for onboard use")
-    e.add_argument("--run", required=True, help="a run directory")
-    e.add_argument("--out", required=True, help="policy.npz (plain arrays, never pickles)")
-    e.add_argument("--onnx", help="also write the network as ONNX (e.g. policy.onnx)")
+    e.add_argument("--run", required=True, help="a run directory (required)")
+    e.add_argument(
+        "--out", required=True, help="policy.npz (plain arrays, never pickles) (required)"
+    )
+    e.add_argument(
+        "--onnx", help="also write the network as ONNX (e.g. policy.onnx) (default: none)"
+    )
     e.set_defaults(func=cmd_export)
 
 

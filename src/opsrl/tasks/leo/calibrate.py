@@ -198,13 +198,29 @@ def calibrate(
     return consts, report
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``opsrl calibrate leo`` (every option with its default)."""
+    ap = argparse.ArgumentParser(prog="opsrl calibrate leo", description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=sur.DEFAULT_CALIBRATION,
+        help="JSON to write (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="nominal mass only, fewer rollouts (default: off)",
+    )
+    ap.add_argument(
+        "--seed", type=int, default=0, help="seed of the rollouts' ICs (default: %(default)s)"
+    )
+    return ap
+
+
 def main(argv: list[str] | None = None) -> int:
     """``opsrl calibrate leo``: fit the surrogate's constants to Basilisk and write the JSON."""
-    ap = argparse.ArgumentParser(prog="opsrl calibrate leo", description=__doc__.split("\n")[0])
-    ap.add_argument("--out", type=Path, default=sur.DEFAULT_CALIBRATION, help="JSON to write")
-    ap.add_argument("--quick", action="store_true", help="nominal mass only, fewer rollouts")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
+    args = build_parser().parse_args(argv)
     if not args.out.parent.is_dir():  # refuse before minutes of rollouts, not after
         raise ConfigError("out", str(args.out), "its folder does not exist")
     if args.out.is_dir():

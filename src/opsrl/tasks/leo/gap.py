@@ -503,40 +503,68 @@ def markdown_table(results: Sequence[dict[str, Any]]) -> str:
     return head + "".join(rows)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``opsrl gap leo``: measure the surrogate-Basilisk gap; print it, write JSON or Markdown."""
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``opsrl gap leo`` (every option with its default)."""
     ap = argparse.ArgumentParser(prog="opsrl gap leo", description=__doc__.split("\n")[0])
     ap.add_argument(
         "--random-ics",
         type=int,
         default=DEFAULT_RANDOM_ICS,
-        help=f"held-out random ICs per case (default {DEFAULT_RANDOM_ICS})",
+        help="held-out random ICs per case (default: %(default)s)",
     )
     ap.add_argument(
         "--seed",
         type=int,
         default=HELD_OUT_SEED,
-        help=f"seed of the random ICs (default {HELD_OUT_SEED}; calibration uses 0)",
+        help="seed of the random ICs (default: %(default)s; calibration uses 0)",
     )
-    ap.add_argument("--demo", action="store_true", help="also run the demonstration IC")
-    ap.add_argument("--steps", type=int, default=None, help="horizon [decisions] (one orbit)")
+    ap.add_argument(
+        "--demo", action="store_true", help="also run the demonstration IC (default: off)"
+    )
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="horizon [decisions] (default: one orbit)",
+    )
     ap.add_argument(
         "--param",
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="set a LEOParams field (repeatable), e.g. --param mass_kg=200 --param load_w=7",
+        help="set a LEOParams field (repeatable), e.g. --param mass_kg=200 --param load_w=7 "
+        "(default: none)",
     )
     ap.add_argument(
         "--corners",
         action="store_true",
-        help="also run Table 5's corners (mass 200/400 kg x load 3/7 W)",
+        help="also run Table 5's corners (mass 200/400 kg x load 3/7 W) (default: off)",
     )
-    ap.add_argument("--calibration", type=Path, default=None, help="surrogate constants file")
-    ap.add_argument("--jobs", type=int, default=2, help="Basilisk worker processes (default 2)")
-    ap.add_argument("--json", type=Path, default=None, help="write the result(s) here")
-    ap.add_argument("--markdown", type=Path, default=None, help="write README's gap table here")
-    ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument(
+        "--calibration",
+        type=Path,
+        default=None,
+        help="surrogate constants file (default: the packaged surrogate_calibration.json)",
+    )
+    ap.add_argument(
+        "--jobs", type=int, default=2, help="Basilisk worker processes (default: %(default)s)"
+    )
+    ap.add_argument(
+        "--json", type=Path, default=None, help="write the result(s) here (default: none)"
+    )
+    ap.add_argument(
+        "--markdown",
+        type=Path,
+        default=None,
+        help="write README's gap table here (default: none)",
+    )
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar (default: show it)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``opsrl gap leo``: measure the surrogate-Basilisk gap; print it, write JSON or Markdown."""
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.random_ics < 0 or (args.random_ics == 0 and not args.demo):
         raise ConfigError("random_ics", args.random_ics, "must be >= 1 (or >= 0 with --demo)")
