@@ -905,20 +905,9 @@ def cmd_study(args: argparse.Namespace) -> int:
         table = "table3.md"
     elif args.study == "robustness":
         from opsrl.studies.robustness import robustness
+        from opsrl.studies.specs import shield_file_specs
 
-        extra = {}
-        for f in args.shield_file:
-            path = str(Path(f).resolve())
-            extra[f"always-science behind {Path(f).name}"] = {
-                "kind": "baseline",
-                "arg": "always-science",
-                "shield": False,
-                "shield_file": path,
-            }
-            if args.agents_from:
-                extra[f"PPO behind {Path(f).name}"] = {
-                    "kind": "ppo", "arg": str(Path(args.agents_from) / "ppo"), "shield": False,
-                    "shield_file": path}  # fmt: skip
+        extra = shield_file_specs(args.shield_file, args.agents_from)
         robustness(
             args.task,
             args.preset,

@@ -42,6 +42,7 @@ from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
 from opsrl.studies.runner import _write_json
+from opsrl.studies.specs import agent_specs
 from opsrl.tasks.base import ConfigError, Task, get_task
 
 SCHEMA = "opsrl-compare/1"
@@ -134,27 +135,7 @@ def _part(out: Path, name: str, make: Callable[[], Any], log: Callable[[str], No
     return data
 
 
-# -- agents as plain data (rebuilt in worker processes) ----------------------------------
-
-
-def agent_specs(out: Path, task: str) -> dict[str, dict[str, Any]]:
-    """Agent name -> plain-data description (what a worker process needs to rebuild it)."""
-    return {
-        "heuristic": {"kind": "baseline", "arg": "heuristic", "shield": False},
-        "GA timeline": {
-            "kind": "timeline",
-            "arg": str(out / "ga" / "timeline.json"),
-            "shield": False,
-        },
-        "shielded GA timeline": {
-            "kind": "timeline",
-            "arg": str(out / "ga" / "timeline.json"),
-            "shield": True,
-        },
-        "PPO": {"kind": "ppo", "arg": str(out / "ppo"), "shield": False},
-        "shielded PPO": {"kind": "ppo", "arg": str(out / "shielded_ppo"), "shield": True},
-        "random": {"kind": "baseline", "arg": "random", "shield": False},
-    }
+# -- agents as plain data (rebuilt in worker processes: opsrl.studies.specs) -------------
 
 
 def make_policy(spec: dict[str, Any], task: str) -> tuple[Policy, str, Any]:

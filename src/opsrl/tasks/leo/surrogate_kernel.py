@@ -66,6 +66,7 @@ from numba.core.registry import cpu_target
 
 from opsrl.tasks.leo import ephemeris as eph
 from opsrl.tasks.leo import surrogate as ref
+from opsrl.tasks.leo.kernel_cache import announce_compile
 from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
 FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
@@ -1261,11 +1262,13 @@ def step(
     n = len(st[0])
     out = _outputs(n)
     info = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n))
+    args = (st, out, info, _work(), *kin)
     if cast(Any, kernel).signatures:  # compiled, or loaded from the disk cache, here
-        kernel(st, out, info, _work(), *kin)
+        kernel(*args)
     else:
+        announce_compile(kernel, args)  # one line on stderr when it is not in the disk cache
         with _vectorising_compile():
-            kernel(st, out, info, _work(), *kin)
+            kernel(*args)
     new_state = ref.SurrogateState(
         time_s=out[O_TIME],
         elements=st[1],
