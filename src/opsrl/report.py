@@ -50,6 +50,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from opsrl.figures import mode_timeline_figure
+from opsrl.results.base import slug
+from opsrl.results.compare import CompareResult, pct
 from opsrl.tasks.base import ConfigError
 
 IC_LABELS = {"demo": "demonstration", "random": "random ICs"}
@@ -76,10 +78,10 @@ def _png(fig: Figure, path: Path) -> str:
 # -- figures -----------------------------------------------------------------------------
 
 
-def table4_figure(results: dict[str, Any]) -> Figure:
+def table4_figure(results: CompareResult) -> Figure:
     """Grouped bars (mean +/- 1 sigma) per agent and IC set; the paper's values as diamonds."""
-    agents = list(results["agents"])
-    cols = [f"{b}-{ic}" for b in results["backends"] for ic in ("demo", "random")]
+    agents = list(results.agents)
+    cols = [f"{b}-{ic}" for b in results.backends for ic in ("demo", "random")]
     fig, ax = plt.subplots(figsize=(10, 4.2))
     width = 0.8 / len(cols)
     x = np.arange(len(agents))
@@ -88,8 +90,9 @@ def table4_figure(results: dict[str, Any]) -> Figure:
         return (j - (len(cols) - 1) / 2) * width
 
     for j, c in enumerate(cols):
-        means = [results["agents"][a]["evaluations"].get(c, {}).get("mean", np.nan) for a in agents]
-        stds = [results["agents"][a]["evaluations"].get(c, {}).get("std", 0.0) for a in agents]
+        evs = [results.agents[a].evaluations.get(c) for a in agents]
+        means = [np.nan if ev is None else ev.mean for ev in evs]
+        stds = [0.0 if ev is None else ev.std for ev in evs]
         b, ic = c.rsplit("-", 1)
         ax.bar(
             x + (j - (len(cols) - 1) / 2) * width,
@@ -100,7 +103,7 @@ def table4_figure(results: dict[str, Any]) -> Figure:
             label=f"{b}, {IC_LABELS[ic]}",
             alpha=0.85,
         )
-    paper = results.get("paper_table4", {})
+    paper = results.paper_table4
     first = True
     for i, a in enumerate(agents):
         for k, v in enumerate(paper.get(a, ())):  # beside the first backend's demo / random
@@ -110,40 +113,39 @@ def table4_figure(results: dict[str, Any]) -> Figure:
     ax.set_xticks(x, agents, rotation=15)
     ax.set_ylabel("episode reward (max 1, failure -1)")
     ax.axhline(0, color="k", lw=0.5)
-    ax.set_title(f"Table 4 reproduction: {results['task']} ({results['preset']} preset)")
+    ax.set_title(f"Table 4 reproduction: {results.task} ({results.preset} preset)")
     return fig
 
 
-def fig9_figure(results: dict[str, Any]) -> Figure:
+def fig9_figure(results: CompareResult) -> Figure:
     """Best reward so far against environment interactions (paper Fig. 9, log x)."""
-    f9 = results["fig9"]
+    f9 = results.fig9
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    ga = f9["ga"]
+    ga = f9.ga
     ax.step(
-        ga["interactions"],
-        ga["best_so_far"],
+        ga.interactions,
+        ga.best_so_far,
         where="post",
         label="GA timeline (demo IC)",
         color="C3",
     )
     for name, colour in (("PPO", "C0"), ("shielded PPO", "C2")):
-        c = f9.get(name)
-        if c and c.get("reward"):
+        c = f9.curve(name)
+        if c is not None and c.reward:
             ax.plot(
-                c["interactions"],
-                np.maximum.accumulate(c["reward"]),
+                c.interactions,
+                np.maximum.accumulate(c.reward),
                 color=colour,
-                label=f"{name} ({c['column']}, random ICs)",
+                label=f"{name} ({c.column}, random ICs)",
             )
-    r = f9.get("ratio", {})
-    if r.get("ga_best") is not None:
-        ax.axhline(r["ga_best"], color="C3", ls=":", lw=1)
+    r = f9.ratio
+    ax.axhline(r.ga_best, color="C3", ls=":", lw=1)
     ax.set_xscale("log")
     ax.set_xlabel("environment interactions (decisions simulated)")
     ax.set_ylabel("best episode reward so far")
-    if r.get("ratio") is not None:
-        what = "reach GA best" if r.get("reached") else f"reach {r['level']:.3f}"
-        ax.set_title(f"Fig. 9: PPO/GA interactions to {what} = {r['ratio']:.3g}")
+    if r.ratio is not None:
+        what = "reach GA best" if r.reached else f"reach {r.level:.3f}"
+        ax.set_title(f"Fig. 9: PPO/GA interactions to {what} = {r.ratio:.3g}")
     else:
         ax.set_title("Fig. 9: best reward so far")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
@@ -151,21 +153,22 @@ def fig9_figure(results: dict[str, Any]) -> Figure:
     return fig
 
 
-def training_figure(results: dict[str, Any]) -> Figure:
+def training_figure(results: CompareResult) -> Figure:
     """PPO training curves from metrics.csv (reward, failure rate when logged)."""
-    f9 = results["fig9"]
-    has_fail = any((f9.get(n) or {}).get("failure_rate") for n in ("PPO", "shielded PPO"))
+    f9 = results.fig9
+    curves = {n: f9.curve(n) for n in ("PPO", "shielded PPO")}
+    has_fail = any(c is not None and c.failure_rate for c in curves.values())
     fig, axes = plt.subplots(
         2 if has_fail else 1, 1, figsize=(7.5, 5 if has_fail else 3.2), sharex=True, squeeze=False
     )
     for name, colour in (("PPO", "C0"), ("shielded PPO", "C2")):
-        c = f9.get(name)
-        if not c:
+        c = curves[name]
+        if c is None:
             continue
-        axes[0, 0].plot(c["interactions"], c["reward"], color=colour, label=name)
-        if has_fail and c.get("failure_rate"):
-            axes[1, 0].plot(c["failure_interactions"], c["failure_rate"], color=colour, label=name)
-    col = next((f9[n]["column"] for n in ("PPO", "shielded PPO") if f9.get(n)), "reward")
+        axes[0, 0].plot(c.interactions, c.reward, color=colour, label=name)
+        if has_fail and c.failure_rate:
+            axes[1, 0].plot(c.failure_interactions, c.failure_rate, color=colour, label=name)
+    col = next((c.column for c in curves.values() if c is not None), "reward")
     axes[0, 0].set_ylabel(col)
     if axes[0, 0].get_legend_handles_labels()[0]:
         axes[0, 0].legend(fontsize=8)
@@ -198,55 +201,6 @@ def trace_figure(trace: dict[str, Any]) -> Figure:
 
 def _fmt(x: float | None, digits: int = 4) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f} %"
-
-
-def table4_html(results: dict[str, Any]) -> str:
-    """Table 4 beside the paper's numbers (cells carry their values for tests)."""
-    backends = results["backends"]
-    head = ["algorithm"]
-    for b in backends:
-        head += [f"{b}<br>demonstration", f"{b}<br>random ICs"]
-    head += [
-        "failures<br>demo / random",
-        "shield interventions<br>demo / random",
-        "env interactions",
-        "paper<br>demonstration",
-        "paper<br>random",
-    ]
-    rows = ["<tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
-    paper = results.get("paper_table4", {})
-    for name, row in results["agents"].items():
-        evs = row["evaluations"]
-        cells = [f"<td>{html.escape(name)}</td>"]
-        for b in backends:
-            for ic in ("demo", "random"):
-                ev = evs.get(f"{b}-{ic}")
-                if ev:
-                    cells.append(
-                        f'<td class="num" data-key="{b}-{ic}" data-mean="{ev["mean"]!r}">'
-                        f"{ev['mean']:.4f} &plusmn; {ev['std']:.4f}"
-                        f"<small> ({ev['episodes']})</small></td>"
-                    )
-                else:
-                    cells.append("<td>n/a</td>")
-        d, r = evs.get(f"{backends[0]}-demo", {}), evs.get(f"{backends[0]}-random", {})
-        cells.append(f"<td>{_pct(d.get('failure_rate'))} / {_pct(r.get('failure_rate'))}</td>")
-        cells.append(
-            f"<td>{_pct(d.get('intervention_rate'))} / {_pct(r.get('intervention_rate'))}</td>"
-        )
-        cells.append(f"<td class='num'>{row['interactions']:,}</td>")
-        p = paper.get(name)
-        cells += [
-            f"<td class='paper'>{p[0]:.4g}</td><td class='paper'>{p[1]:.4g}</td>"
-            if p
-            else "<td>-</td><td>-</td>"
-        ]
-        rows.append(f'<tr data-agent="{html.escape(name)}">' + "".join(cells) + "</tr>")
-    return '<table id="table4">' + "\n".join(rows) + "</table>"
 
 
 _STYLE = """
@@ -369,7 +323,7 @@ def robustness_html(r: dict[str, Any]) -> str:
             f'<td class="num" data-nominal="{d["nominal_reward"]!r}">{d["nominal_reward"]:.4f}'
             f"</td><td class='num'>{d['share_keep90']:.0%}</td>"
             f"<td class='num'>{d['share_failing_points']:.0%}</td>"
-            f"<td class='num'>{_pct(d['failure_rate'])}</td></tr>"
+            f"<td class='num'>{pct(d['failure_rate'])}</td></tr>"
         )
     n = r.get("preset_values", {}).get("points")
     pts = f"{n} x {n} points, " if n else ""
@@ -571,9 +525,10 @@ def write_report(directory: Path, studies: Sequence[Path] = ()) -> Path:
 
 def _compare_body(d: Path) -> tuple[list[str], str]:
     """The compare directory's part of the page (Table 4, Fig. 9, training, traces)."""
-    results = _load(d / "results.json")
-    if not isinstance(results, dict) or "agents" not in results or "fig9" not in results:
+    doc = _load(d / "results.json")
+    if not isinstance(doc, dict) or "agents" not in doc or "fig9" not in doc:
         raise ConfigError("report", str(d / "results.json"), "not an opsrl compare result")
+    results = CompareResult.from_json(doc)
     figs: list[tuple[str, str, str]] = []
     figs.append(("table4", "Table 4 reproduction", _png(table4_figure(results), d / "table4.png")))
     figs.append(("fig9", "Fig. 9: sample efficiency", _png(fig9_figure(results), d / "fig9.png")))
@@ -584,7 +539,7 @@ def _compare_body(d: Path) -> tuple[list[str], str]:
     for path in sorted((d / "parts").glob("trace-*.json")):
         tr = _load(path)
         traces.append((path.stem, tr))
-    order = {slugify(a): i for i, a in enumerate(results["agents"])}
+    order = {slug(a): i for i, a in enumerate(results.agents)}
     traces.sort(key=lambda x: order.get(x[0].removeprefix("trace-"), len(order)))
     for stem, tr in traces:
         figs.append(
@@ -594,28 +549,29 @@ def _compare_body(d: Path) -> tuple[list[str], str]:
                 _png(trace_figure(tr), d / f"{stem}.png"),
             )
         )
-    ratio = results["fig9"].get("ratio", {})
-    if ratio.get("ratio") is not None:
+    ratio = results.fig9.ratio
+    if ratio.ratio is not None:
         how = (
             "to reach the GA's best reward"
-            if ratio.get("reached")
-            else f"to reach {ratio['level']:.4f}, the lower of the two best rewards "
+            if ratio.reached
+            else f"to reach {ratio.level:.4f}, the lower of the two best rewards "
             "(PPO never reached the GA's best)"
         )
         ratio_txt = (
-            f"PPO needed {ratio['ratio']:.3g} times the GA's environment interactions "
+            f"PPO needed {ratio.ratio:.3g} times the GA's environment interactions "
             f"{how} (paper: 10-100x fewer, i.e. 0.01-0.1)."
         )
     else:
         ratio_txt = "Fig. 9 ratio: not available (no PPO learning curve logged)."
-    walls = ", ".join(f"{k} {v:.0f} s" for k, v in results.get("wall_s", {}).items())
+    walls = ", ".join(f"{k} {v:.0f} s" for k, v in results.wall_s.items())
+    eval_seed = "" if results.eval_seed is None else results.eval_seed
     body = [
-        f"<h1>opsrl compare: {html.escape(results['task'])} "
-        f"({html.escape(str(results['preset']))} preset)</h1>",
+        f"<h1>opsrl compare: {html.escape(results.task)} "
+        f"({html.escape(str(results.preset))} preset)</h1>",
         "<p>Mean episode reward &plusmn; 1 sigma (episodes in brackets); demonstration IC "
         "with different noise seeds and random ICs, seeds from "
-        f"{results.get('eval_seed', '')}. Paper values: Table 4.</p>",
-        table4_html(results),
+        f"{eval_seed}. Paper values: Table 4.</p>",
+        results.table4().to_html(),
         f"<p id='fig9-ratio'>{html.escape(ratio_txt)}</p>",
         f"<p><small>wall time: {html.escape(walls)}</small></p>",
     ]
@@ -624,11 +580,4 @@ def _compare_body(d: Path) -> tuple[list[str], str]:
         body.append(
             f'<img id="{fid}" alt="{html.escape(ftitle)}" src="data:image/png;base64,{b64}">'
         )
-    return body, f"opsrl compare {results['task']}"
-
-
-def slugify(name: str) -> str:
-    """The part-file name of an agent (as ``opsrl.studies.compare.slug``)."""
-    import re
-
-    return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
+    return body, f"opsrl compare {results.task}"

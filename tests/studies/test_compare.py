@@ -105,7 +105,8 @@ def test_compare_resumes_and_reports_exact_counts(compare_dir: dict[str, Any]) -
     kept = [m for m in compare_dir["resumed_log"] if "kept" in m]
     assert len(kept) == len(first)  # every finished part was reused, not recomputed
     res = json.loads((out / "results.json").read_text())
-    assert res == json.loads(json.dumps(compare_dir["results"]))
+    assert res == compare_dir["results"].to_json()  # the returned result is what was written
+    assert cmp.CompareResult.from_json(res) == compare_dir["results"]
     agents = res["agents"]
     assert set(agents) == set(cmp.AGENTS)
     # interactions: PPO's decisions; GA: 24 individuals x 540 decisions x 4 generations on
@@ -180,14 +181,12 @@ def test_compare_on_basilisk_in_parallel_processes(tmp_path: Path) -> None:
     pytest.importorskip("Basilisk")
     tiny = Preset(ppo_timesteps=3072, ga_generations=1, episodes=2, process_episodes=1)
     res = cmp.compare("leo", "quick", tmp_path, progress=False, preset_override=tiny, workers=2)
-    assert res["backends"] == ["surrogate", "basilisk"]
-    for name, row in res["agents"].items():
-        b = row["evaluations"]["basilisk-demo"]
-        assert b["episodes"] == 1 and b["backend"] == "basilisk"
+    assert res.backends == ["surrogate", "basilisk"]
+    for name, row in res.agents.items():
+        b = row.evaluations["basilisk-demo"]
+        assert b.episodes == 1 and b.backend == "basilisk"
         if name != "random":  # deterministic agents: the surrogate's demo score, within the gap
-            assert b["mean"] == pytest.approx(
-                row["evaluations"]["surrogate-demo"]["mean"], abs=0.02
-            )
+            assert b.mean == pytest.approx(row.evaluations["surrogate-demo"].mean, abs=0.02)
 
 
 def test_task_params_reach_every_agent(compare_dir: dict[str, Any], tmp_path: Path) -> None:
@@ -212,9 +211,9 @@ def test_task_params_reach_every_agent(compare_dir: dict[str, Any], tmp_path: Pa
     ga = json.loads((tmp_path / "load7" / "parts" / "ga.json").read_text())
     assert ga["config"]["task_params"] == {"load_w": 7.0}
     # a 2 W larger load drains the battery faster: the heuristic's demonstration score drops
-    nominal = compare_dir["results"]["agents"]["heuristic"]
-    loaded = res["agents"]["heuristic"]
+    nominal = compare_dir["results"].agents["heuristic"]
+    loaded = res.agents["heuristic"]
     demo = "surrogate-demo"
-    assert loaded["evaluations"][demo]["mean"] < nominal["evaluations"][demo]["mean"]
+    assert loaded.evaluations[demo].mean < nominal.evaluations[demo].mean
     argv = ["compare", "--task", "leo", "--param", "load_w=-1", "--out", str(tmp_path / "bad")]
     assert main(argv) == 2 and not (tmp_path / "bad").exists()

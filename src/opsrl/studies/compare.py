@@ -28,7 +28,6 @@ import json
 import math
 import multiprocessing
 import os
-import re
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -41,6 +40,7 @@ from opsrl.agents.evaluate import evaluate
 from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
+from opsrl.results.compare import CompareResult, slug
 from opsrl.studies.runner import _write_json
 from opsrl.studies.specs import agent_specs
 from opsrl.tasks.base import ConfigError, Task, get_task
@@ -114,11 +114,6 @@ def preset_for(task: str, preset: str) -> Preset:
 
 
 # -- parts on disk -----------------------------------------------------------------------
-
-
-def slug(name: str) -> str:
-    """``name`` lower-cased with runs of other characters as ``-`` (file names of parts)."""
-    return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
 
 
 def _part(out: Path, name: str, make: Callable[[], Any], log: Callable[[str], None]) -> Any:
@@ -405,8 +400,8 @@ def compare(
     preset_override: Preset | None = None,
     process_backends: bool = True,
     task_params: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Run (or resume) the comparison into ``out``; returns the results dict (results.json).
+) -> CompareResult:
+    """Run (or resume) the comparison into ``out``; returns its results (results.json).
 
     ``task_params`` overrides the task's nominal parameters for every agent (training, GA,
     evaluation on every backend), e.g. Table 5's ``{"load_w": 7.0}``.
@@ -448,9 +443,10 @@ def compare(
     results = _results(out, t, preset, pr, seed, specs, trained, ga, evals, process_backends)
     results["wall_s"]["traces"] = trace_wall
     results["wall_s"]["this_call"] = time.perf_counter() - t_start
-    _write_json(out / "results.json", results)
-    (out / "table4.md").write_text(markdown_table(results))
-    return results
+    result = CompareResult.from_json(results)
+    _write_json(out / "results.json", result.to_json())
+    (out / "table4.md").write_text(result.table4().to_markdown())
+    return result
 
 
 def _claim_out(out: Path, settings: dict[str, Any]) -> None:
@@ -630,58 +626,3 @@ def _run_parallel(
             log(f"{key}: {d['mean']:.4f} ({len(d['returns'])} episodes)")
             done[ident] = d
     return done
-
-
-# -- table -------------------------------------------------------------------------------
-
-
-def _cell(ev: dict[str, Any] | None) -> str:
-    if not ev:
-        return "n/a"
-    return f"{ev['mean']:.4f} +/- {ev['std']:.4f}"
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f} %"
-
-
-def markdown_table(results: dict[str, Any]) -> str:
-    """Table 4's layout: mean +/- 1 sigma per IC set, failures, shield, interactions."""
-    backends = results["backends"]
-    head = ["algorithm"]
-    for b in backends:
-        head += [f"{b} demonstration", f"{b} random"]
-    head += [
-        "failures (demo / random)",
-        "shield interventions (demo / random)",
-        "env interactions",
-        "paper (demo / random)",
-    ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    paper = results.get("paper_table4", {})
-    for name, row in results["agents"].items():
-        evs = row["evaluations"]
-        cells = [name]
-        for b in backends:
-            cells += [_cell(evs.get(f"{b}-demo")), _cell(evs.get(f"{b}-random"))]
-        main = backends[0]
-        d, r = evs.get(f"{main}-demo", {}), evs.get(f"{main}-random", {})
-        cells.append(f"{_pct(d.get('failure_rate'))} / {_pct(r.get('failure_rate'))}")
-        cells.append(f"{_pct(d.get('intervention_rate'))} / {_pct(r.get('intervention_rate'))}")
-        cells.append(f"{row['interactions']:,}")
-        p = paper.get(name)
-        cells.append(f"{p[0]:.4g} / {p[1]:.4g}" if p else "-")
-        lines.append("| " + " | ".join(cells) + " |")
-    ratio = results["fig9"]["ratio"]
-    if ratio.get("ratio") is not None:
-        how = (
-            "reaching the GA's best"
-            if ratio.get("reached")
-            else (f"at the common level {ratio['level']:.4f} (PPO never reached the GA's best)")
-        )
-        lines.append("")
-        lines.append(
-            f"Fig. 9: PPO needed {ratio['ratio']:.3g}x the GA's environment interactions "
-            f"{how} (paper: 0.01-0.1x)."
-        )
-    return "\n".join(lines) + "\n"
