@@ -52,6 +52,12 @@ from matplotlib.figure import Figure
 from opsrl.figures import mode_timeline_figure
 from opsrl.results.base import slug
 from opsrl.results.compare import CompareResult, pct
+from opsrl.results.studies import (
+    IntrinsicDimResult,
+    RobustnessResult,
+    SensitivityResult,
+    read_study,
+)
 from opsrl.tasks.base import ConfigError
 
 IC_LABELS = {"demo": "demonstration", "random": "random ICs"}
@@ -285,26 +291,26 @@ def _signed(x: float) -> str:
     return "0.0000" if round(x, 4) == 0 else f"{x:+.4f}"
 
 
-def sensitivity_html(r: dict[str, Any]) -> str:
+def sensitivity_html(r: SensitivityResult) -> str:
     """Table 3: per hyperparameter and value mean +/- 1 sigma over seeds; fits."""
     rows = ["<tr><th>hyperparameter</th><th>value</th><th>reward, mean &plusmn; 1 sigma</th>"
             "<th>seeds</th></tr>"]  # fmt: skip
-    for name, d in r["hyperparameters"].items():
-        for v in d["values"]:
+    for name, d in r.hyperparameters.items():
+        for v in d.values:
             rows.append(
-                f'<tr data-hp="{html.escape(name)}" data-value="{v["value"]!r}">'
-                f"<td>{html.escape(name)}</td><td class='num'>{v['value']:g}</td>"
-                f'<td class="num" data-mean="{v["mean"]!r}">{v["mean"]:.4f} &plusmn; '
-                f"{v['std']:.4f}</td><td class='num'>{v['n']}</td></tr>"
+                f'<tr data-hp="{html.escape(name)}" data-value="{v.value!r}">'
+                f"<td>{html.escape(name)}</td><td class='num'>{v.value:g}</td>"
+                f'<td class="num" data-mean="{v.mean!r}">{v.mean:.4f} &plusmn; '
+                f"{v.std:.4f}</td><td class='num'>{v.n}</td></tr>"
             )
     fits = ["<tr><th>hyperparameter</th><th>slope</th><th>r<sup>2</sup></th></tr>"]
-    for name, d in r["hyperparameters"].items():
-        f = d["fit"]
+    for name, d in r.hyperparameters.items():
+        f = d.fit
         cells = (
             "<td>-</td><td>-</td>"
-            if f["slope"] is None
-            else f'<td class="num" data-slope="{f["slope"]!r}">{f["slope"]:.4g}</td>'
-            f"<td class='num'>{f['r2']:.3f}</td>"
+            if f.slope is None
+            else f'<td class="num" data-slope="{f.slope!r}">{f.slope:.4g}</td>'
+            f"<td class='num'>{f.r2:.3f}</td>"
         )
         fits.append(f'<tr data-fit="{html.escape(name)}"><td>{html.escape(name)}</td>{cells}</tr>')
     return (
@@ -313,23 +319,23 @@ def sensitivity_html(r: dict[str, Any]) -> str:
     )
 
 
-def robustness_html(r: dict[str, Any]) -> str:
+def robustness_html(r: RobustnessResult) -> str:
     """Table 5's summary per agent, then the Basilisk comparison per point (when run)."""
     rows = ["<tr><th>agent</th><th>nominal reward (GP)</th><th>grid keeping 90 %</th>"
             "<th>grid points failing</th><th>failure rate</th></tr>"]  # fmt: skip
-    for a, d in r["agents"].items():
+    for a, d in r.agents.items():
         rows.append(
             f'<tr data-agent="{html.escape(a)}"><td>{html.escape(a)}</td>'
-            f'<td class="num" data-nominal="{d["nominal_reward"]!r}">{d["nominal_reward"]:.4f}'
-            f"</td><td class='num'>{d['share_keep90']:.0%}</td>"
-            f"<td class='num'>{d['share_failing_points']:.0%}</td>"
-            f"<td class='num'>{pct(d['failure_rate'])}</td></tr>"
+            f'<td class="num" data-nominal="{d.nominal_reward!r}">{d.nominal_reward:.4f}'
+            f"</td><td class='num'>{d.share_keep90:.0%}</td>"
+            f"<td class='num'>{d.share_failing_points:.0%}</td>"
+            f"<td class='num'>{pct(d.failure_rate)}</td></tr>"
         )
-    n = r.get("preset_values", {}).get("points")
+    n = r.preset_values.get("points")
     pts = f"{n} x {n} points, " if n else ""
     out = (
         f"<p>Each agent from the demonstration IC over the Table 5 grid ({pts}"
-        f"{r.get('preset_values', {}).get('samples', '?')} episode(s) per point). A Gaussian "
+        f"{r.preset_values.get('samples', '?')} episode(s) per point). A Gaussian "
         "process fitted to every episode's reward gives the mean reward over the grid (the "
         "contours below); <i>nominal reward</i> is its value at the nominal parameters, "
         "<i>grid keeping 90 %</i> the share of the grid where the mean stays within 10 % of "
@@ -337,62 +343,62 @@ def robustness_html(r: dict[str, Any]) -> str:
         "(red dots), <i>failure rate</i> the share of all episodes that failed.</p>"
         '<table class="table5">' + "\n".join(rows) + "</table>"
     )
-    bsk = r.get("basilisk")
+    bsk = r.basilisk
     if not bsk:
         return out
-    agents = list(bsk["agents"])
-    names = [n for n in bsk["points"][0] if n != "agents"]
+    agents = list(bsk.agents)
+    names = bsk.param_names
     head = "".join(f"<th>{html.escape(n)}</th>" for n in names)
     head += "".join(f"<th>{html.escape(a)}<br>surrogate / Basilisk (diff)</th>" for a in agents)
     brows = [f"<tr>{head}</tr>"]
-    for p in bsk["points"]:
-        key = ",".join(f"{p[n]:g}" for n in names)
-        cells = "".join(f"<td class='num'>{p[n]:g}</td>" for n in names)
+    for p in bsk.points:
+        key = ",".join(f"{p.params[n]:g}" for n in names)
+        cells = "".join(f"<td class='num'>{p.params[n]:g}</td>" for n in names)
         for a in agents:
-            c = p["agents"][a]
-            fail = " F" if c["basilisk_failure_rate"] > 0 or c["surrogate_failure_rate"] > 0 else ""
+            c = p.agents[a]
+            fail = " F" if c.failed else ""
             cells += (
-                f'<td class="num" data-agent="{html.escape(a)}" data-diff="{c["diff"]!r}">'
-                f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({_signed(c['diff'])}){fail}</td>"
+                f'<td class="num" data-agent="{html.escape(a)}" data-diff="{c.diff!r}">'
+                f"{c.surrogate:.4f} / {c.basilisk:.4f} ({_signed(c.diff)}){fail}</td>"
             )
         brows.append(f'<tr data-point="{key}">{cells}</tr>')
-    worst = "".join(f"<td class='num'>{bsk['agents'][a]['max_abs_diff']:.4f}</td>" for a in agents)
+    worst = "".join(f"<td class='num'>{bsk.agents[a].max_abs_diff:.4f}</td>" for a in agents)
     brows.append(f"<tr><td colspan='{len(names)}'>max |diff|</td>{worst}</tr>")
-    wall = bsk.get("job_wall_s", {}).get("sum")
+    wall = None if bsk.job_wall_s is None else bsk.job_wall_s.sum
     wall_txt = f" Basilisk process time {wall:.0f} s." if wall is not None else ""
     return (
-        out + f"<p>LEO on Basilisk at the {html.escape(str(bsk['grid']))} grid: mean "
-        f"demonstration-IC reward on the surrogate and on Basilisk ({bsk['samples']} "
+        out + f"<p>LEO on Basilisk at the {html.escape(str(bsk.grid))} grid: mean "
+        f"demonstration-IC reward on the surrogate and on Basilisk ({bsk.samples} "
         "episode(s) per point, the same seeds) and their difference, Basilisk minus "
         f"surrogate (F: an episode failed).{wall_txt}</p>"
         '<table class="table5-basilisk">' + "\n".join(brows) + "</table>"
     )
 
 
-def intrinsic_dim_html(r: dict[str, Any]) -> str:
+def intrinsic_dim_html(r: IntrinsicDimResult) -> str:
     """Table 6: d_int90 per observation model, the paper's Table 6 beside it."""
     rows = ["<tr><th>problem</th><th>D</th><th>baseline reward</th><th>d_int90 (ours)</th>"
             "</tr>"]  # fmt: skip
-    for om, d in r["obs_models"].items():
-        di = d["d_int90"]
-        cell = f"{di:,}" if di is not None else f"&gt; {max(c['d'] for c in d['curve']):,}"
+    for om, d in r.obs_models.items():
+        di = d.d_int90
+        cell = f"{di:,}" if di is not None else f"&gt; {d.largest_d:,}"
         rows.append(
-            f'<tr data-obs="{html.escape(om)}"><td>{html.escape(r["task"])} {html.escape(om)}'
-            f"</td><td class='num'>{d['D']:,}</td>"
-            f'<td class="num" data-mean="{d["baseline"]["mean"]!r}">'
-            f"{d['baseline']['mean']:.4f}</td><td class='num' data-dint90='{di}'>{cell}</td></tr>"
+            f'<tr data-obs="{html.escape(om)}"><td>{html.escape(r.task)} {html.escape(om)}'
+            f"</td><td class='num'>{d.D:,}</td>"
+            f'<td class="num" data-mean="{d.baseline.mean!r}">'
+            f"{d.baseline.mean:.4f}</td><td class='num' data-dint90='{di}'>{cell}</td></tr>"
         )
     paper = ["<tr><th>paper Table 6</th><th>d_int90</th></tr>"]
     paper += [
         f"<tr><td>{html.escape(k)}</td><td class='paper'>{html.escape(v)}</td></tr>"
-        for k, v in r.get("paper_table6", {}).items()
+        for k, v in r.paper_table6.items()
     ]
     how = ""
-    if "trainer" in r:  # studies written since the jax trainer: which trainer and projection
-        proj = {p for d in r["obs_models"].values() for p in d.get("projections", {}).values()}
-        used = f" (used: {', '.join(sorted(proj))})" if proj else ""
-        proj_txt = html.escape(f"{r.get('projection')}{used}")
-        how = f"<p><small>trainer {html.escape(r['trainer'])}; projection {proj_txt}</small></p>"
+    if r.trainer is not None:  # studies written since the jax trainer: trainer and projection
+        proj = {p for d in r.obs_models.values() for p in (d.projections or {}).values()}
+        used = f" (used: {', '.join(sorted(str(p) for p in proj))})" if proj else ""
+        proj_txt = html.escape(f"{r.projection}{used}")
+        how = f"<p><small>trainer {html.escape(r.trainer)}; projection {proj_txt}</small></p>"
     return (
         '<table class="table6">'
         + "\n".join(rows)
@@ -404,15 +410,15 @@ def intrinsic_dim_html(r: dict[str, Any]) -> str:
     )
 
 
-def _sensitivity_gaps(r: dict[str, Any]) -> str:
+def _sensitivity_gaps(r: SensitivityResult) -> str:
     """What a sensitivity table lacks: failed jobs, values with fewer seeds than the preset's."""
-    seeds = r.get("preset_values", {}).get("seeds")
-    short = [f"{name}={v['value']:g} ({v['n']} of {seeds} seeds)"
-             for name, h in r["hyperparameters"].items() for v in h["values"]
-             if seeds is not None and v["n"] < seeds]  # fmt: skip
-    if not r.get("failed") and not short:
+    seeds = r.preset_values.get("seeds")
+    short = [f"{name}={v.value:g} ({v.n} of {seeds} seeds)"
+             for name, h in r.hyperparameters.items() for v in h.values
+             if seeds is not None and v.n < seeds]  # fmt: skip
+    if not r.failed and not short:
         return ""
-    what = f"{len(r.get('failed', []))} job(s) of the table failed"
+    what = f"{len(r.failed)} job(s) of the table failed"
     return what + ("; values short of seeds: " + ", ".join(short) if short else "")
 
 
@@ -430,44 +436,40 @@ def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]
                     _incomplete(d, "no results.json yet")], []  # fmt: skip
         raise ConfigError("study", str(d), "not an opsrl study directory (no results.json, no "
                           "jobs/): pass the --out of `opsrl study`")  # fmt: skip
-    r = _load(d / "results.json")
-    schema = r.get("schema") if isinstance(r, dict) else None
-    kind = STUDY_SCHEMAS.get(str(schema))
-    if kind is None:
-        raise ConfigError("study", str(d / "results.json"),
-                          f"not an opsrl study result (schema {schema!r})")  # fmt: skip
-    pv = r.get("preset_values", {})
+    r = read_study(_load(d / "results.json"), str(d / "results.json"))
+    kind = STUDY_SCHEMAS[r.schema]
+    pv = r.preset_values
     title = {"sensitivity": "Sensitivity (Table 3, Figs. 10-11)",
              "robustness": "Robustness (Table 5, Figs. 12-13)",
              "intrinsic-dim": "Intrinsic dimension (Table 6, Fig. 14)"}[kind]  # fmt: skip
-    preset = r.get("preset")
+    preset = r.preset
     sub = f", {html.escape(str(preset))} preset" if preset else ""
-    blocks = [f'<h2 class="study" data-kind="{kind}">{title}: {html.escape(r["task"])}{sub}</h2>',
+    blocks = [f'<h2 class="study" data-kind="{kind}">{title}: {html.escape(r.task)}{sub}</h2>',
               f"<p><small>study directory {label}; preset values "
               f"{html.escape(json.dumps(pv))}</small></p>"]  # fmt: skip
-    if kind == "sensitivity":
+    if isinstance(r, SensitivityResult):
         gaps = _sensitivity_gaps(r)
         if gaps:
             blocks.append(_incomplete(d, gaps))
         blocks.append(sensitivity_html(r))
-    elif kind == "robustness":
+    elif isinstance(r, RobustnessResult):
         blocks.append(robustness_html(r))
-        if pv.get("basilisk_grid") and r["task"] == "leo" and "basilisk" not in r:
+        if pv.get("basilisk_grid") and r.task == "leo" and r.basilisk is None:
             blocks.append(_incomplete(d, "the Basilisk comparison of the "
                                       f"{pv['basilisk_grid']} grid has not finished"))  # fmt: skip
     else:
         blocks.append(intrinsic_dim_html(r))
-    wall = r.get("job_wall_s", {}).get("sum")
+    wall = None if r.job_wall_s is None else r.job_wall_s.sum
     if wall is not None:
         blocks.append(f"<p><small>job process time {wall:.0f} s</small></p>")
     figs = []
     for name, ftitle in STUDY_FIGURES[kind]:
         f = d / name
-        if name == "fig12_basilisk.png" and "basilisk" not in r:
+        if name == "fig12_basilisk.png" and getattr(r, "basilisk", None) is None:
             continue
         if f.is_file():
             fid = f"{kind}-{d.name}-{f.stem}"
-            figs.append((fid, f"{ftitle} ({r['task']})", base64.b64encode(f.read_bytes()).decode()))
+            figs.append((fid, f"{ftitle} ({r.task})", base64.b64encode(f.read_bytes()).decode()))
         else:
             blocks.append(f"<p class='incomplete'>missing figure {html.escape(str(f))}</p>")
     return blocks, figs

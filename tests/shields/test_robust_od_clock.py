@@ -195,12 +195,12 @@ def test_robustness_study_runs_always_science_behind_the_robust_file(
     }  # fmt: skip
     res = robustness("stationkeep", Preset(points=2, samples=3), tmp_path / "rob", specs=specs,
                      workers=1, progress=False)  # fmt: skip
-    robust = res["agents"]["always-science behind robust.json"]
-    assert {(p["j2_scale"], p["q_scale"]) for p in robust["points"]} == {
+    robust = res.agents["always-science behind robust.json"]
+    assert {(p["j2_scale"], p["q_scale"]) for p in robust.points} == {
         (0.1, 0.1), (0.1, 100.0), (100.0, 0.1), (100.0, 100.0)}  # fmt: skip
-    assert all(p["failure_rate"] == 0.0 for p in robust["points"])
-    assert robust["share_failing_points"] == 0.0
-    assert res["agents"]["shielded always-science"]["share_failing_points"] >= 0.25
+    assert all(p["failure_rate"] == 0.0 for p in robust.points)
+    assert robust.share_failing_points == 0.0
+    assert res.agents["shielded always-science"].share_failing_points >= 0.25
 
 
 @pytest.mark.parametrize("abstraction", [None, "od_timer"])

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from opsrl.errors import ConfigError
+from opsrl.results.studies import IntrinsicDimResult
 from opsrl.studies.intrinsic_dim import Subspace, d_int90, projection
 
 
@@ -93,20 +94,22 @@ def test_jax_intrinsic_dim_study_runs_and_resumes(tmp_path: Path) -> None:
                         trainer="jax")  # fmt: skip
     rows = jobs_for("stationkeep", pr, out, ("ldr",), "jax", "auto")
     assert len(rows) == 3 and all(j.config["seeds"] == [0, 1] for *_, j in rows)
-    r = res["obs_models"]["ldr"]
-    assert r["projections"] == {"5": "dense", "2000": "fastfood"}  # D * 2000 > 2^22
+    r = res.obs_models["ldr"]
+    assert r.projections == {"5": "dense", "2000": "fastfood"}  # D * 2000 > 2^22
     for om, d, job in rows:
         rec = json.loads((out / "jobs" / f"{job.id}.json").read_text())["result"]
-        assert [s["seed"] for s in rec["per_seed"]] == [0, 1] and rec["D"] == r["D"]
+        assert [s["seed"] for s in rec["per_seed"]] == [0, 1] and rec["D"] == r.D
         run = Path(job.context["run_dir"])
         sub = json.loads((run / "results.json").read_text()).get("subspace")
         assert (sub is None) == (d is None) and (d is None or sub["d"] == d)
         _, pol = jax_ppo.load_run(run / "seed_1")
         ev = evaluate(pol, "stationkeep", episodes=5, ic="random", obs_model=om, seed=EVAL_SEED)
         assert ev.mean == rec["per_seed"][1]["mean"]
-    base = r["per_seed"]["None"]
-    np.testing.assert_allclose(r["baseline"]["mean"], np.mean([s["mean"] for s in base]))
-    assert [c["d"] for c in r["curve"]] == [5, 2000]
+    base = r.per_seed["None"]
+    np.testing.assert_allclose(r.baseline.mean, np.mean([s["mean"] for s in base]))
+    assert [c.d for c in r.curve] == [5, 2000]
+    saved = json.loads((out / "results.json").read_text())
+    assert saved == res.to_json() and IntrinsicDimResult.from_json(saved) == res
     assert all((out / f).exists() for f in ("results.json", "table6.md", "fig14.png"))
     mtimes = {str(p): p.stat().st_mtime_ns for p in (out / "runs").rglob("policy.safetensors")}
     assert len(mtimes) == 6
@@ -118,7 +121,7 @@ def test_jax_intrinsic_dim_study_runs_and_resumes(tmp_path: Path) -> None:
     from opsrl.report import intrinsic_dim_html
 
     html = intrinsic_dim_html(res)
-    assert "ldr" in html and f"{r['D']:,}" in html
+    assert "ldr" in html and f"{r.D:,}" in html
 
 
 def test_cli_wiring_of_the_trainer_and_projection(

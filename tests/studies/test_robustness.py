@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from opsrl.errors import ConfigError
+from opsrl.results.studies import RobustnessResult
 from opsrl.studies.robustness import (
     EVAL_SEED,
     PRESETS,
@@ -37,25 +38,26 @@ def test_tiny_robustness_study(tmp_path: Path) -> None:
     out = tmp_path / "rob"
     res = robustness("stationkeep", Preset(points=2, samples=3), out, specs=SPECS, workers=2,
                      progress=False)  # fmt: skip
-    sci = res["agents"]["shielded always-science"]
-    by = {(p["j2_scale"], p["q_scale"]): p for p in sci["points"]}
+    sci = res.agents["shielded always-science"]
+    by = {(p["j2_scale"], p["q_scale"]): p for p in sci.points}
     # the default shield assumes nominal drift: at 100x J2 always-science behind it fails
     # from the demonstration IC (the colleague's measurement: ~98 % of episodes)
     assert by[100.0, 0.1]["failure_rate"] > 0.5
     assert by[0.1, 0.1]["failure_rate"] == 0.0
-    assert sci["share_failing_points"] >= 0.25
-    for agent, d in res["agents"].items():
-        m = np.array(d["gp"]["mean"])
+    assert sci.share_failing_points >= 0.25
+    for agent, d in res.agents.items():
+        m = np.array(d.gp["mean"])
         assert m.shape == (41, 41)
-        nom = d["nominal_reward"]
-        np.testing.assert_allclose(d["share_keep90"], np.mean(m >= nom - 0.1 * abs(nom)))
+        nom = d.nominal_reward
+        np.testing.assert_allclose(d.share_keep90, np.mean(m >= nom - 0.1 * abs(nom)))
         # the GP mean passes near the measured means at the sampled corners
         corner = {(0, 0): (0.1, 0.1), (-1, -1): (100.0, 100.0)}
-        pts = {(p["j2_scale"], p["q_scale"]): p["mean"] for p in d["points"]}
+        pts = {(p["j2_scale"], p["q_scale"]): p["mean"] for p in d.points}
         for (i, j), key in corner.items():
             assert abs(m[i, j] - pts[key]) < 0.15 + 0.2 * abs(pts[key]), (agent, key)
     saved = json.loads((out / "results.json").read_text())
-    assert saved["agents"].keys() == res["agents"].keys()
+    assert saved["agents"].keys() == res.agents.keys()
+    assert saved == res.to_json() and RobustnessResult.from_json(saved) == res
     assert (out / "fig12.png").stat().st_size > 1000
     assert "heuristic" in (out / "table5.md").read_text()
 
@@ -74,36 +76,37 @@ def test_leo_basilisk_grid_reports_the_backend_difference(tmp_path: Path) -> Non
     out = tmp_path / "rob"
     res = robustness("leo", Preset(points=2, samples=2, basilisk_grid="corners"), out,
                      specs=specs, task_params=fixed, workers=2, progress=False)  # fmt: skip
-    bsk = res["basilisk"]
-    assert bsk["grid"] == "corners" and bsk["samples"] == 1
-    assert [(r["mass_kg"], r["load_w"]) for r in bsk["points"]] == [
+    bsk = res.basilisk
+    assert bsk is not None and bsk.grid == "corners" and bsk.samples == 1
+    assert [(r.params["mass_kg"], r.params["load_w"]) for r in bsk.points] == [
         (330.0, 5.0), (200.0, 3.0), (200.0, 7.0), (400.0, 3.0), (400.0, 7.0)]  # fmt: skip
-    for r in bsk["points"][::4]:  # nominal and (400 kg, 7 W), recomputed here
-        params = {**fixed, "mass_kg": r["mass_kg"], "load_w": r["load_w"]}
-        for agent, c in r["agents"].items():
+    for r in bsk.points[::4]:  # nominal and (400 kg, 7 W), recomputed here
+        params = {**fixed, "mass_kg": r.params["mass_kg"], "load_w": r.params["load_w"]}
+        for agent, c in r.agents.items():
             pol = baseline_policy(specs[agent]["arg"], 3, 0, task="leo", obs_model="ldr")
             got = {b: evaluate(pol, "leo", episodes=1, ic="demo", seed=EVAL_SEED, backend=b,
                                task_params=params).mean
                    for b in ("surrogate", "basilisk")}  # fmt: skip
-            assert c["surrogate"] == pytest.approx(got["surrogate"], abs=1e-12)
-            assert c["basilisk"] == pytest.approx(got["basilisk"], abs=1e-12)
-            assert c["diff"] == pytest.approx(c["basilisk"] - c["surrogate"], abs=1e-15)
+            assert c.surrogate == pytest.approx(got["surrogate"], abs=1e-12)
+            assert c.basilisk == pytest.approx(got["basilisk"], abs=1e-12)
+            assert c.diff == pytest.approx(c.basilisk - c.surrogate, abs=1e-15)
             # reward is per decision / n_decisions (max 1); over 6 decisions the backends agree
-            assert abs(c["diff"]) < 2e-3 and 0.0 < c["surrogate"] <= 1.0
-    for agent, d in bsk["agents"].items():
-        diffs = [abs(r["agents"][agent]["diff"]) for r in bsk["points"]]
-        assert d["max_abs_diff"] == pytest.approx(max(diffs))
-        assert d["mean_abs_diff"] == pytest.approx(np.mean(diffs))
+            assert abs(c.diff) < 2e-3 and 0.0 < c.surrogate <= 1.0
+    for agent, d in bsk.agents.items():
+        diffs = [abs(r.agents[agent].diff) for r in bsk.points]
+        assert d.max_abs_diff == pytest.approx(max(diffs))
+        assert d.mean_abs_diff == pytest.approx(np.mean(diffs))
     saved = json.loads((out / "results.json").read_text())
-    assert saved["basilisk"]["points"] == bsk["points"] and saved["task_params"] == fixed
+    assert saved["basilisk"]["points"] == [p.to_json() for p in bsk.points]
+    assert saved["task_params"] == fixed and RobustnessResult.from_json(saved) == res
     assert (out / "fig12_basilisk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (out / "table5.md").read_text()
-    c = bsk["points"][0]["agents"]["heuristic"]
-    assert f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({signed(c['diff'])})" in table
+    c = bsk.points[0].agents["heuristic"]
+    assert f"{c.surrogate:.4f} / {c.basilisk:.4f} ({signed(c.diff)})" in table
     # a rerun finds every job done (the Basilisk jobs included): same numbers, nothing rerun
     again = robustness("leo", Preset(points=2, samples=2, basilisk_grid="corners"), out,
                        specs=specs, task_params=fixed, workers=2, progress=False)  # fmt: skip
-    assert again["basilisk"]["points"] == bsk["points"]
+    assert again.basilisk is not None and again.basilisk.points == bsk.points
 
 
 def test_signed_differences_have_no_negative_zero() -> None:

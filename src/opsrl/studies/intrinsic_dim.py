@@ -35,9 +35,16 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from opsrl.errors import ConfigError
+from opsrl.results.studies import (
+    INTRINSIC_DIM_SCHEMA,
+    IntrinsicDimResult,
+    MeanStd,
+    ObsModelResult,
+    SubspacePoint,
+)
 from opsrl.studies.runner import Job, run_study
 
-SCHEMA = "opsrl-intrinsic-dim/1"
+SCHEMA = INTRINSIC_DIM_SCHEMA
 EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.intrinsic_dim:train_subspace"
 JAX_FN = "opsrl.studies.intrinsic_dim:train_subspace_jax"
@@ -298,7 +305,7 @@ def intrinsic_dim(
     progress: bool = True,
     trainer: str = "jax",
     projection: str = "auto",
-) -> dict[str, Any]:
+) -> IntrinsicDimResult:
     """Run (or resume) the sweep into ``out``: results.json, table6.md, fig14.png.
 
     ``obs_models`` default: stationkeeping ``full``, ``error_vector`` and ``ldr``; else ``ldr``.
@@ -323,69 +330,72 @@ def intrinsic_dim(
                     workers=workers, progress=progress)  # fmt: skip
     res.raise_if_failed()
     seeds = _seed_results(rows, res.results)
-    per: dict[str, Any] = {}
+    per: dict[str, ObsModelResult] = {}
     for om in obs_models:
         base = [r["mean"] for r in seeds[(om, None)]]
         curve = []
         for d in pr.dims:
             ms = [r["mean"] for r in seeds[(om, d)]]
-            curve.append({"d": d, "mean": float(np.mean(ms)), "std": float(np.std(ms))})
+            curve.append(SubspacePoint(d, float(np.mean(ms)), float(np.std(ms))))
         D = next(res.results[j.id]["D"] for o, d, j in rows if o == om)
         bm = float(np.mean(base))
-        per[om] = {
-            "D": D,
-            "baseline": {"mean": bm, "std": float(np.std(base))},
-            "curve": curve,
-            "d_int90": d_int90([int(c["d"]) for c in curve], [c["mean"] for c in curve], bm),
-            "per_seed": {str(d): seeds[(om, d)] for d in (None, *pr.dims)},
-        }
+        projections = None
         if trainer == "jax":
-            per[om]["projections"] = {str(d): res.results[j.id]["projection"]
-                                      for o, d, j in rows if o == om and d is not None}  # fmt: skip
-    results = {"schema": SCHEMA, "task": task, "trainer": trainer, "projection": projection,
-               "eval_seed": EVAL_SEED, "preset_values": asdict(pr), "obs_models": per,
-               "paper_table6": PAPER_TABLE6}  # fmt: skip
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+            projections = {str(d): res.results[j.id]["projection"]
+                           for o, d, j in rows if o == om and d is not None}  # fmt: skip
+        per[om] = ObsModelResult(
+            D=D,
+            baseline=MeanStd(bm, float(np.std(base))),
+            curve=curve,
+            d_int90=d_int90([int(c.d) for c in curve], [c.mean for c in curve], bm),
+            per_seed={str(d): seeds[(om, d)] for d in (None, *pr.dims)},
+            projections=projections,
+        )
+    results = IntrinsicDimResult(schema=SCHEMA, task=task, trainer=trainer,
+                                 projection=projection, eval_seed=EVAL_SEED,
+                                 preset_values=asdict(pr), obs_models=per,
+                                 paper_table6=dict(PAPER_TABLE6))  # fmt: skip
+    (out / "results.json").write_text(json.dumps(results.to_json(), indent=1))
     (out / "table6.md").write_text(markdown(results))
     plot(results, out / "fig14.png")
     return results
 
 
-def markdown(results: dict[str, Any]) -> str:
+def markdown(results: IntrinsicDimResult) -> str:
     """Our d_int90 per observation model beside the paper's Table 6."""
     lines = ["| problem | D | baseline reward | d_int90 (ours) |", "|---|---|---|---|"]
-    for om, d in results["obs_models"].items():
-        di = d["d_int90"]
-        cell = f"{di:,}" if di is not None else f"> {max(c['d'] for c in d['curve']):,}"
-        lines.append(f"| {results['task']} {om} | {d['D']:,} | {d['baseline']['mean']:.4f} "
+    for om, d in results.obs_models.items():
+        di = d.d_int90
+        cell = f"{di:,}" if di is not None else f"> {d.largest_d:,}"
+        lines.append(f"| {results.task} {om} | {d.D:,} | {d.baseline.mean:.4f} "
                      f"| {cell} |")  # fmt: skip
     lines += ["", "| paper Table 6 | d_int90 |", "|---|---|"]
-    lines += [f"| {k} | {v} |" for k, v in results["paper_table6"].items()]
+    lines += [f"| {k} | {v} |" for k, v in results.paper_table6.items()]
     return "\n".join(lines) + "\n"
 
 
-def plot(results: dict[str, Any], path: Path) -> None:
+def plot(results: IntrinsicDimResult, path: Path) -> None:
     """Fig. 14: reward vs d (1 sigma band) with the 100 % and 90 % baseline lines."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    per = results["obs_models"]
+    per = results.obs_models
     fig, axes = plt.subplots(1, len(per), figsize=(4 * len(per), 3.4), squeeze=False)
     for ax, (om, d) in zip(axes[0], per.items(), strict=True):
-        x = np.array([c["d"] for c in d["curve"]], float)
-        m = np.array([c["mean"] for c in d["curve"]])
-        s = np.array([c["std"] for c in d["curve"]])
+        x = np.array([c.d for c in d.curve], float)
+        m = np.array([c.mean for c in d.curve])
+        s = np.array([c.std for c in d.curve])
         ax.fill_between(x, m - s, m + s, alpha=0.3)
         ax.plot(x, m, "o-")
-        b = d["baseline"]["mean"]
+        b = d.baseline.mean
         ax.axhline(b, color="g", ls="--", label="baseline")
         ax.axhline(b - 0.1 * abs(b), color="y", ls="--", label="90 %")
         ax.set_xscale("log")
         ax.set_xlabel("subspace dimension d")
         ax.set_ylabel("evaluated reward")
-        ax.set_title(f"{results['task']} {om}: d_int90 = {d['d_int90']}", fontsize=9)
+        ax.set_title(f"{results.task} {om}: d_int90 = {d.d_int90}", fontsize=9)
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

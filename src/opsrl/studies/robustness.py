@@ -31,6 +31,7 @@ their difference (Basilisk minus surrogate): ``table5.md`` (second table) and
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 from dataclasses import asdict, dataclass
@@ -40,9 +41,19 @@ from typing import Any
 import numpy as np
 
 from opsrl.errors import ConfigError
+from opsrl.results.studies import (
+    ROBUSTNESS_SCHEMA,
+    BackendAgent,
+    BackendCell,
+    BackendPoint,
+    BasiliskComparison,
+    JobWall,
+    RobustAgent,
+    RobustnessResult,
+)
 from opsrl.studies.runner import Job, run_study
 
-SCHEMA = "opsrl-robustness/1"
+SCHEMA = ROBUSTNESS_SCHEMA
 EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.robustness:evaluate_point"
 AGENTS = ("heuristic", "GA timeline", "PPO", "shielded PPO")
@@ -164,7 +175,7 @@ def fit_gp(task: str, pts: np.ndarray, y: np.ndarray, fine: int = 41) -> dict[st
             "kernel": str(gp.kernel_)}  # fmt: skip
 
 
-def summarise(task: str, points: list[dict[str, float]], res: dict[str, Any]) -> dict[str, Any]:
+def summarise(task: str, points: list[dict[str, float]], res: dict[str, Any]) -> RobustAgent:
     """Per agent: GP fit, 90 %-of-nominal share, failing share (see the module doc)."""
     names = [n for n, *_ in TABLE5[task]]
     pts = np.array([[p[n] for n in names] for p in points], float)
@@ -175,16 +186,16 @@ def summarise(task: str, points: list[dict[str, float]], res: dict[str, Any]) ->
     nom = gp["nominal"]
     keep = float(np.mean(m >= nom - 0.1 * abs(nom)))
     fail_pt = [r["failure_rate"] for r in res["per_point"]]
-    return {
-        "nominal_reward": nom, "share_keep90": keep,
-        "share_failing_points": float(np.mean([f > 0 for f in fail_pt])),
-        "failure_rate": float(np.mean(fail_pt)), "gp": gp,
-        "points": [{**p, "mean": r["mean"], "failure_rate": r["failure_rate"]}
-                   for p, r in zip(points, res["per_point"], strict=True)],
-    }  # fmt: skip
+    return RobustAgent(
+        nominal_reward=nom, share_keep90=keep,
+        share_failing_points=float(np.mean([f > 0 for f in fail_pt])),
+        failure_rate=float(np.mean(fail_pt)), gp=gp,
+        points=[{**p, "mean": r["mean"], "failure_rate": r["failure_rate"]}
+                for p, r in zip(points, res["per_point"], strict=True)],
+    )  # fmt: skip
 
 
-def plot(task: str, agents: dict[str, Any], path: Path) -> None:
+def plot(task: str, agents: dict[str, RobustAgent], path: Path) -> None:
     """Figs. 12-13: GP mean-reward contours per agent, samples' points marked."""
     import matplotlib
 
@@ -195,19 +206,19 @@ def plot(task: str, agents: dict[str, Any], path: Path) -> None:
     logs = [log for *_, log in TABLE5[task]]
     fig, axes = plt.subplots(1, len(agents), figsize=(4 * len(agents), 3.6), squeeze=False)
     for ax, (agent, d) in zip(axes[0], agents.items(), strict=True):
-        gx, gy = d["gp"]["axes"]
-        cs = ax.contourf(gx, gy, np.array(d["gp"]["mean"]).T, levels=12, cmap="viridis")
+        gx, gy = d.gp["axes"]
+        cs = ax.contourf(gx, gy, np.array(d.gp["mean"]).T, levels=12, cmap="viridis")
         fig.colorbar(cs, ax=ax)
-        px = [p[names[0]] for p in d["points"]]
-        py = [p[names[1]] for p in d["points"]]
-        ax.scatter(px, py, c=["r" if p["failure_rate"] > 0 else "w" for p in d["points"]],
+        px = [p[names[0]] for p in d.points]
+        py = [p[names[1]] for p in d.points]
+        ax.scatter(px, py, c=["r" if p["failure_rate"] > 0 else "w" for p in d.points],
                    s=10, edgecolors="k", linewidths=0.3)  # fmt: skip
         ax.set_xscale("log" if logs[0] else "linear")
         ax.set_yscale("log" if logs[1] else "linear")
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
-        ax.set_title(f"{agent}\n90 %: {d['share_keep90']:.0%}, failing: "
-                     f"{d['share_failing_points']:.0%}", fontsize=9)  # fmt: skip
+        ax.set_title(f"{agent}\n90 %: {d.share_keep90:.0%}, failing: "
+                     f"{d.share_failing_points:.0%}", fontsize=9)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -268,7 +279,7 @@ def robustness(
     address: str | None = None,
     workers: int | None = None,
     progress: bool = True,
-) -> dict[str, Any]:
+) -> RobustnessResult:
     """Run (or resume) the study into ``out``: results.json, table5.md, fig12.png.
 
     ``specs`` replaces the four agents (plain-data specs as in
@@ -310,16 +321,15 @@ def robustness(
         for a in specs
     }  # fmt: skip
     walls = [r["wall_s"] for r in res.results.values()]
-    results: dict[str, Any] = {
-        "schema": SCHEMA,
-        "task": task,
-        "preset": preset if isinstance(preset, str) else "custom",
-        "preset_values": asdict(pr),
-        "agents": agents,
-        "job_wall_s": {"mean": float(np.mean(walls)), "sum": float(np.sum(walls))},
-    }
-    if task_params:
-        results["task_params"] = base
+    results = RobustnessResult(
+        schema=SCHEMA,
+        task=task,
+        preset=preset if isinstance(preset, str) else "custom",
+        preset_values=asdict(pr),
+        agents=agents,
+        job_wall_s=JobWall(float(np.mean(walls)), float(np.sum(walls))),
+        task_params=base if task_params else None,
+    )
     _write(out, results)
     if bsk_points:
         n = pr.basilisk_samples
@@ -330,22 +340,23 @@ def robustness(
         }
         bres = run_study([j for pair in pairs.values() for j in pair], out, **run)
         bres.raise_if_failed()
-        results["basilisk"] = compare_backends(
+        bsk = compare_backends(
             bsk_name or "", n, bsk_points, list(specs),
             {k: (bres.results[s.id], bres.results[b.id]) for k, (s, b) in pairs.items()},
         )  # fmt: skip
         bw = [bres.results[b.id]["wall_s"] for _, b in pairs.values()]
-        results["basilisk"]["job_wall_s"] = {"mean": float(np.mean(bw)), "sum": float(sum(bw))}
+        wall = JobWall(float(np.mean(bw)), float(sum(bw)))
+        results = dataclasses.replace(results, basilisk=dataclasses.replace(bsk, job_wall_s=wall))
         _write(out, results)
     return results
 
 
-def _write(out: Path, results: dict[str, Any]) -> None:
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+def _write(out: Path, results: RobustnessResult) -> None:
+    (out / "results.json").write_text(json.dumps(results.to_json(), indent=1))
     (out / "table5.md").write_text(markdown(results))
-    plot(results["task"], results["agents"], out / "fig12.png")
-    if "basilisk" in results:
-        plot_backends(results["basilisk"], out / "fig12_basilisk.png")
+    plot(results.task, results.agents, out / "fig12.png")
+    if results.basilisk is not None:
+        plot_backends(results.basilisk, out / "fig12_basilisk.png")
 
 
 def compare_backends(
@@ -354,54 +365,53 @@ def compare_backends(
     points: tuple[dict[str, float], ...],
     agents: list[str],
     res: dict[tuple[str, int], tuple[dict[str, Any], dict[str, Any]]],
-) -> dict[str, Any]:
+) -> BasiliskComparison:
     """Per point and agent: surrogate and Basilisk mean reward and their difference.
 
     ``res[(agent, point index)]`` = (surrogate job result, Basilisk job result), both run with
     the same seeds (:data:`EVAL_SEED` + i). ``diff`` = Basilisk - surrogate (episode reward,
     paper Eq. 18); per agent the mean and largest absolute difference over the points.
     """
-    rows: list[dict[str, Any]] = []
+    rows: list[BackendPoint] = []
     for i, p in enumerate(points):
         cell = {}
         for a in agents:
             s, b = res[a, i]
-            cell[a] = {"surrogate": s["mean"], "basilisk": b["mean"],
-                       "diff": b["mean"] - s["mean"], "surrogate_failure_rate": s["failure_rate"],
-                       "basilisk_failure_rate": b["failure_rate"],
-                       "basilisk_wall_s": b["wall_s"]}  # fmt: skip
-        rows.append({**p, "agents": cell})
-    per: dict[str, Any] = {}
+            cell[a] = BackendCell(surrogate=s["mean"], basilisk=b["mean"],
+                                  diff=b["mean"] - s["mean"],
+                                  surrogate_failure_rate=s["failure_rate"],
+                                  basilisk_failure_rate=b["failure_rate"],
+                                  basilisk_wall_s=b["wall_s"])  # fmt: skip
+        rows.append(BackendPoint(dict(p), cell))
+    per: dict[str, BackendAgent] = {}
     for a in agents:
-        d = np.array([r["agents"][a]["diff"] for r in rows])
+        d = np.array([r.agents[a].diff for r in rows])
         k = int(np.argmax(np.abs(d)))
-        per[a] = {"mean_abs_diff": float(np.mean(np.abs(d))), "max_abs_diff": float(abs(d[k])),
-                  "worst_point": {n: v for n, v in rows[k].items() if n != "agents"}}  # fmt: skip
-    return {"grid": name, "samples": samples, "points": rows, "agents": per}
+        per[a] = BackendAgent(float(np.mean(np.abs(d))), float(abs(d[k])), dict(rows[k].params))
+    return BasiliskComparison(name, samples, rows, per)
 
 
-def plot_backends(bsk: dict[str, Any], path: Path) -> None:
+def plot_backends(bsk: BasiliskComparison, path: Path) -> None:
     """Basilisk - surrogate mean reward per point, one panel per agent (values written)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = bsk["points"]
-    agents = list(bsk["agents"])
-    names = [n for n in rows[0] if n != "agents"]
-    vmax = max(1e-4, max(abs(r["agents"][a]["diff"]) for r in rows for a in agents))
+    rows = bsk.points
+    agents = list(bsk.agents)
+    names = bsk.param_names
+    vmax = max(1e-4, max(abs(r.agents[a].diff) for r in rows for a in agents))
     fig, axes = plt.subplots(1, len(agents), figsize=(3.8 * len(agents), 3.6), squeeze=False)
     for ax, a in zip(axes[0], agents, strict=True):
-        x = [r[names[0]] for r in rows]
-        y = [r[names[1]] for r in rows]
-        d = [r["agents"][a]["diff"] for r in rows]
+        x = [r.params[names[0]] for r in rows]
+        y = [r.params[names[1]] for r in rows]
+        d = [r.agents[a].diff for r in rows]
         # colour range 1.6x the largest gap: the darkest squares stay readable
         sc = ax.scatter(x, y, c=d, cmap="RdBu", vmin=-1.6 * vmax, vmax=1.6 * vmax, s=1500,
                         marker="s", edgecolors="k", linewidths=0.5)  # fmt: skip
         for r, xi, yi, di in zip(rows, x, y, d, strict=True):
-            c = r["agents"][a]
-            fail = " F" if c["basilisk_failure_rate"] > 0 or c["surrogate_failure_rate"] > 0 else ""
+            fail = " F" if r.agents[a].failed else ""
             ax.annotate(f"{signed(di)}{fail}", (xi, yi), ha="center", va="center", fontsize=6.5)
         fig.colorbar(sc, ax=ax, label="Basilisk - surrogate")
         pad = [0.2 * (max(v) - min(v) or 1.0) for v in (x, y)]
@@ -409,15 +419,15 @@ def plot_backends(bsk: dict[str, Any], path: Path) -> None:
         ax.set_ylim(min(y) - pad[1], max(y) + pad[1])
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
-        ax.set_title(f"{a}\nmax |diff| {bsk['agents'][a]['max_abs_diff']:.4f}", fontsize=9)
-    fig.suptitle(f"Basilisk vs surrogate, mean demo-IC reward ({bsk['grid']} grid, "
-                 f"{bsk['samples']} episode(s) per point; F: a failure)", fontsize=10)  # fmt: skip
+        ax.set_title(f"{a}\nmax |diff| {bsk.agents[a].max_abs_diff:.4f}", fontsize=9)
+    fig.suptitle(f"Basilisk vs surrogate, mean demo-IC reward ({bsk.grid} grid, "
+                 f"{bsk.samples} episode(s) per point; F: a failure)", fontsize=10)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def markdown(results: dict[str, Any]) -> str:
+def markdown(results: RobustnessResult) -> str:
     """Table 5's summary per agent, then the Basilisk comparison per point (when run).
 
     Per agent: nominal reward, share keeping 90 % of it, failing share, failure rate; per
@@ -425,24 +435,24 @@ def markdown(results: dict[str, Any]) -> str:
     """
     lines = ["| agent | nominal reward (GP) | grid keeping 90 % | grid points failing | "
              "failure rate |", "|---|---|---|---|---|"]  # fmt: skip
-    for a, d in results["agents"].items():
-        lines.append(f"| {a} | {d['nominal_reward']:.4f} | {d['share_keep90']:.0%} | "
-                     f"{d['share_failing_points']:.0%} | {d['failure_rate']:.1%} |")  # fmt: skip
-    bsk = results.get("basilisk")
+    for a, d in results.agents.items():
+        lines.append(f"| {a} | {d.nominal_reward:.4f} | {d.share_keep90:.0%} | "
+                     f"{d.share_failing_points:.0%} | {d.failure_rate:.1%} |")  # fmt: skip
+    bsk = results.basilisk
     if bsk:
-        agents = list(bsk["agents"])
-        names = [n for n in bsk["points"][0] if n != "agents"]
+        agents = list(bsk.agents)
+        names = bsk.param_names
         lines += ["", f"Surrogate / Basilisk mean reward (Basilisk - surrogate) on the "
-                  f"{bsk['grid']} grid, {bsk['samples']} episode(s) per point:", "",
+                  f"{bsk.grid} grid, {bsk.samples} episode(s) per point:", "",
                   "| " + " | ".join(names + agents) + " |",
                   "|" + "---|" * (len(names) + len(agents))]  # fmt: skip
-        for r in bsk["points"]:
-            cells = [f"{r[n]:g}" for n in names]
+        for r in bsk.points:
+            cells = [f"{r.params[n]:g}" for n in names]
             for a in agents:
-                c = r["agents"][a]
-                cells.append(f"{c['surrogate']:.4f} / {c['basilisk']:.4f} ({signed(c['diff'])})")
+                c = r.agents[a]
+                cells.append(f"{c.surrogate:.4f} / {c.basilisk:.4f} ({signed(c.diff)})")
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("| max abs diff | " + " | " * (len(names) - 1)
-                     + " | ".join(f"{bsk['agents'][a]['max_abs_diff']:.4f}" for a in agents)
+                     + " | ".join(f"{bsk.agents[a].max_abs_diff:.4f}" for a in agents)
                      + " |")  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -31,9 +31,17 @@ from typing import Any
 import numpy as np
 
 from opsrl.errors import ConfigError
+from opsrl.results.studies import (
+    SENSITIVITY_SCHEMA,
+    HyperparameterResult,
+    JobWall,
+    LinearFit,
+    SensitivityResult,
+    SensitivityValue,
+)
 from opsrl.studies.runner import Job, load_results, record_result, run_study
 
-SCHEMA = "opsrl-sensitivity/1"
+SCHEMA = SENSITIVITY_SCHEMA
 EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.sensitivity:train_and_evaluate"
 BATCH_FN = "opsrl.studies.sensitivity:train_and_evaluate_batch"
@@ -212,30 +220,31 @@ def jobs_for(task: str, pr: Preset, out: Path, trainer: str = "sb3") -> list[tup
     return rows
 
 
-def summarise(rows: list[tuple[str, Any, Job]], results: dict[str, Any]) -> dict[str, Any]:
+def summarise(
+    rows: list[tuple[str, Any, Job]], results: dict[str, Any]
+) -> dict[str, HyperparameterResult]:
     """Per hyperparameter: per-value mean / 1 sigma over seeds and the linear fit."""
     from scipy.stats import linregress
 
-    out: dict[str, Any] = {}
+    out: dict[str, HyperparameterResult] = {}
     for name in dict.fromkeys(r[0] for r in rows):
         pts = [(v, results[j.id]["mean"]) for n, v, j in rows if n == name and j.id in results]
         values = sorted({v for v, _ in pts})
         per = []
         for v in values:
             at = [y for x, y in pts if x == v]
-            per.append({"value": v, "mean": float(np.mean(at)), "std": float(np.std(at)),
-                        "n": len(at)})  # fmt: skip
-        fit: dict[str, Any] = {"slope": None, "intercept": None, "r2": None}
+            per.append(SensitivityValue(v, float(np.mean(at)), float(np.std(at)), len(at)))
+        fit = LinearFit()
         xs, ys = np.array([p[0] for p in pts], float), np.array([p[1] for p in pts], float)
         if len(set(xs)) >= 2:
             lr = linregress(xs, ys)
             r2 = float(lr.rvalue**2) if math.isfinite(lr.rvalue) else 0.0
-            fit = {"slope": float(lr.slope), "intercept": float(lr.intercept), "r2": r2}
-        out[name] = {"values": per, "fit": fit}
+            fit = LinearFit(float(lr.slope), float(lr.intercept), r2)
+        out[name] = HyperparameterResult(per, fit)
     return out
 
 
-def plot(summary: dict[str, Any], task: str, path: Path) -> None:
+def plot(summary: dict[str, HyperparameterResult], task: str, path: Path) -> None:
     """Figs. 10-11's layout: one panel per hyperparameter, dots = mean, band = 1 sigma, fit."""
     import matplotlib
 
@@ -245,16 +254,16 @@ def plot(summary: dict[str, Any], task: str, path: Path) -> None:
     names = list(summary)
     fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names), 3.2), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
-        per = summary[name]["values"]
-        x = np.array([p["value"] for p in per], float)
-        m = np.array([p["mean"] for p in per])
-        s = np.array([p["std"] for p in per])
+        per = summary[name].values
+        x = np.array([p.value for p in per], float)
+        m = np.array([p.mean for p in per])
+        s = np.array([p.std for p in per])
         ax.fill_between(x, m - s, m + s, alpha=0.3)
         ax.plot(x, m, "o")
-        fit = summary[name]["fit"]
-        if fit["slope"] is not None:
-            ax.plot(x, fit["intercept"] + fit["slope"] * x, "--",
-                    label=f"slope {fit['slope']:.3g}, r$^2$ {fit['r2']:.2f}")  # fmt: skip
+        fit = summary[name].fit
+        if fit.slope is not None and fit.intercept is not None and fit.r2 is not None:
+            ax.plot(x, fit.intercept + fit.slope * x, "--",
+                    label=f"slope {fit.slope:.3g}, r$^2$ {fit.r2:.2f}")  # fmt: skip
             ax.legend(fontsize=7)
         ax.set_xlabel(name)
         ax.set_ylabel("evaluated reward")
@@ -264,16 +273,16 @@ def plot(summary: dict[str, Any], task: str, path: Path) -> None:
     plt.close(fig)
 
 
-def markdown(summary: dict[str, Any]) -> str:
+def markdown(summary: dict[str, HyperparameterResult]) -> str:
     """Table: hyperparameter, value, mean +/- 1 sigma; slope and r^2 per hyperparameter."""
     lines = ["| hyperparameter | value | reward (mean +/- 1 sigma over seeds) |", "|---|---|---|"]
     for name, d in summary.items():
-        for p in d["values"]:
-            lines.append(f"| {name} | {p['value']:g} | {p['mean']:.4f} +/- {p['std']:.4f} |")
+        for p in d.values:
+            lines.append(f"| {name} | {p.value:g} | {p.mean:.4f} +/- {p.std:.4f} |")
     lines += ["", "| hyperparameter | slope | r^2 |", "|---|---|---|"]
     for name, d in summary.items():
-        f = d["fit"]
-        cell = "-" if f["slope"] is None else f"{f['slope']:.4g} | {f['r2']:.3f}"
+        f = d.fit
+        cell = "-" if f.slope is None else f"{f.slope:.4g} | {f.r2:.3f}"
         lines.append(f"| {name} | {cell} |")
     return "\n".join(lines) + "\n"
 
@@ -288,7 +297,7 @@ def sensitivity(
     workers: int | None = None,
     progress: bool = True,
     trainer: str = "jax",
-) -> dict[str, Any]:
+) -> SensitivityResult:
     """Run (or resume) the study into ``out``; writes results.json, table3.md, fig10.png.
 
     ``trainer``: ``jax`` (default: learning parity with stable-baselines3 shown on both tasks,
@@ -314,14 +323,14 @@ def sensitivity(
         found, failed = res.results, sorted(res.failed)
     summary = summarise(rows, found)
     walls = [r["wall_s"] for r in found.values()]
-    results = {
-        "schema": SCHEMA, "task": task,
-        "preset": preset if isinstance(preset, str) else "custom", "preset_values": asdict(pr),
-        "trainer": trainer, "eval_seed": EVAL_SEED, "hyperparameters": summary,
-        "jobs": len({j.id for _, _, j in rows}), "finished": len(found), "failed": sorted(failed),
-        "job_wall_s": {"mean": float(np.mean(walls)) if walls else None, "sum": float(sum(walls))},
-    }  # fmt: skip
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    results = SensitivityResult(
+        schema=SCHEMA, task=task,
+        preset=preset if isinstance(preset, str) else "custom", preset_values=asdict(pr),
+        trainer=trainer, eval_seed=EVAL_SEED, hyperparameters=summary,
+        jobs=len({j.id for _, _, j in rows}), finished=len(found), failed=sorted(failed),
+        job_wall_s=JobWall(float(np.mean(walls)) if walls else None, float(sum(walls))),
+    )  # fmt: skip
+    (out / "results.json").write_text(json.dumps(results.to_json(), indent=1))
     (out / "table3.md").write_text(markdown(summary))
     plot(summary, task, out / "fig10.png")
     return results
