@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Mapping
 from typing import Any
@@ -26,3 +27,8 @@ def need(doc: Any, key: str, where: str) -> Any:
 def opt_float(x: Any) -> float | None:
     """``x`` as a float, None kept."""
     return None if x is None else float(x)
+
+
+def plain(x: Any) -> Any:
+    """``x`` as JSON reads it back (tuples as lists): what a result holds once written."""
+    return json.loads(json.dumps(x))

@@ -35,6 +35,7 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from opsrl.errors import ConfigError
+from opsrl.results.base import plain
 from opsrl.results.studies import (
     INTRINSIC_DIM_SCHEMA,
     IntrinsicDimResult,
@@ -353,7 +354,7 @@ def intrinsic_dim(
         )
     results = IntrinsicDimResult(schema=SCHEMA, task=task, trainer=trainer,
                                  projection=projection, eval_seed=EVAL_SEED,
-                                 preset_values=asdict(pr), obs_models=per,
+                                 preset_values=plain(asdict(pr)), obs_models=per,
                                  paper_table6=dict(PAPER_TABLE6))  # fmt: skip
     (out / "results.json").write_text(json.dumps(results.to_json(), indent=1))
     (out / "table6.md").write_text(markdown(results))

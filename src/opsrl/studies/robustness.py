@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from opsrl.errors import ConfigError
+from opsrl.results.base import plain
 from opsrl.results.studies import (
     ROBUSTNESS_SCHEMA,
     BackendAgent,
@@ -325,7 +326,7 @@ def robustness(
         schema=SCHEMA,
         task=task,
         preset=preset if isinstance(preset, str) else "custom",
-        preset_values=asdict(pr),
+        preset_values=plain(asdict(pr)),
         agents=agents,
         job_wall_s=JobWall(float(np.mean(walls)), float(np.sum(walls))),
         task_params=base if task_params else None,

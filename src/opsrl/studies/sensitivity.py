@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from opsrl.errors import ConfigError
+from opsrl.results.base import plain
 from opsrl.results.studies import (
     SENSITIVITY_SCHEMA,
     HyperparameterResult,
@@ -325,7 +326,7 @@ def sensitivity(
     walls = [r["wall_s"] for r in found.values()]
     results = SensitivityResult(
         schema=SCHEMA, task=task,
-        preset=preset if isinstance(preset, str) else "custom", preset_values=asdict(pr),
+        preset=preset if isinstance(preset, str) else "custom", preset_values=plain(asdict(pr)),
         trainer=trainer, eval_seed=EVAL_SEED, hyperparameters=summary,
         jobs=len({j.id for _, _, j in rows}), finished=len(found), failed=sorted(failed),
         job_wall_s=JobWall(float(np.mean(walls)) if walls else None, float(sum(walls))),
