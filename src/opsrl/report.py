@@ -29,7 +29,9 @@ A study directory that has job records but no ``results.json`` (interrupted, or 
 jobs), or whose results say jobs are missing, is reported as incomplete, with the command
 that finishes it.
 
-The report reads files only; it never imports agents or re-runs anything.
+The report reads files only, through the typed results of :mod:`opsrl.results` (Table 4 from
+the same :class:`~opsrl.results.compare.Table4` model as ``table4.md``); it never imports
+agents or re-runs anything.
 """
 
 from __future__ import annotations

@@ -40,12 +40,13 @@ from opsrl.agents.evaluate import evaluate
 from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
+from opsrl.results.compare import SCHEMA as COMPARE_SCHEMA
 from opsrl.results.compare import CompareResult, slug
 from opsrl.studies.runner import _write_json
 from opsrl.studies.specs import agent_specs
 from opsrl.tasks.base import ConfigError, Task, get_task
 
-SCHEMA = "opsrl-compare/1"
+SCHEMA = COMPARE_SCHEMA
 EVAL_SEED = 1000
 AGENTS = ("heuristic", "GA timeline", "shielded GA timeline", "PPO", "shielded PPO", "random")
 
