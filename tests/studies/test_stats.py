@@ -33,6 +33,22 @@ def test_iqm_of_nine_scores_keeps_the_middle_five() -> None:
     assert st.interquartile_mean(a) == pytest.approx(4.0)
 
 
+def test_seed_spread_and_improvement_pairs() -> None:
+    a = np.array([[1.0, 3.0], [2.0, 4.0], [6.0, 6.0]])  # per-seed means 2, 3, 6
+    assert st.seed_spread(a) == pytest.approx(
+        np.sqrt(((2 - 11 / 3) ** 2 + (3 - 11 / 3) ** 2 + (6 - 11 / 3) ** 2) / 2)
+    )
+    assert st.seed_spread(a[:1]) == 0.0
+    agents = ["heuristic", "GA timeline", "PPO", "shielded PPO"]
+    assert st.improvement_pairs(agents) == [
+        ("GA timeline", "heuristic"),
+        ("PPO", "heuristic"),
+        ("shielded PPO", "heuristic"),
+        ("shielded PPO", "PPO"),
+    ]
+    assert st.improvement_pairs(["PPO", "random"]) == []
+
+
 def test_probability_of_improvement_by_hand_with_ties() -> None:
     x = np.array([[1.0, 2.0, 3.0], [0.0, 5.0, 3.0]])
     y1 = np.array([[1.0, 1.0, 4.0]])

@@ -65,6 +65,7 @@ __all__ = [
     "draw_resamples",
     "failure_rate",
     "improvement_figure",
+    "improvement_pairs",
     "improvement_verdict",
     "interquartile_mean",
     "judge_claim",
@@ -74,6 +75,7 @@ __all__ = [
     "probabilities_of_improvement",
     "probability_of_improvement",
     "profile_figure",
+    "seed_spread",
 ]
 
 Array = np.ndarray
@@ -400,6 +402,30 @@ def interquartile_mean(scores: object) -> float:
     not a multiple of 4 the kept middle is slightly more than 50 %, not fractionally weighted).
     """
     return float(_iqm_batched(_check_scores("scores", scores)))
+
+
+def seed_spread(scores: object) -> float:
+    """Seed-to-seed spread: sample standard deviation (ddof 1) of the per-seed mean rewards.
+
+    Each row's mean over the ICs is one seed's score; 0.0 for an agent with one row.
+    """
+    a = _check_scores("scores", scores)
+    return float(a.mean(axis=1).std(ddof=1)) if a.shape[0] > 1 else 0.0
+
+
+def improvement_pairs(
+    agents: Sequence[str], baseline: str = "heuristic", shielded: tuple[str, str] | None = None
+) -> list[tuple[str, str]]:
+    """The comparisons the table reports (issue: each agent over the heuristic, S-PPO over PPO).
+
+    Every other agent over ``baseline``, then shielded over plain (``shielded =
+    ("shielded PPO", "PPO")`` by default) when both are present.
+    """
+    sh = ("shielded PPO", "PPO") if shielded is None else shielded
+    pairs = [(a, baseline) for a in agents if a != baseline] if baseline in agents else []
+    if sh[0] in agents and sh[1] in agents:
+        pairs.append(sh)
+    return pairs
 
 
 STATISTICS: dict[str, Callable[[Array], Array]] = {"mean": _mean_batched, "iqm": _iqm_batched}
