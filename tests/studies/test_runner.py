@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -76,8 +81,12 @@ def test_ray_survives_a_killed_worker(tmp_path: Path) -> None:
     _check_complete(tmp_path, study, jobs, res)
 
 
+# The child restores Python's Ctrl-C handler: a child inherits SIG_IGN for SIGINT when the
+# suite runs with SIGINT ignored (`trap '' INT`, background jobs), and Python then installs
+# none (issue 20).
 INTERRUPTED_STUDY = """
-import sys
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from opsrl.studies.runner import Job, run_study
 d, s = sys.argv[1], float(sys.argv[2])
 jobs = [Job("tests.studies.runner_jobs:sleepy", {"x": i, "dir": d, "s": s}) for i in range(6)]
@@ -89,31 +98,98 @@ except KeyboardInterrupt:
 """
 
 
-def test_ctrl_c_stops_the_pool_at_once_and_a_rerun_finishes(tmp_path: Path) -> None:
-    """Ctrl-C while two jobs run: the study stops in seconds (the running jobs' workers are
-    terminated, the queued jobs never start) instead of running the queue to its end."""
+def _child(script: str, tmp_path: Path, *args: str) -> tuple[list[str], dict[str, str], Path]:
     import os
-    import signal
-    import subprocess
     import sys
-    import time
 
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), str(root / "src")])}
-    cmd = [sys.executable, "-c", INTERRUPTED_STUDY, str(tmp_path)]
-    proc = subprocess.Popen([*cmd, "60"], cwd=root, env=env, stdout=subprocess.PIPE, text=True)
+    return [sys.executable, "-c", script, str(tmp_path), *args], env, root
+
+
+def _wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
     t0 = time.monotonic()
-    while len(list(tmp_path.glob("*.started"))) < 2:
-        assert time.monotonic() - t0 < 120 and proc.poll() is None, "the jobs did not start"
+    while not cond():
+        assert time.monotonic() - t0 < 120 and proc.poll() is None, what
         time.sleep(0.2)
-    pids = [int(p.read_text()) for p in tmp_path.glob("*.started")]
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=30)  # the 60 s jobs are not waited for
-    assert out.strip() == "interrupted"
-    assert len(list(tmp_path.glob("*.started"))) == 2  # nothing queued ran after Ctrl-C
+
+
+def _gone(pids: list[int]) -> None:
     for pid in pids:  # the workers are gone
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_stops_the_pool_at_once_and_a_rerun_finishes(tmp_path: Path, sig: int) -> None:
+    """Ctrl-C (or SIGTERM) while two jobs run: the study stops in seconds (the running jobs'
+    workers are terminated, the queued jobs never start) instead of running the queue to its
+    end."""
+    cmd, env, root = _child(INTERRUPTED_STUDY, tmp_path)
+    proc = subprocess.Popen([*cmd, "60"], cwd=root, env=env, stdout=subprocess.PIPE, text=True)
+    _wait_for(lambda: len(list(tmp_path.glob("*.started"))) >= 2, proc, "the jobs did not start")
+    pids = [int(p.read_text()) for p in tmp_path.glob("*.started")]
+    proc.send_signal(sig)
+    out, _ = proc.communicate(timeout=30)  # the 60 s jobs are not waited for
+    assert out.strip() == "interrupted"
+    assert len(list(tmp_path.glob("*.started"))) == 2  # nothing queued ran after Ctrl-C
+    _gone(pids)
     rerun = subprocess.run([*cmd, "0"], cwd=root, env=env, capture_output=True, text=True,
                            timeout=120)  # fmt: skip
     assert rerun.stdout.strip() == "done 6", rerun.stderr[-2000:]
+
+
+INTERRUPTED_COMPARE = """
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
+from pathlib import Path
+from opsrl.studies import compare as cmp
+from opsrl.tasks.base import get_task
+d, s = sys.argv[1], float(sys.argv[2])
+specs = {f"agent {i}": {"i": i, "dir": d, "s": 0.0 if i == 0 else s} for i in range(3)}
+log = lambda m: print(m, file=sys.stderr)
+try:
+    ev = cmp.process_evaluations(Path(d) / "cmp", get_task("leo"), specs, 1, 2, log,
+                                 fn="tests.studies.runner_jobs:sleepy_eval")
+    print("done", len(ev), sorted({e["mean"] for e in ev.values()}))
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+def test_ctrl_c_stops_compares_pool_at_once_keeps_finished_parts_and_a_rerun_finishes(
+    tmp_path: Path,
+) -> None:
+    """Compare's process-backend evaluations run on the same runner: after Ctrl-C the finished
+    evaluations are parts on disk, the running ones are terminated, the queued ones never
+    start, and a rerun runs only what is missing."""
+    cmd, env, root = _child(INTERRUPTED_COMPARE, tmp_path)
+    parts = tmp_path / "cmp" / "parts"
+    started = tmp_path / "started.log"
+
+    def lines() -> list[list[str]]:
+        return [ln.split() for ln in started.read_text().splitlines()] if started.exists() else []
+
+    proc = subprocess.Popen([*cmd, "60"], cwd=root, env=env, stdout=subprocess.PIPE, text=True)
+    # agent 0's two evaluations finish at once, then agent 1's two run (60 s each)
+    _wait_for(lambda: len(lines()) >= 4, proc, "the evaluations did not start")
+    _wait_for(lambda: len(list(parts.glob("eval-*.json"))) >= 2, proc, "no part was written")
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    assert out.strip() == "interrupted"
+    assert sorted(p.name for p in parts.glob("*.json")) == [
+        "eval-agent-0-basilisk-demo.json",
+        "eval-agent-0-basilisk-random.json",
+    ]
+    assert sorted((a, ic) for a, ic, _ in lines()) == [
+        ("0", "demo"), ("0", "random"), ("1", "demo"), ("1", "random")
+    ]  # fmt: skip
+    _gone([int(pid) for a, _, pid in lines() if a == "1"])
+    rerun = subprocess.run([*cmd, "0"], cwd=root, env=env, capture_output=True, text=True,
+                           timeout=120)  # fmt: skip
+    assert rerun.stdout.strip() == "done 6 [0.0, 1.0, 2.0]", rerun.stderr[-2000:]
+    assert "eval-agent-0-basilisk-demo: kept from" in rerun.stderr
+    runs = sorted((a, ic) for a, ic, _ in lines())  # agent 0 ran once, agent 1 twice (rerun)
+    assert runs == sorted([("0", "demo"), ("0", "random")] + 2 * [("1", "demo"), ("1", "random")]
+                          + [("2", "demo"), ("2", "random")])  # fmt: skip
+    assert len(list(parts.glob("eval-*.json"))) == 6

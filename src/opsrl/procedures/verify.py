@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from opsrl.jobs import Job, run_jobs
 from opsrl.procedures.limits import Limit
 from opsrl.procedures.plan import Trace, propagate
 from opsrl.procedures.procedure import check, limits_of
@@ -234,20 +235,18 @@ class DispersionResult:
         }
 
 
-def _one_sample(args: tuple[dict[str, Any], str, dict[str, float]]) -> dict[str, bool]:
-    """Worker: replay one sample; limit name -> crossed (plus ``failure``)."""
-    doc, backend, overrides = args
-    v, _ = replay(doc, backend, overrides)
+SAMPLE_JOB = "opsrl.procedures.verify:sample_job"
+"""The job function of one dispersion sample (run by :func:`opsrl.jobs.run_jobs`)."""
+
+
+def sample_job(cfg: dict[str, Any]) -> dict[str, bool]:
+    """Replay one sample (``cfg``: doc, backend, overrides): limit name -> crossed."""
+    doc = cfg["doc"]
+    v, _ = replay(doc, cfg["backend"], cfg["overrides"])
     hit = {c.limit for c in v.crossings}
     out = {lim["name"]: lim["name"] in hit for lim in doc["limits"]}
     out["failure"] = bool(v.failure)
     return out
-
-
-def _worker_init() -> None:
-    import torch
-
-    torch.set_num_threads(1)
 
 
 def disperse(
@@ -267,7 +266,8 @@ def disperse(
         samples: number of draws, 1..:data:`MAX_SAMPLES`.
         seed: seeds the one ``numpy.random.Generator`` that draws them.
         backend: the backend (None: the procedure's).
-        jobs: worker processes (default: 2 for one-simulation-per-process backends such as
+        jobs: worker processes of the job runner (:func:`opsrl.jobs.run_jobs`: Ctrl-C stops
+            them at once) (default: 2 for one-simulation-per-process backends such as
             Basilisk, else 1, in this process).
         progress: called with (done, total) after each sample.
     """
@@ -287,22 +287,20 @@ def disperse(
         or not 1 <= jobs <= (os.cpu_count() or 1) * 4
     ):
         raise ConfigError("jobs", jobs, "must be a positive integer")
+    work = [
+        Job(SAMPLE_JOB, {"doc": doc, "backend": backend, "overrides": d}, name=f"sample-{i}")
+        for i, d in enumerate(draws)
+    ]
     results: list[dict[str, bool]] = []
-    work = [(doc, backend, d) for d in draws]
     if jobs == 1:
         for w in work:
-            results.append(_one_sample(w))
+            results.append(sample_job(w.config))
             if progress:
                 progress(len(results), samples)
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init) as pool:
-            for r in pool.map(_one_sample, work):
-                results.append(r)
-                if progress:
-                    progress(len(results), samples)
+        res = run_jobs(work, workers=jobs, progress=progress or False)
+        res.raise_if_failed("dispersions")
+        keys = [*(lim["name"] for lim in doc["limits"]), "failure"]  # not run_job's wall_s
+        results = [{k: res.results[w.key][k] for k in keys} for w in work]
     crossed = {name: [r[name] for r in results] for name in results[0]}
     return DispersionResult(backend, dict(ranges), draws, crossed)

@@ -5,12 +5,15 @@ on the demonstration IC, and evaluates the heuristic (Algorithm 2), the GA timel
 behind the shield), PPO, shielded PPO and random on the demonstration IC (``episodes`` runs,
 noise seeds 1000, 1001, ...) and on ``episodes`` random ICs (seeds 1000, ...). On tasks with
 a process backend (LEO: Basilisk) every agent is re-evaluated there too, a few episodes per
-agent, in parallel processes (one simulation per process).
+agent, in parallel processes (one simulation per process) on the job runner
+(:mod:`opsrl.jobs`), whose Ctrl-C / SIGTERM behaviour they share with the studies: queued
+evaluations are cancelled, running ones terminated, finished ones kept.
 
 Every part (a training run, the GA, one evaluation, one demonstration trace) is written to
-``out/parts/<name>.json`` atomically when it finishes and skipped when present, so an
-interrupted compare resumes where it stopped; training and the GA resume mid-way from their
-own checkpoints. ``results.json`` and ``table4.md`` are assembled from the parts.
+``out/parts/<name>.json`` atomically when it finishes and skipped when present (the runner's
+:class:`~opsrl.jobs.ResultCache`), so an interrupted compare resumes where it stopped;
+training and the GA resume mid-way from their own checkpoints. ``results.json`` and
+``table4.md`` are assembled from the parts.
 
 Fig. 9 compares best reward so far against environment interactions: the GA's best fitness
 (demonstration IC) against PPO's training reward (its ``metrics.csv``: evaluated reward when
@@ -22,11 +25,9 @@ never reaches it, the ratio is taken at the lower of the two best rewards.
 
 from __future__ import annotations
 
-import concurrent.futures
 import functools
 import json
 import math
-import multiprocessing
 import os
 import re
 import time
@@ -41,7 +42,7 @@ from opsrl.agents.evaluate import evaluate
 from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
-from opsrl.studies.runner import _write_json
+from opsrl.jobs import Job, ResultCache, run_jobs, write_json
 from opsrl.tasks.base import ConfigError, Task, get_task
 
 SCHEMA = "opsrl-compare/1"
@@ -120,16 +121,26 @@ def slug(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
 
 
+def parts_cache(out: Path) -> ResultCache:
+    """The compare's resume cache: ``out/parts/<name>.json``, each part's data as written.
+
+    The same :class:`~opsrl.jobs.ResultCache` as a study's ``jobs/`` (atomic writes, a rerun
+    skips what is there), in its plain layout, which the report reads.
+    """
+    return ResultCache(Path(out) / "parts", plain=True)
+
+
 def _part(out: Path, name: str, make: Callable[[], Any], log: Callable[[str], None]) -> Any:
     """The part ``name``: read from disk if finished, else made, timed and written."""
-    path = out / "parts" / f"{name}.json"
-    if path.exists():
-        log(f"{name}: kept from {path}")
-        return json.loads(path.read_text())
+    cache = parts_cache(out)
+    found = cache.get(name)
+    if found is not None:
+        log(f"{name}: kept from {cache.path(name)}")
+        return found
     t0 = time.perf_counter()
     data = make()
     data["wall_s"] = time.perf_counter() - t0
-    _write_json(path, data)
+    cache.put(name, data)
     log(f"{name}: {data['wall_s']:.1f} s")
     return data
 
@@ -241,14 +252,13 @@ def evaluate_agent(
     return d
 
 
-def _worker_eval(args: tuple[dict[str, Any], str, str, int, str]) -> dict[str, Any]:
-    import torch
+EVAL_JOB = "opsrl.studies.compare:evaluation_job"
+"""The job function of a process-backend evaluation (run by :func:`opsrl.jobs.run_jobs`)."""
 
-    torch.set_num_threads(1)
-    t0 = time.perf_counter()
-    d = evaluate_agent(*args)
-    d["wall_s"] = time.perf_counter() - t0
-    return d
+
+def evaluation_job(cfg: dict[str, Any]) -> dict[str, Any]:
+    """:func:`evaluate_agent` as a job: ``cfg`` holds spec, task, ic, episodes, backend."""
+    return evaluate_agent(cfg["spec"], cfg["task"], cfg["ic"], cfg["episodes"], cfg["backend"])
 
 
 def trace_episode(
@@ -467,7 +477,7 @@ def compare(
     results = _results(out, t, preset, pr, seed, specs, trained, ga, evals, process_backends)
     results["wall_s"]["traces"] = trace_wall
     results["wall_s"]["this_call"] = time.perf_counter() - t_start
-    _write_json(out / "results.json", results)
+    write_json(out / "results.json", results)
     (out / "table4.md").write_text(markdown_table(results))
     return results
 
@@ -484,7 +494,7 @@ def _claim_out(out: Path, settings: dict[str, Any]) -> None:
     elif out.exists() and any(out.iterdir()):
         raise ConfigError("out", str(out), "exists and is not a compare directory")
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(marker, settings)
+    write_json(marker, settings)
 
 
 def _ga_part(
@@ -542,19 +552,51 @@ def _evaluations(
                 functools.partial(evaluate_agent, spec, t.name, ic, pr.episodes),
                 log,
             )
-    for pb in sorted(t.process_backends) if process_backends else []:
-        jobs = []
+    if process_backends:
+        evals.update(process_evaluations(out, t, specs, pr.process_episodes, workers, log))
+    return evals
+
+
+def process_evaluations(
+    out: Path,
+    t: Task,
+    specs: dict[str, dict[str, Any]],
+    episodes: int,
+    workers: int | None,
+    log: Callable[[str], None],
+    fn: str = EVAL_JOB,
+) -> dict[tuple[str, str], dict[str, Any]]:
+    """Every agent on the task's process backends, one fresh process (simulation) per job.
+
+    The jobs run on :func:`opsrl.jobs.run_jobs` with the compare's parts as the cache, so a
+    rerun skips finished evaluations and Ctrl-C stops the pool at once (finished parts kept).
+    ``fn`` is the job function (:data:`EVAL_JOB`; ``fn(config)`` with the job's config).
+    """
+    jobs: dict[tuple[str, str], Job] = {}
+    for pb in sorted(t.process_backends):
         for name, spec in specs.items():
             for ic in ("demo", "random"):
-                key = f"eval-{slug(name)}-{pb}-{ic}"
-                if (out / "parts" / f"{key}.json").exists():
-                    evals[name, f"{pb}-{ic}"] = _part(out, key, dict, log)
-                else:
-                    jobs.append(
-                        ((name, f"{pb}-{ic}"), key, (spec, t.name, ic, pr.process_episodes, pb))
-                    )
-        evals.update(_run_parallel(out, jobs, workers, log))
-    return evals
+                cfg = {"spec": spec, "task": t.name, "ic": ic, "episodes": episodes, "backend": pb}
+                jobs[name, f"{pb}-{ic}"] = Job(fn, cfg, name=f"eval-{slug(name)}-{pb}-{ic}")
+    cache = parts_cache(out)
+    for job in jobs.values():
+        if cache.get(job.key) is not None:
+            log(f"{job.key}: kept from {cache.path(job.key)}")
+
+    def done(job: Job, d: dict[str, Any]) -> None:
+        log(f"{job.key}: {d['mean']:.4f} ({len(d['returns'])} episodes)")
+
+    res = run_jobs(
+        jobs.values(),
+        cache,
+        workers=workers or max(1, min(len(jobs), os.cpu_count() or 1)),
+        fresh_workers=True,
+        progress=False,
+        on_result=done,
+        log=log,
+    )
+    res.raise_if_failed("compare")
+    return {ident: res.results[job.key] for ident, job in jobs.items()}
 
 
 def _results(
@@ -626,29 +668,6 @@ def _results(
 def _summarise(ev: dict[str, Any]) -> dict[str, Any]:
     keep = ("mean", "std", "failure_rate", "intervention_rate", "backend", "ic", "wall_s")
     return {**{k: ev.get(k) for k in keep}, "episodes": len(ev["returns"])}
-
-
-def _run_parallel(
-    out: Path,
-    jobs: list[tuple[tuple[str, str], str, tuple[Any, ...]]],
-    workers: int | None,
-    log: Callable[[str], None],
-) -> dict[tuple[str, str], dict[str, Any]]:
-    """Process-backend evaluations, one fresh process (one simulation) per job."""
-    if not jobs:
-        return {}
-    n = workers or max(1, min(len(jobs), os.cpu_count() or 1))
-    ctx = multiprocessing.get_context("forkserver")
-    done: dict[tuple[str, str], dict[str, Any]] = {}
-    with concurrent.futures.ProcessPoolExecutor(n, mp_context=ctx, max_tasks_per_child=1) as ex:
-        futs = {ex.submit(_worker_eval, args): (ident, key) for ident, key, args in jobs}
-        for fut in concurrent.futures.as_completed(futs):
-            ident, key = futs[fut]
-            d = fut.result()
-            _write_json(out / "parts" / f"{key}.json", d)
-            log(f"{key}: {d['mean']:.4f} ({len(d['returns'])} episodes)")
-            done[ident] = d
-    return done
 
 
 # -- table -------------------------------------------------------------------------------

@@ -33,11 +33,9 @@ either backend. Targets (issue 10, over one orbit): per-axis wheel error 90th pe
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import dataclasses
 import json
 import math
-import multiprocessing
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -46,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from opsrl.jobs import Job, run_jobs
 from opsrl.tasks.base import ConfigError
 from opsrl.tasks.base import parse_param as _parse_param
 from opsrl.tasks.leo import surrogate as sur
@@ -205,12 +204,18 @@ def rollout_basilisk(
     return rows
 
 
-def _basilisk_job(
-    job: tuple[LEOParams, LEOInitialCondition, str, int],
-) -> list[dict[str, Any]]:
-    """One Basilisk rollout of a named default policy (runs in a worker process)."""
-    params, ic, name, n_steps = job
-    return rollout_basilisk(params, ic, default_policies()[name], n_steps)
+BASILISK_JOB = "opsrl.tasks.leo.gap:basilisk_job"
+"""The job function of one Basilisk rollout (run by :func:`opsrl.jobs.run_jobs`)."""
+
+
+def basilisk_job(cfg: dict[str, Any]) -> dict[str, Any]:
+    """One Basilisk rollout of a named default policy: ``{"rows": ...}`` (a worker's job).
+
+    ``cfg``: ``params`` (LEOParams), ``ic`` (LEOInitialCondition), ``policy`` (a name of
+    :func:`default_policies`), ``n_steps``.
+    """
+    policy = default_policies()[cfg["policy"]]
+    return {"rows": rollout_basilisk(cfg["params"], cfg["ic"], policy, cfg["n_steps"])}
 
 
 def _batch1(out: dict[str, Any]) -> dict[str, Any]:
@@ -332,16 +337,15 @@ def _run_basilisk(
             out.append(rollout_basilisk(params, ic, policies[name], n_steps))
             progress()
         return out
-    # spawn: a clean interpreter per worker (no forked numba / JAX threads); each builds its
-    # own Basilisk simulations.
-    ctx = multiprocessing.get_context("spawn")
-    results: list[list[dict[str, Any]] | None] = [None] * len(jobs)
-    with cf.ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
-        futures = {pool.submit(_basilisk_job, job): i for i, job in enumerate(jobs)}
-        for fut in cf.as_completed(futures):
-            results[futures[fut]] = fut.result()
-            progress()
-    return [r for r in results if r is not None]
+    # the job runner's forkserver pool: a clean interpreter forks each worker (no inherited
+    # numba / JAX threads); each builds its own Basilisk simulations. Ctrl-C stops it at once.
+    work = [
+        Job(BASILISK_JOB, {"params": p, "ic": ic, "policy": name, "n_steps": n}, name=str(i))
+        for i, (p, ic, name, n) in enumerate(jobs)
+    ]
+    res = run_jobs(work, workers=n_workers, progress=False, on_result=lambda _j, _r: progress())
+    res.raise_if_failed("gap")
+    return [res.results[w.key]["rows"] for w in work]
 
 
 def measure_gap(
