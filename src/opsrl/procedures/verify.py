@@ -240,7 +240,11 @@ SAMPLE_JOB = "opsrl.procedures.verify:sample_job"
 
 
 def sample_job(cfg: dict[str, Any]) -> dict[str, bool]:
-    """Replay one sample (``cfg``: doc, backend, overrides): limit name -> crossed."""
+    """Replay one sample (``cfg``: doc, backend, overrides).
+
+    Returns:
+        Limit name -> whether the replay crossed it, and ``failure`` -> whether it failed.
+    """
     doc = cfg["doc"]
     v, _ = replay(doc, cfg["backend"], cfg["overrides"])
     hit = {c.limit for c in v.crossings}
