@@ -14,7 +14,7 @@ Load (``os.getloadavg``) is printed with every figure.
 training's process CPU time per seed and update (all threads; steadier than wall time on a
 loaded machine), each of ``--repeats`` runs; SB3 over ``--sb3-timesteps`` after a warm-up.
 LEO with the numba kernel: ``--kernel-call callback`` runs it through ``jax.pure_callback``
-instead of the XLA custom call (``opsrl.agents.leo_ffi``), and ``--kernel-call both`` runs the
+instead of the XLA custom call (``opsrl.tasks.leo.ffi``), and ``--kernel-call both`` runs the
 two alternately (the A/B of README's LEO row). ``parity``: trains ``--seeds`` SB3 runs one
 after another and one vectorised jax run of the same seeds (each seed of which trains exactly
 as it would alone), then evaluates every policy deterministically on 100 random ICs (seeds
@@ -71,9 +71,9 @@ def sb3_rate(args: argparse.Namespace, timesteps: int, seed: int) -> float:
 
 def jax_rate(args: argparse.Namespace, timesteps: int, seeds: list[int]) -> dict[str, float]:
     """Env steps/s (all members), compile s, and CPU ms (all threads) per member update."""
-    from opsrl.agents import jax_envs
+    from opsrl.tasks.leo import functional as leo_functional
 
-    jax_envs.LEO_KERNEL_CALL = args.kernel_call
+    leo_functional.LEO_KERNEL_CALL = args.kernel_call
     cfg = _cfg(args, timesteps, "jax")
     with tempfile.TemporaryDirectory() as d:
         res = jax_ppo.train(cfg, Path(d) / "run", seeds=seeds, progress=False)

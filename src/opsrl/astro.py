@@ -7,6 +7,8 @@ an ``(N,)`` array and the Cartesian state comes back shaped ``(..., 6)`` as
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -21,35 +23,38 @@ def elements_to_rv(
     raan_rad: ArrayLike,
     argp_rad: ArrayLike,
     true_anomaly_rad: ArrayLike,
+    xp: Any = np,
 ) -> Array:
-    """Classical orbital elements -> inertial Cartesian state (..., 6) in km and km/s."""
-    a, e, i, om, w, f = np.broadcast_arrays(
-        *(
-            np.asarray(v, dtype=float)
-            for v in (sma_km, ecc, inc_rad, raan_rad, argp_rad, true_anomaly_rad)
-        )
-    )
+    """Classical orbital elements -> inertial Cartesian state (..., 6) in km and km/s.
+
+    ``xp`` is the array namespace (numpy, or jax.numpy for the jitted trainer: the elements
+    are then arrays of one shape, not broadcast).
+    """
+    els: Any = (sma_km, ecc, inc_rad, raan_rad, argp_rad, true_anomaly_rad)
+    if xp is np:
+        els = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in els))
+    a, e, i, om, w, f = els
     p = a * (1.0 - e**2)
-    r = p / (1.0 + e * np.cos(f))
+    r = p / (1.0 + e * xp.cos(f))
     # Perifocal position and velocity.
-    r_pf = np.stack([r * np.cos(f), r * np.sin(f), np.zeros_like(r)], axis=-1)
-    h = np.sqrt(mu_km3_s2 / p)
-    v_pf = np.stack([-h * np.sin(f), h * (e + np.cos(f)), np.zeros_like(r)], axis=-1)
-    rot = _perifocal_to_inertial(om, i, w)
-    r_i = np.einsum("...ij,...j->...i", rot, r_pf)
-    v_i = np.einsum("...ij,...j->...i", rot, v_pf)
-    return np.concatenate([r_i, v_i], axis=-1)
+    r_pf = xp.stack([r * xp.cos(f), r * xp.sin(f), xp.zeros_like(r)], axis=-1)
+    h = xp.sqrt(mu_km3_s2 / p)
+    v_pf = xp.stack([-h * xp.sin(f), h * (e + xp.cos(f)), xp.zeros_like(r)], axis=-1)
+    rot = _perifocal_to_inertial(om, i, w, xp)
+    r_i = xp.einsum("...ij,...j->...i", rot, r_pf)
+    v_i = xp.einsum("...ij,...j->...i", rot, v_pf)
+    return xp.concatenate([r_i, v_i], axis=-1)
 
 
-def _perifocal_to_inertial(raan: Array, inc: Array, argp: Array) -> Array:
-    co, so = np.cos(raan), np.sin(raan)
-    ci, si = np.cos(inc), np.sin(inc)
-    cw, sw = np.cos(argp), np.sin(argp)
-    return np.stack(
+def _perifocal_to_inertial(raan: Array, inc: Array, argp: Array, xp: Any = np) -> Array:
+    co, so = xp.cos(raan), xp.sin(raan)
+    ci, si = xp.cos(inc), xp.sin(inc)
+    cw, sw = xp.cos(argp), xp.sin(argp)
+    return xp.stack(
         [
-            np.stack([co * cw - so * sw * ci, -co * sw - so * cw * ci, so * si], axis=-1),
-            np.stack([so * cw + co * sw * ci, -so * sw + co * cw * ci, -co * si], axis=-1),
-            np.stack([sw * si, cw * si, ci], axis=-1),
+            xp.stack([co * cw - so * sw * ci, -co * sw - so * cw * ci, so * si], axis=-1),
+            xp.stack([so * cw + co * sw * ci, -so * sw + co * cw * ci, -co * si], axis=-1),
+            xp.stack([sw * si, cw * si, ci], axis=-1),
         ],
         axis=-2,
     )

@@ -20,6 +20,7 @@ from opsrl import astro
 from opsrl.agents import jax_envs, jax_ppo
 from opsrl.cli import main
 from opsrl.config import TrainConfig
+from opsrl.tasks.stationkeep import functional as sk_functional
 from opsrl.tasks.stationkeep.params import StationkeepParams
 from opsrl.tasks.stationkeep.task import BatchState, StationkeepBackend
 from opsrl.xp import jax_numpy
@@ -32,7 +33,7 @@ def test_elements_to_rv_equals_numpy():
     rng = np.random.default_rng(3)
     el = [rng.uniform(7000, 7200, 5), rng.uniform(0, 0.1, 5), *rng.uniform(0, 6.2, (4, 5))]
     want = astro.elements_to_rv(42828.314, *el)
-    got = np.asarray(jax_envs.elements_to_rv(42828.314, *(jnp.asarray(x) for x in el)))
+    got = np.asarray(sk_functional.elements_to_rv(42828.314, *(jnp.asarray(x) for x in el)))
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-9)
 
 
@@ -71,13 +72,15 @@ def test_stationkeep_jax_ics_follow_the_sampling_rule():
     x, xr, xe = (np.asarray(a) for a in (s.x_true, s.x_ref, s.x_est))
     r, v = np.linalg.norm(x[:, :3], axis=1), np.linalg.norm(x[:, 3:], axis=1)
     a = 1.0 / (2.0 / r - v**2 / p.mu_km3_s2)
-    assert a.min() >= 7050 - 1e-6 and a.max() <= 7150 + 1e-6
+    assert (p.ic_sma_min_km, p.ic_sma_max_km, p.ic_inc_max_deg) == (7050, 7150, 60)
+    assert p.ic_ref_sma_offset_max_km == 10
+    assert a.min() >= p.ic_sma_min_km - 1e-6 and a.max() <= p.ic_sma_max_km + 1e-6
     h = np.cross(x[:, :3], x[:, 3:])
     inc = np.degrees(np.arccos(h[:, 2] / np.linalg.norm(h, axis=1)))
-    assert inc.max() <= 60 + 1e-9 and inc.min() >= 0
+    assert inc.max() <= p.ic_inc_max_deg + 1e-9 and inc.min() >= 0
     rr, vr = np.linalg.norm(xr[:, :3], axis=1), np.linalg.norm(xr[:, 3:], axis=1)
     ar = 1.0 / (2.0 / rr - vr**2 / p.mu_km3_s2)
-    assert np.abs(ar - a).max() <= 10 + 1e-6
+    assert np.abs(ar - a).max() <= p.ic_ref_sma_offset_max_km + 1e-6
     err = (xe - x)[:, :3]
     assert abs(err.std() - 10.0) < 0.3 and abs(err.mean()) < 0.5
 

@@ -43,6 +43,13 @@ class Params:
 
     Subclasses list their numeric fields in ``_positive`` / ``_non_negative`` so that
     ``__post_init__`` rejects NaN and out-of-range values with a :class:`ConfigError`.
+
+    Fields the tools read when a task declares them: ``n_decisions`` (required), ``ic``
+    (``"demo"`` / ``"random"``: which ICs :meth:`sample` draws), ``decision_dt_s`` (seconds
+    per decision: ``opsrl plan`` times a procedure's intervals with it), ``orbit_period_s``
+    or a ``mean_motion_rad_s`` property (``--horizon <k>orbits``), ``epoch_utc``.
+    Sampling bounds of random ICs are fields too, read by :meth:`sample` and by the task's
+    functional form (:attr:`Task.functional`) alike.
     """
 
     _positive: ClassVar[tuple[str, ...]] = ()
@@ -247,6 +254,97 @@ class StartStates(NamedTuple):
 
 
 @dataclass(frozen=True)
+class FunctionalEnv:
+    """A task's batched episode as pure functions over JAX arrays (the jitted fast path).
+
+    What a task's :attr:`Task.functional` factory returns, for :mod:`opsrl.agents.jax_envs`
+    to adapt (``--trainer jax``). All functions are traced by ``jax.jit`` (and ``vmap`` over
+    seeds): written against ``jax.numpy`` and ``jax.random``, no Python side effects.
+
+    Attributes:
+        obs_dim: dimension of the observation model the factory was asked for.
+        max_steps: decisions per episode (episodes are truncated after this many).
+        sample: ``(key, n) -> (state, obs)``: n initial conditions drawn with the jax
+            ``key`` (the distribution of :meth:`Params.sample`) and their observations.
+        noise: ``(key, n) -> (n, noise_dim)`` float64, the random input of one step.
+        step: ``(state, modes, noise) -> (state, obs, reward, failure)``: one decision
+            interval of all n spacecraft (failure an int code, 0 none).
+        summary: ``state -> {key: (n,) array}``, at least the keys the task's shield
+            abstraction reads (the Gymnasium backend's ``summary`` keys and units).
+    """
+
+    obs_dim: int
+    max_steps: int
+    sample: Callable[[Any, int], tuple[Any, Any]]
+    noise: Callable[[Any, int], Any]
+    step: Callable[[Any, Any, Any], tuple[Any, Any, Any, Any]]
+    summary: Callable[[Any], dict[str, Any]]
+
+
+FunctionalFactory = Callable[[Any, str, Any, int, int], FunctionalEnv]
+"""``(params, obs_model, backend, seed, ic_pool) -> FunctionalEnv`` (:attr:`Task.functional`)."""
+
+
+@dataclass(frozen=True)
+class CompareBudget:
+    """Budget of one ``opsrl compare`` (paper Table 4) on a task, for one preset name."""
+
+    ppo_timesteps: int
+    """Decisions per PPO run (plain and shielded)."""
+    ga_generations: int
+    """GA generations after generation 0 (population 24, Table 2)."""
+    ga_noise_seeds: int = 8
+    """Noise seeds per GA fitness on noisy tasks (see :mod:`opsrl.agents.timeline_ga`)."""
+    episodes: int = 100
+    """Evaluation episodes per agent and IC set (Table 4: 100)."""
+    process_episodes: int = 10
+    """Episodes per agent and IC set on the process backend (Basilisk)."""
+
+
+class RobustnessAxis(NamedTuple):
+    """One parameter axis of the robustness grid (paper Table 5, Figs. 12-13).
+
+    ``name`` is a field of the task's :class:`Params`; the grid spans ``low``..``high``
+    (log-spaced when ``log``); ``nominal`` is the parameter's nominal value (the GP's
+    reference point).
+    """
+
+    name: str
+    low: float
+    high: float
+    log: bool
+    nominal: float
+
+
+@dataclass(frozen=True)
+class StudyPresets:
+    """What the studies of :mod:`opsrl.studies` need of a task (declared by the task).
+
+    Attributes:
+        compare: preset name (``quick``, ``paper``) -> budget of ``opsrl compare``; a preset
+            the task does not list is a ConfigError naming the task.
+        robustness_axes: the two parameter axes of ``opsrl study robustness`` (Table 5);
+            empty: the task has no robustness grid.
+        process_grids: grid name -> parameter points re-evaluated on the task's process
+            backend (:attr:`Task.process_backends`, e.g. Basilisk) beside the fast one.
+        intrinsic_dim_obs_models: observation models the intrinsic-dimension survey
+            (Table 6) trains on when none is named.
+        paper_table4: agent -> (demonstration, random) mean reward published in the paper's
+            Table 4, shown beside a compare's results (empty: none published).
+    """
+
+    compare: Mapping[str, CompareBudget] = field(default_factory=dict)
+    robustness_axes: tuple[RobustnessAxis, ...] = ()
+    process_grids: Mapping[str, tuple[dict[str, float], ...]] = field(default_factory=dict)
+    intrinsic_dim_obs_models: tuple[str, ...] = ("ldr",)
+    paper_table4: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.robustness_axes and len(self.robustness_axes) != 2:
+            raise ValueError(f"robustness_axes: two axes (Table 5), got {self.robustness_axes}")
+
+
+@dataclass(frozen=True)
 class Task:
     """Static description of a reference problem: everything a tool needs to run on it.
 
@@ -270,6 +368,14 @@ class Task:
         tools: extra ``opsrl`` subcommands that apply to it (``calibrate`` and ``gap`` where
             a task has a fast backend fitted to a high-fidelity one).
         start_states: its start-state file format (:class:`StartStates`), None if it has none.
+        functional: the jitted fast path's episode functions (``--trainer jax``): a factory
+            ``(params, obs_model, backend, seed, ic_pool) -> FunctionalEnv`` or its
+            ``"package.module:function"``; None: the task trains with stable-baselines3 only.
+            ``backend`` is the config's backend name (the factory refuses one it cannot run
+            with a ConfigError), ``seed`` the run's first seed and ``ic_pool`` a size for
+            tasks that draw initial conditions from a pool sampled with numpy.
+        presets: what the studies need (:class:`StudyPresets`); None: the task declares no
+            study budgets (``opsrl compare`` and the robustness study refuse it by name).
     """
 
     name: str
@@ -286,6 +392,8 @@ class Task:
     env_ids: tuple[EnvId, ...] = ()
     tools: Mapping[str, Tool] = field(default_factory=dict)
     start_states: StartStates | None = None
+    functional: str | FunctionalFactory | None = None
+    presets: StudyPresets | None = None
 
     def __post_init__(self) -> None:
         if self.default_backend not in self.backends:
@@ -339,6 +447,45 @@ class Task:
                 "backend", name, f"task {self.name!r} has backends {sorted(self.backends)}"
             )
         return self.backends[name](params, n_envs)
+
+    def functional_env(
+        self,
+        params: Params,
+        obs_model: str,
+        backend: str | None = None,
+        seed: int = 0,
+        ic_pool: int = 8192,
+    ) -> FunctionalEnv:
+        """The task's :class:`FunctionalEnv` (its :attr:`functional` factory, called now).
+
+        ConfigError (field ``trainer``) naming the task if it declares none.
+        """
+        f = self.functional
+        if f is None:
+            raise ConfigError(
+                "trainer", "jax", f"task {self.name!r} declares no functional form "
+                "(Task.functional) for the jitted trainer; use trainer: sb3",
+            )  # fmt: skip
+        self.check_obs_model(obs_model)
+        factory = load_object(f) if isinstance(f, str) else f
+        return factory(params, obs_model, backend, seed, ic_pool)
+
+    def study_presets(self) -> StudyPresets:
+        """:attr:`presets`, or a ConfigError (field ``task``) naming a task without them."""
+        if self.presets is None:
+            raise ConfigError(
+                "task", self.name, "declares no study presets (Task.presets: StudyPresets)"
+            )
+        return self.presets
+
+    def compare_budget(self, preset: str) -> CompareBudget:
+        """The ``opsrl compare`` budget of ``preset``; ConfigError naming the task if none."""
+        table = self.study_presets().compare
+        if preset not in table:
+            raise ConfigError(
+                "preset", preset, f"task {self.name!r} declares compare presets {sorted(table)}"
+            )
+        return table[preset]
 
 
 _REGISTERED: dict[str, str | Callable[[], Task]] = {}

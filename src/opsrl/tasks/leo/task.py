@@ -27,7 +27,17 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.tasks.base import ConfigError, EnvId, StartStates, StepOut, Task, Tool
+from opsrl.tasks.base import (
+    CompareBudget,
+    ConfigError,
+    EnvId,
+    RobustnessAxis,
+    StartStates,
+    StepOut,
+    StudyPresets,
+    Task,
+    Tool,
+)
 from opsrl.tasks.leo.params import MODE_NAMES, LEOInitialCondition, LEOParams
 from opsrl.tasks.observation import Feature, ObservationModels, Quantity, Readout
 from opsrl.xp import jax_numpy
@@ -321,6 +331,43 @@ def _jitted_surrogate_step(params: LEOParams, consts: Any) -> Any:
     return jax.jit(functools.partial(_surrogate_step, params=params, consts=consts, xp=jnp))
 
 
+# What the studies need (paper Tables 4-6). compare's budgets: quick, PPO 300k decisions per
+# run, GA 150 generations (24 x 540 x 151 = 1.96M decisions), 100 surrogate episodes per agent
+# and IC set, 2 Basilisk episodes per agent and IC set (24 in all, ~7 s each); measured on a
+# 2-core machine at load average 6-8: 7.9 min (PPO 42 s each, GA 17 s, surrogate evaluations
+# 13 s, Basilisk 618 s of process time), idle ~2.5 min; PPO still learns (0.88 on random ICs).
+# paper: 1M PPO decisions (Table 3); the GA gets ~10x PPO's interactions (800 x 24 x 540 =
+# 10.4M, Fig. 9); 10 Basilisk episodes per agent and IC set (120 episodes, ~7 min on 2 cores).
+_CORNERS = ({"mass_kg": 330.0, "load_w": 5.0},
+            *({"mass_kg": m, "load_w": w} for m in (200.0, 400.0) for w in (3.0, 7.0)))  # fmt: skip
+PRESETS = StudyPresets(
+    compare={
+        "quick": CompareBudget(300_000, 150, process_episodes=2),
+        "paper": CompareBudget(1_000_000, 800, process_episodes=10),
+    },
+    # Table 5: spacecraft mass and electrical load, linear axes, nominal 330 kg and 5 W
+    robustness_axes=(
+        RobustnessAxis("mass_kg", 200.0, 400.0, False, 330.0),
+        RobustnessAxis("load_w", 3.0, 7.0, False, 5.0),
+    ),
+    # points of the robustness study re-evaluated on Basilisk beside the surrogate
+    process_grids={
+        "coarse": tuple(
+            {"mass_kg": m, "load_w": w} for m in (200.0, 300.0, 400.0) for w in (3.0, 5.0, 7.0)
+        ),
+        "corners": _CORNERS,
+    },
+    intrinsic_dim_obs_models=("ldr",),
+    # Table 4 (mean over 100 runs), demonstration and random ICs
+    paper_table4={
+        "heuristic": (0.8500, 0.7372),
+        "GA timeline": (0.8700, -0.5576),
+        "PPO": (0.8024, 0.7624),
+        "shielded PPO": (0.8406, 0.8038),
+    },
+)
+
+
 def make_task() -> Task:
     """The LEO attitude and health task (listed in :data:`opsrl.tasks.BUILTIN_TASKS`)."""
     return Task(
@@ -348,6 +395,8 @@ def make_task() -> Task:
             "opsrl.tasks.leo.start_state:load",
             "opsrl.tasks.leo.start_state:dump",
         ),
+        functional="opsrl.tasks.leo.functional:make_functional",
+        presets=PRESETS,
         tools={
             "calibrate": Tool(
                 "opsrl.tasks.leo.calibrate:main", "fit the LEO surrogate to Basilisk rollouts"

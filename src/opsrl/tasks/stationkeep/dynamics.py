@@ -159,7 +159,7 @@ def _rhs(y: Any, ec: Any, ctrl: Any, c: Consts, xp: Any, fused: bool = False) ->
     Two forms of the same operations in the same order (equal bit for bit under numpy,
     tested): :func:`_rhs_vectorised` (default: fewer array calls, 2.2x faster eagerly at
     N = 24) and, with ``fused`` under jit, :func:`_rhs_components`, which XLA fuses (the jax
-    trainer's environment, :mod:`opsrl.agents.jax_envs`). Compiled, the fused form's last
+    trainer's environment, :mod:`.functional`). Compiled, the fused form's last
     bits depend on the batch size (XLA's fused loops differ for N = 1 and N = 3), so the
     Gymnasium path keeps the vectorised form: a batch of N equals N single runs bit for bit
     (tests/conformance).

@@ -95,6 +95,14 @@ class StationkeepParams(Params):
     ref_sma_km: float = 7105.0
     ref_true_anomaly_rad: float = 0.01
     est_sma_km: float = 7110.0
+    # Random initial conditions (``sample`` with ic='random', and the jitted trainer's sampler
+    # :mod:`.functional`): uniform bounds of the truth's elements and the reference's offsets
+    ic_sma_min_km: float = 7050.0
+    ic_sma_max_km: float = 7150.0
+    ic_ecc_max: float = 0.02
+    ic_inc_max_deg: float = 60.0
+    ic_ref_sma_offset_max_km: float = 10.0
+    ic_ref_phase_offset_max_rad: float = 0.01
     # Which initial conditions ``sample`` draws
     ic: Literal["demo", "random"] = "random"
 
@@ -117,6 +125,7 @@ class StationkeepParams(Params):
         "truth_sma_km",
         "ref_sma_km",
         "est_sma_km",
+        "ic_sma_min_km",
     )
     _non_negative: ClassVar[tuple[str, ...]] = (
         "j2",
@@ -124,6 +133,10 @@ class StationkeepParams(Params):
         "q_scale",
         "q_pos_km2_s",
         "truth_ecc",
+        "ic_ecc_max",
+        "ic_inc_max_deg",
+        "ic_ref_sma_offset_max_km",
+        "ic_ref_phase_offset_max_rad",
     )
 
     def __post_init__(self) -> None:
@@ -135,6 +148,10 @@ class StationkeepParams(Params):
         self.check_divides("integrator_dt_s", "decision_dt_s")
         if self.truth_ecc >= 1:
             raise ConfigError("truth_ecc", self.truth_ecc, "must be < 1 (elliptic orbit)")
+        if self.ic_ecc_max >= 1:
+            raise ConfigError("ic_ecc_max", self.ic_ecc_max, "must be < 1 (elliptic orbits)")
+        if self.ic_sma_max_km < self.ic_sma_min_km:
+            raise ConfigError("ic_sma_max_km", self.ic_sma_max_km, "must be >= ic_sma_min_km")
 
     # -- derived values ------------------------------------------------------------------
     @property
@@ -186,21 +203,36 @@ class StationkeepParams(Params):
     def sample(self, rng: np.random.Generator) -> StationkeepIC:
         """One initial condition: the demonstration IC, or a random one (``ic='random'``).
 
-        Random ICs: truth a ~ U(7050, 7150) km, e ~ U(0, 0.02), i ~ U(0, 60) deg, RAAN, argp,
-        true anomaly ~ U(0, 360) deg; the reference shares the truth's plane and shape with
-        a offset ~ U(-10, 10) km and phase offset ~ U(-0.01, 0.01) rad; the estimate is the
-        truth plus a N(0, P0) error.
+        Random ICs (defaults of the ``ic_*`` fields): truth a ~ U(7050, 7150) km,
+        e ~ U(0, 0.02), i ~ U(0, 60) deg, RAAN, argp, true anomaly ~ U(0, 360) deg; the
+        reference shares the truth's plane and shape with a offset ~ U(-10, 10) km and phase
+        offset ~ U(-0.01, 0.01) rad; the estimate is the truth plus a N(0, P0) error.
+        :meth:`ic_bounds` gives the same bounds to the jitted trainer's sampler.
         """
         mu = self.mu_km3_s2
         if self.ic == "demo":
             return self.demonstration_ic()
-        a = rng.uniform(7050.0, 7150.0)
-        e = rng.uniform(0.0, 0.02)
-        inc = rng.uniform(0.0, math.radians(60.0))
+        lo, hi = self.ic_bounds()
+        a = rng.uniform(lo[0], hi[0])
+        e = rng.uniform(lo[1], hi[1])
+        inc = rng.uniform(lo[2], hi[2])
         raan, argp, f = rng.uniform(0.0, 2 * math.pi, size=3)
         x = elements_to_rv(mu, a, e, inc, raan, argp, f)
-        da = rng.uniform(-10.0, 10.0)
-        df = rng.uniform(-0.01, 0.01)
+        da = rng.uniform(lo[6], hi[6])
+        df = rng.uniform(lo[7], hi[7])
         xr = elements_to_rv(mu, a + da, e, inc, raan, argp, f + df)
         xe = x + rng.standard_normal(6) * np.sqrt(self.p0_diag)
         return StationkeepIC(x, xr, xe)
+
+    def ic_bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(low, high) of the uniform draws of a random IC, in draw order.
+
+        a [km], e, i [rad], RAAN, argp, true anomaly [rad] of the truth, then the reference's
+        offsets in a [km] and in true anomaly [rad].
+        """
+        two_pi = 2 * math.pi
+        da, df = self.ic_ref_sma_offset_max_km, self.ic_ref_phase_offset_max_rad
+        lo = (self.ic_sma_min_km, 0.0, 0.0, 0.0, 0.0, 0.0, -da, -df)
+        hi = (self.ic_sma_max_km, self.ic_ecc_max, math.radians(self.ic_inc_max_deg),
+              two_pi, two_pi, two_pi, da, df)  # fmt: skip
+        return lo, hi

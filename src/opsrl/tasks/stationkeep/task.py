@@ -12,7 +12,15 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from opsrl.tasks.base import EnvId, StartStates, StepOut, Task
+from opsrl.tasks.base import (
+    CompareBudget,
+    EnvId,
+    RobustnessAxis,
+    StartStates,
+    StepOut,
+    StudyPresets,
+    Task,
+)
 from opsrl.tasks.stationkeep import dynamics
 from opsrl.tasks.stationkeep.params import StationkeepIC, StationkeepParams
 from opsrl.xp import jax_numpy
@@ -36,6 +44,53 @@ class BatchState(NamedTuple):
     p_diag: Any
     od_age: Any
     fix_sigma: Any
+
+
+def start_clock(x_true: Any, x_ref: Any, x_est: Any, p_diag: Any, xp: Any) -> BatchState:
+    """A batch at its episode start: clock 0, fixed by the initial estimate (sigma of P0)."""
+    n = p_diag.shape[0]
+    return BatchState(
+        x_true, x_ref, x_est, p_diag, xp.zeros(n), xp.sqrt(xp.sum(p_diag[:, :3], axis=-1))
+    )
+
+
+def advance_clock(
+    od_age: Any, fix_sigma: Any, modes: Any, info: dict[str, Any], xp: Any
+) -> tuple[Any, Any]:
+    """The fix clock after one decision: an orbit determination that converged resets it.
+
+    ``info`` is the dynamics step's (``mode_inoperative``, ``sigma_pos_km``); returns the new
+    (``od_age``, ``fix_sigma``) (:class:`BatchState`).
+    """
+    fixed = (xp.asarray(modes) == dynamics.ORBIT_DETERMINATION) & ~xp.asarray(
+        info["mode_inoperative"], dtype=bool
+    )
+    age = xp.where(fixed, 0.0, xp.asarray(od_age, dtype=float) + 1.0)
+    fix = xp.where(fixed, xp.asarray(info["sigma_pos_km"]), fix_sigma)
+    return age, fix
+
+
+def state_summary(state: BatchState | dynamics.StationkeepState, xp: Any) -> dict[str, Any]:
+    """The summary keys (km, decisions) of a state; with a :class:`BatchState`, its clock.
+
+    ``state_error_km``, ``control_error_km``, ``sigma_pos_km`` and, for a batch state,
+    ``decisions_since_fix`` and ``fix_sigma_pos_km`` (what the shields' abstractions read).
+    """
+    out = {
+        "state_error_km": dynamics.norm3(state.x_true - state.x_ref, xp),
+        "control_error_km": dynamics.norm3(state.x_est - state.x_ref, xp),
+        "sigma_pos_km": xp.sqrt(xp.sum(state.p_diag[:, :3], axis=-1)),
+    }
+    if isinstance(state, BatchState):
+        out.update(_clock_summary(state, xp))
+    return out
+
+
+def _clock_summary(state: BatchState, xp: Any) -> dict[str, Any]:
+    return {
+        "decisions_since_fix": xp.asarray(state.od_age, dtype=float),
+        "fix_sigma_pos_km": xp.asarray(state.fix_sigma, dtype=float),
+    }
 
 
 class StationkeepBackend:
@@ -64,13 +119,12 @@ class StationkeepBackend:
     def initial_state(self, ics: Sequence[StationkeepIC]) -> BatchState:
         """Stacked truth, reference and estimate of ``ics``, initial covariance, clock 0."""
         p0 = np.broadcast_to(self.params.p0_diag, (len(ics), 6)).copy()
-        return BatchState(
+        return start_clock(
             np.stack([ic.x_true for ic in ics]),
             np.stack([ic.x_ref for ic in ics]),
             np.stack([ic.x_est for ic in ics]),
             p0,
-            np.zeros(len(ics)),
-            np.sqrt(np.sum(p0[:, :3], axis=-1)),
+            np,
         )
 
     def step(
@@ -106,12 +160,7 @@ class StationkeepBackend:
             new, reward, failure, info, obs = self._step(dyn, modes, noise, obs_model=obs_model)
         result: BatchState | dynamics.StationkeepState = new
         if clock is not None:
-            fixed = (np.asarray(modes) == dynamics.ORBIT_DETERMINATION) & ~np.asarray(
-                info["mode_inoperative"], dtype=bool
-            )
-            age = np.where(fixed, 0.0, np.asarray(clock[0], dtype=float) + 1.0)
-            fix = np.where(fixed, np.asarray(info["sigma_pos_km"]), clock[1])
-            result = BatchState(*new, age, fix)
+            result = BatchState(*new, *advance_clock(clock[0], clock[1], modes, info, np))
         self._cache = (result, info)
         return result, StepOut(reward, failure, info, obs)
 
@@ -126,17 +175,12 @@ class StationkeepBackend:
         ``fix_sigma_pos_km`` [km] (N,) (a bare dynamics state has none).
         """
         cache = getattr(self, "_cache", None)
-        if cache is not None and cache[0] is state:
-            info = cache[1]
-            out = {k: info[k] for k in ("state_error_km", "control_error_km", "sigma_pos_km")}
-        else:
-            es = dynamics.norm3(state.x_true - state.x_ref, np)
-            ec = dynamics.norm3(state.x_est - state.x_ref, np)
-            sig = np.sqrt(np.sum(state.p_diag[:, :3], axis=-1))
-            out = {"state_error_km": es, "control_error_km": ec, "sigma_pos_km": sig}
+        if cache is None or cache[0] is not state:
+            return state_summary(state, np)
+        info = cache[1]
+        out = {k: info[k] for k in ("state_error_km", "control_error_km", "sigma_pos_km")}
         if isinstance(state, BatchState):
-            out["decisions_since_fix"] = np.asarray(state.od_age, dtype=float)
-            out["fix_sigma_pos_km"] = np.asarray(state.fix_sigma, dtype=float)
+            out.update(_clock_summary(state, np))
         return out
 
 
@@ -190,6 +234,32 @@ _INFO_KEYS = (
 )
 
 
+# What the studies need (paper Tables 4-6). compare's budgets: quick, PPO 300k decisions per
+# run and 60 GA generations (24 x 8 x 100 x 61 = 1.17M decisions), 100 episodes per agent and IC
+# set (3.3 min on a 2-core machine at load average 6-8); paper, 1M PPO decisions (Table 3) and
+# ~10x PPO's interactions for the GA (300 x 24 x 8 x 100 = 5.8M; Fig. 9: the GA needs 10-100x).
+PRESETS = StudyPresets(
+    compare={
+        "quick": CompareBudget(300_000, 60, process_episodes=2),
+        "paper": CompareBudget(1_000_000, 300, process_episodes=10),
+    },
+    # Table 5: J2 and process-noise scale, 0.1x..100x on log axes, nominal 1x
+    robustness_axes=(
+        RobustnessAxis("j2_scale", 0.1, 100.0, True, 1.0),
+        RobustnessAxis("q_scale", 0.1, 100.0, True, 1.0),
+    ),
+    # Table 6: the full state, the error vector and the low-dimensional representation
+    intrinsic_dim_obs_models=("full", "error_vector", "ldr"),
+    # Table 4 (mean over 100 runs), demonstration and random ICs
+    paper_table4={
+        "heuristic": (0.0001779, 0.002402),
+        "GA timeline": (0.1513, 0.1445),
+        "PPO": (0.2983, 0.3001),
+        "shielded PPO": (0.2955, 0.2919),
+    },
+)
+
+
 def make_task() -> Task:
     """The stationkeeping task (listed in :data:`opsrl.tasks.BUILTIN_TASKS`)."""
     return Task(
@@ -208,6 +278,8 @@ def make_task() -> Task:
         noise_modes=frozenset({dynamics.ORBIT_DETERMINATION}),
         safety_model_factory="opsrl.tasks.stationkeep.shield:safety_model",
         env_ids=(EnvId("opsrl/Stationkeep-v0"),),
+        functional="opsrl.tasks.stationkeep.functional:make_functional",
+        presets=PRESETS,
         start_states=StartStates(
             "opsrl.tasks.stationkeep:start_state.schema.json",
             "opsrl.tasks.stationkeep.start_state:load",

@@ -1,16 +1,17 @@
 """The LEO surrogate's numba kernel as an XLA custom call (typed FFI), for the jitted trainer.
 
 :func:`opsrl.tasks.leo.surrogate_kernel.kernel` computes one decision (paper Eqs. 17-18 on the
-surrogate) for a batch of spacecraft. The jitted PPO trainer (:mod:`.jax_ppo`) steps its
-environments inside ``lax.scan``; this module lets XLA call the compiled kernel directly, as a
-foreign function (``jax.ffi.ffi_call``), without Python or the GIL: a numba ``cfunc`` with
-XLA's C calling convention (``XLA_FFI_Handler``: one ``XLA_FFI_CallFrame*`` in, a null
-``XLA_FFI_Error*`` out) reads the argument and result buffers from the call frame and runs
-the kernel on them in place. ``jax.pure_callback`` (:func:`.jax_envs._kernel_callback`, kept
-for non-CPU backends) costs ~0.4 ms a call on this machine class under load, even for a
-no-op, against 0.04-0.4 ms of kernel work for the 24 environments of the Table 3
-configuration (settled to random modes); the custom call costs ~1 us. At one seed the callback,
-not the dynamics, bounded the LEO trainer (3-4x slower, bench/jax_ppo_throughput.py).
+surrogate) for a batch of spacecraft. The jitted PPO trainer (:mod:`opsrl.agents.jax_ppo`)
+steps its environments inside ``lax.scan``; this module lets XLA call the compiled kernel
+directly, as a foreign function (``jax.ffi.ffi_call``), without Python or the GIL: a numba
+``cfunc`` with XLA's C calling convention (``XLA_FFI_Handler``: one ``XLA_FFI_CallFrame*``
+in, a null ``XLA_FFI_Error*`` out) reads the argument and result buffers from the call frame
+and runs the kernel on them in place. ``jax.pure_callback``
+(:func:`.functional._kernel_callback`, kept for non-CPU backends) costs ~0.4 ms a call on
+this machine class under load, even for a no-op, against 0.04-0.4 ms of kernel work for the
+24 environments of the Table 3 configuration (settled to random modes); the custom call
+costs ~1 us. At one seed the callback, not the dynamics, bounded the LEO trainer (3-4x
+slower, bench/jax_ppo_throughput.py).
 
 Interface (:func:`make_advance`): ``advance(state, modes) -> (state, reward, failure)`` with
 the :class:`~opsrl.tasks.leo.surrogate.SurrogateState` fields float64 (N, ...) and ``modes``
