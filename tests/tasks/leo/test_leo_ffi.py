@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from opsrl.agents import jax_envs, jax_ppo, leo_ffi
+from opsrl.agents import jax_ppo
 from opsrl.config import TrainConfig
+from opsrl.tasks.leo import ffi as leo_ffi
+from opsrl.tasks.leo import functional as jax_envs
 from opsrl.tasks.leo import surrogate, surrogate_kernel
 from opsrl.tasks.leo.params import LEOParams
 from opsrl.xp import jax_numpy
