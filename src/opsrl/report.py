@@ -50,7 +50,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from opsrl.figures import mode_timeline_figure
-from opsrl.tasks.base import ConfigError
+from opsrl.tasks.base import ConfigError, get_task
 
 IC_LABELS = {"demo": "demonstration", "random": "random ICs"}
 
@@ -462,6 +462,14 @@ def _sensitivity_gaps(r: dict[str, Any]) -> str:
     return what + ("; values short of seeds: " + ", ".join(short) if short else "")
 
 
+def _has_process_backend(task: str) -> bool:
+    """Whether ``task`` declares a process backend (Basilisk: the robustness re-evaluation)."""
+    try:
+        return bool(get_task(task).process_backends)
+    except ConfigError:  # a study of a task not installed here
+        return False
+
+
 def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]]]:
     """HTML blocks and (id, title, base64 PNG) figures of one study directory.
 
@@ -498,7 +506,7 @@ def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]
         blocks.append(sensitivity_html(r))
     elif kind == "robustness":
         blocks.append(robustness_html(r))
-        if pv.get("basilisk_grid") and r["task"] == "leo" and "basilisk" not in r:
+        if pv.get("basilisk_grid") and _has_process_backend(r["task"]) and "basilisk" not in r:
             blocks.append(_incomplete(d, "the Basilisk comparison of the "
                                       f"{pv['basilisk_grid']} grid has not finished"))  # fmt: skip
     else:

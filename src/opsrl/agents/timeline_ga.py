@@ -72,8 +72,8 @@ _STATE_KEYS = ("generation", "interactions", "interactions_new", "history", "bes
 class GAConfig:
     """Everything that defines a GA run (saved in its state file)."""
 
-    task: str = "leo"
-    """Registered task name."""
+    task: str
+    """Registered task name (required: a GA run is of one task)."""
     population: int = 24
     """Individuals per generation (Table 2 'generation size')."""
     generations: int = 100

@@ -74,6 +74,9 @@ def build(
         task_params: parameter overrides (JSON-able).
         policy: the policy's description.
     """
+    if not hasattr(start.params, "decision_dt_s"):
+        raise ConfigError("task", task.name, "its Params declare no decision_dt_s (seconds per "
+                          "decision: a procedure's intervals are timed with it)")  # fmt: skip
     dt = float(start.params.decision_dt_s)
     names = task.mode_names
     keys = list(trace.summary)

@@ -31,7 +31,7 @@ import os
 import re
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -42,74 +42,24 @@ from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
 from opsrl.studies.runner import _write_json
-from opsrl.tasks.base import ConfigError, Task, get_task
+from opsrl.tasks.base import CompareBudget, ConfigError, Task, get_task
 
 SCHEMA = "opsrl-compare/1"
 EVAL_SEED = 1000
 AGENTS = ("heuristic", "GA timeline", "shielded GA timeline", "PPO", "shielded PPO", "random")
 
-# Paper Table 4 (mean over 100 runs), demonstration and random ICs.
-PAPER_TABLE4: dict[str, dict[str, tuple[float, float]]] = {
-    "stationkeep": {
-        "heuristic": (0.0001779, 0.002402),
-        "GA timeline": (0.1513, 0.1445),
-        "PPO": (0.2983, 0.3001),
-        "shielded PPO": (0.2955, 0.2919),
-    },
-    "leo": {
-        "heuristic": (0.8500, 0.7372),
-        "GA timeline": (0.8700, -0.5576),
-        "PPO": (0.8024, 0.7624),
-        "shielded PPO": (0.8406, 0.8038),
-    },
-}
-
-
-@dataclass(frozen=True)
-class Preset:
-    """Budget of one compare (decisions of PPO, generations of the GA, evaluation sizes)."""
-
-    ppo_timesteps: int
-    """Decisions per PPO run (plain and shielded)."""
-    ga_generations: int
-    """GA generations after generation 0 (population 24, Table 2)."""
-    ga_noise_seeds: int = 8
-    """Noise seeds per GA fitness on noisy tasks (see :mod:`opsrl.agents.timeline_ga`)."""
-    episodes: int = 100
-    """Evaluation episodes per agent and IC set (Table 4: 100)."""
-    process_episodes: int = 10
-    """Episodes per agent and IC set on the process backend (Basilisk)."""
-
-
-# quick: PPO 300k decisions per run, GA 150 generations on LEO (24 x 540 x 151 = 1.96M
-# decisions) and 60 on stationkeeping (24 x 8 x 100 x 61 = 1.17M), 100 surrogate episodes per
-# agent and IC set, 2 Basilisk episodes per agent and IC set (24 in all, ~7 s each).
-# Measured on this 2-core machine at load average 6-8 (other jobs running): LEO 7.9 min
-# (PPO 42 s each, GA 17 s, surrogate evaluations 13 s, Basilisk 618 s of process time),
-# stationkeeping 3.3 min. Idle, from the component speeds (PPO 17k steps/s, Basilisk 7 s per
-# episode on 2 processes): LEO ~2.5 min. PPO still learns: 0.88 on random ICs (LEO).
-# paper: 1M PPO decisions (the paper's Table 3 runs); the GA gets ~10x PPO's interactions
-# (800 generations x 24 x 540 = 10.4M on LEO, 300 x 24 x 8 x 100 = 5.8M on stationkeeping),
-# since the paper's Fig. 9 has the GA needing 10-100x more; 10 Basilisk episodes per agent
-# and IC set (120 episodes, ~7 min on 2 processes).
-PRESETS: dict[str, dict[str, Preset]] = {
-    "quick": {
-        "leo": Preset(300_000, 150, process_episodes=2),
-        "stationkeep": Preset(300_000, 60, process_episodes=2),
-    },
-    "paper": {
-        "leo": Preset(1_000_000, 800, process_episodes=10),
-        "stationkeep": Preset(1_000_000, 300, process_episodes=10),
-    },
-}
+Preset = CompareBudget
+"""Budget of one compare: a task declares one per preset name (``Task.presets.compare``)."""
 
 
 def preset_for(task: str, preset: str) -> Preset:
-    """The study sizes of ``preset`` for ``task`` (stationkeep's if the task has none)."""
-    if preset not in PRESETS:
-        raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
-    table = PRESETS[preset]
-    return table.get(task, table["stationkeep"])
+    """The study sizes of ``preset`` declared by ``task`` (ConfigError naming it if none)."""
+    return get_task(task).compare_budget(preset)
+
+
+def paper_table4(t: Task) -> dict[str, tuple[float, float]]:
+    """The paper's Table 4 rows the task declares (agent -> (demonstration, random))."""
+    return dict(t.presets.paper_table4) if t.presets is not None else {}
 
 
 # -- parts on disk -----------------------------------------------------------------------
@@ -606,7 +556,7 @@ def _results(
         "backends": [t.default_backend, *(sorted(t.process_backends) if process_backends else [])],
         "agents": agents,
         "fig9": fig9,
-        "paper_table4": PAPER_TABLE4.get(t.name, {}),
+        "paper_table4": paper_table4(t),
         "wall_s": {
             "train-ppo": trained["ppo"]["wall_s"],
             "train-shielded_ppo": trained["shielded_ppo"]["wall_s"],

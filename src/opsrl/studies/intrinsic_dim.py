@@ -36,6 +36,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 
 from opsrl.errors import ConfigError
 from opsrl.studies.runner import Job, run_study
+from opsrl.tasks.base import get_task
 
 SCHEMA = "opsrl-intrinsic-dim/1"
 EVAL_SEED = 1000
@@ -301,7 +302,8 @@ def intrinsic_dim(
 ) -> dict[str, Any]:
     """Run (or resume) the sweep into ``out``: results.json, table6.md, fig14.png.
 
-    ``obs_models`` default: stationkeeping ``full``, ``error_vector`` and ``ldr``; else ``ldr``.
+    ``obs_models`` default: the task's ``presets.intrinsic_dim_obs_models`` (stationkeeping
+    ``full``, ``error_vector`` and ``ldr``; LEO ``ldr``).
     ``trainer``: ``jax`` (default; ``projection`` ``auto``, ``dense`` or ``fastfood``) or
     ``sb3`` (dense projection only).
     """
@@ -316,7 +318,7 @@ def intrinsic_dim(
                           "choose auto, dense or fastfood (sb3: auto or dense)")  # fmt: skip
     pr = PRESETS[preset] if isinstance(preset, str) else preset
     if obs_models is None:
-        obs_models = ("full", "error_vector", "ldr") if task == "stationkeep" else ("ldr",)
+        obs_models = get_task(task).study_presets().intrinsic_dim_obs_models
     out = Path(out)
     rows = jobs_for(task, pr, out, obs_models, trainer, projection)
     res = run_study([j for *_, j in rows], out, backend=backend, address=address,

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -41,31 +42,12 @@ import numpy as np
 
 from opsrl.errors import ConfigError
 from opsrl.studies.runner import Job, run_study
+from opsrl.tasks.base import RobustnessAxis, get_task
 
 SCHEMA = "opsrl-robustness/1"
 EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.robustness:evaluate_point"
 AGENTS = ("heuristic", "GA timeline", "PPO", "shielded PPO")
-
-# Table 5: (parameter, low, high, log axis), nominal values of the task.
-TABLE5: dict[str, tuple[tuple[str, float, float, bool], ...]] = {
-    "stationkeep": (("j2_scale", 0.1, 100.0, True), ("q_scale", 0.1, 100.0, True)),
-    "leo": (("mass_kg", 200.0, 400.0, False), ("load_w", 3.0, 7.0, False)),
-}
-NOMINAL = {"stationkeep": (1.0, 1.0), "leo": (330.0, 5.0)}
-# Points of the Basilisk re-evaluation per task (only LEO has a Basilisk backend).
-BASILISK_GRIDS: dict[str, dict[str, tuple[dict[str, float], ...]]] = {
-    "leo": {
-        "coarse": tuple(
-            {"mass_kg": m, "load_w": w} for m in (200.0, 300.0, 400.0) for w in (3.0, 5.0, 7.0)
-        ),
-        "corners": (
-            {"mass_kg": 330.0, "load_w": 5.0},
-            *({"mass_kg": m, "load_w": w} for m in (200.0, 400.0) for w in (3.0, 7.0)),
-        ),
-    },
-}
-BASILISK = "basilisk"
 
 
 @dataclass(frozen=True)
@@ -81,8 +63,8 @@ class Preset:
     ga_generations: int = 60
     """GA generations when the timeline is optimised here."""
     basilisk_grid: str | None = None
-    """Points re-evaluated on Basilisk (a key of :data:`BASILISK_GRIDS`; tasks without a
-    Basilisk backend ignore it)."""
+    """Points re-evaluated on Basilisk (a key of the task's ``presets.process_grids``; tasks
+    without a process backend ignore it)."""
     basilisk_samples: int = 1
     """Episodes per agent and point on Basilisk (and on the surrogate beside it)."""
 
@@ -95,15 +77,21 @@ PRESETS = {
 }
 
 
+def grid_axes(task: str) -> tuple[RobustnessAxis, ...]:
+    """The Table 5 axes ``task`` declares (``Task.presets.robustness_axes``); ConfigError else."""
+    ax = get_task(task).study_presets().robustness_axes
+    if not ax:
+        raise ConfigError("task", task, "declares no robustness grid (presets.robustness_axes)")
+    return ax
+
+
 def grid(task: str, points: int) -> list[dict[str, float]]:
     """The Table 5 grid of ``task``: ``points`` per axis (log-spaced on log axes)."""
-    if task not in TABLE5:
-        raise ConfigError("task", task, f"robustness grids exist for {sorted(TABLE5)}")
-    axes = []
-    for name, lo, hi, log in TABLE5[task]:
+    values = []
+    for name, lo, hi, log, _ in grid_axes(task):
         vals = np.geomspace(lo, hi, points) if log else np.linspace(lo, hi, points)
-        axes.append([(name, float(round(v, 6))) for v in vals])
-    return [dict(c) for c in itertools.product(*axes)]
+        values.append([(name, float(round(v, 6))) for v in vals])
+    return [dict(c) for c in itertools.product(*values)]
 
 
 def evaluate_point(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -136,7 +124,7 @@ def evaluate_point(cfg: dict[str, Any]) -> dict[str, Any]:
 
 def _features(task: str, pts: np.ndarray) -> np.ndarray:
     cols = []
-    for i, (_, lo, hi, log) in enumerate(TABLE5[task]):
+    for i, (_, lo, hi, log, _) in enumerate(grid_axes(task)):
         x = pts[:, i]
         cols.append((np.log10(x) - np.log10(lo)) / (np.log10(hi) - np.log10(lo)) if log
                     else (x - lo) / (hi - lo))  # fmt: skip
@@ -153,20 +141,21 @@ def fit_gp(task: str, pts: np.ndarray, y: np.ndarray, fine: int = 41) -> dict[st
     )
     gp = GaussianProcessRegressor(kernel, normalize_y=True, random_state=0, n_restarts_optimizer=2)
     gp.fit(_features(task, pts), y)
-    axes = []
-    for _, lo, hi, log in TABLE5[task]:
-        axes.append(np.geomspace(lo, hi, fine) if log else np.linspace(lo, hi, fine))
-    gx, gy = np.meshgrid(*axes, indexing="ij")
+    ax = grid_axes(task)
+    lines = [np.geomspace(lo, hi, fine) if log else np.linspace(lo, hi, fine)
+             for _, lo, hi, log, _ in ax]  # fmt: skip
+    gx, gy = np.meshgrid(*lines, indexing="ij")
     flat = np.stack([gx.ravel(), gy.ravel()], axis=1)
     mean = gp.predict(_features(task, flat)).reshape(gx.shape)
-    nominal = float(gp.predict(_features(task, np.array([NOMINAL[task]])))[0])
-    return {"axes": [a.tolist() for a in axes], "mean": mean.tolist(), "nominal": nominal,
+    nominal_pt = np.array([[a.nominal for a in ax]])
+    nominal = float(gp.predict(_features(task, nominal_pt))[0])
+    return {"axes": [a.tolist() for a in lines], "mean": mean.tolist(), "nominal": nominal,
             "kernel": str(gp.kernel_)}  # fmt: skip
 
 
 def summarise(task: str, points: list[dict[str, float]], res: dict[str, Any]) -> dict[str, Any]:
     """Per agent: GP fit, 90 %-of-nominal share, failing share (see the module doc)."""
-    names = [n for n, *_ in TABLE5[task]]
+    names = [a.name for a in grid_axes(task)]
     pts = np.array([[p[n] for n in names] for p in points], float)
     xs = np.repeat(pts, [len(r["returns"]) for r in res["per_point"]], axis=0)
     y = np.concatenate([r["returns"] for r in res["per_point"]])
@@ -191,8 +180,8 @@ def plot(task: str, agents: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [n for n, *_ in TABLE5[task]]
-    logs = [log for *_, log in TABLE5[task]]
+    names = [a.name for a in grid_axes(task)]
+    logs = [a.log for a in grid_axes(task)]
     fig, axes = plt.subplots(1, len(agents), figsize=(4 * len(agents), 3.6), squeeze=False)
     for ax, (agent, d) in zip(axes[0], agents.items(), strict=True):
         gx, gy = d["gp"]["axes"]
@@ -245,13 +234,18 @@ def basilisk_points(task: str, name: str | None) -> tuple[dict[str, float], ...]
     """The Basilisk grid ``name`` of ``task`` (empty for ``None`` / ``"none"``)."""
     if name is None or name == "none":
         return ()
-    grids = BASILISK_GRIDS.get(task)
-    if grids is None:
+    grids = _process_grids(task)
+    if not grids:
         raise ConfigError("basilisk_grid", name, f"task {task!r} has no Basilisk backend "
-                          f"(Basilisk grids exist for {sorted(BASILISK_GRIDS)})")  # fmt: skip
+                          "(no process backend with presets.process_grids)")  # fmt: skip
     if name not in grids:
         raise ConfigError("basilisk_grid", name, f"choose one of {sorted(grids)} or none")
     return grids[name]
+
+
+def _process_grids(task: str) -> Mapping[str, tuple[dict[str, float], ...]]:
+    t = get_task(task)
+    return t.presets.process_grids if t.presets is not None and t.process_backends else {}
 
 
 def robustness(
@@ -283,7 +277,7 @@ def robustness(
         raise ConfigError("preset", preset, f"choose one of {sorted(PRESETS)}")
     pr = PRESETS[preset] if isinstance(preset, str) else preset
     if basilisk_grid is None:
-        bsk_name = pr.basilisk_grid if task in BASILISK_GRIDS else None
+        bsk_name = pr.basilisk_grid if _process_grids(task) else None
     else:
         bsk_name = None if basilisk_grid == "none" else basilisk_grid
     bsk_points = basilisk_points(task, bsk_name)
@@ -323,8 +317,9 @@ def robustness(
     _write(out, results)
     if bsk_points:
         n = pr.basilisk_samples
+        process = sorted(get_task(task).process_backends)[0]  # the task's Basilisk
         pairs = {
-            (a, i): (job(s, p, n), job(s, p, n, backend=BASILISK))
+            (a, i): (job(s, p, n), job(s, p, n, backend=process))
             for a, s in specs.items()
             for i, p in enumerate(bsk_points)
         }
