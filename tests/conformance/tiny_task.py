@@ -7,6 +7,10 @@ One spacecraft per row; each decision it either does science (mode 0), which pay
 target is in view and always drains the battery, or charges (mode 1). Whether a target is in
 view at the next decision is a fair coin (one standard normal per step). The battery empties
 (failure) below 0 Wh.
+
+Its step is one pure function over the array namespace (``xp``: numpy for the Gymnasium
+backend, jax.numpy for the jitted trainer), so it also declares a functional form
+(``--trainer jax``) and the budgets of the studies (``opsrl compare``, robustness).
 """
 
 from __future__ import annotations
@@ -19,8 +23,19 @@ import numpy as np
 
 from opsrl.shields.abstraction import Abstraction, Variable
 from opsrl.shields.synthesis import SafetyModel
-from opsrl.tasks.base import EnvId, Params, StepOut, Task
+from opsrl.tasks.base import (
+    CompareBudget,
+    EnvId,
+    FunctionalEnv,
+    Params,
+    RobustnessAxis,
+    StartStates,
+    StepOut,
+    StudyPresets,
+    Task,
+)
 from opsrl.tasks.observation import Feature, ObservationModels, Quantity, Readout
+from opsrl.xp import jax_numpy
 
 SCIENCE, CHARGE = 0, 1
 
@@ -34,7 +49,9 @@ class BatteryParams(Params):
     science_cost_wh: float = 2.0
     charge_rate_wh: float = 3.0
     n_decisions: int = 50
+    decision_dt_s: float = 60.0  # procedures (opsrl plan) time their decisions with it
     demo_charge_wh: float = 5.0
+    min_start_charge_wh: float = 2.0  # random starts: charge ~ U(this, capacity)
     ic: Literal["demo", "random"] = "random"
 
     _positive: ClassVar[tuple[str, ...]] = ("battery_capacity_wh", "n_decisions")
@@ -47,13 +64,32 @@ class BatteryParams(Params):
     def sample(self, rng: np.random.Generator) -> tuple[float, float]:
         if self.ic == "demo":
             return self.demonstration_ic()
-        return (rng.uniform(2.0, self.battery_capacity_wh), float(rng.integers(2)))
+        return (
+            rng.uniform(self.min_start_charge_wh, self.battery_capacity_wh),
+            float(rng.integers(2)),
+        )
 
 
 # -- 2. a batched backend: state is a NamedTuple of (N,) arrays ----------------------------
 class BatteryState(NamedTuple):
     stored_charge_wh: Any
     target: Any  # 1.0: a science target is in view during the next decision
+
+
+def battery_step(
+    state: BatteryState, modes: Any, noise: Any, p: BatteryParams, xp: Any
+) -> tuple[BatteryState, Any, Any]:
+    """One decision of every spacecraft: (new state, reward, failure code), pure in ``xp``."""
+    science = modes == SCIENCE
+    charge = xp.where(
+        science,
+        state.stored_charge_wh - p.science_cost_wh,
+        xp.minimum(state.stored_charge_wh + p.charge_rate_wh, p.battery_capacity_wh),
+    )
+    failure = xp.where(charge <= 0.0, 1, 0)
+    pay = xp.where(state.target > 0.5, 1.0, -1.0) / p.n_decisions
+    reward = xp.where(failure > 0, -1.0, xp.where(science, pay, 0.0))
+    return BatteryState(charge, (noise[:, 0] > 0.0).astype(float)), reward, failure
 
 
 class BatteryBackend:
@@ -66,17 +102,7 @@ class BatteryBackend:
     def step(
         self, state: BatteryState, modes: Any, noise: Any, obs_model: str
     ) -> tuple[BatteryState, StepOut]:
-        p = self.params
-        science = modes == SCIENCE
-        charge = np.where(
-            science,
-            state.stored_charge_wh - p.science_cost_wh,
-            np.minimum(state.stored_charge_wh + p.charge_rate_wh, p.battery_capacity_wh),
-        )
-        failure = np.where(charge <= 0.0, 1, 0)
-        pay = np.where(state.target > 0.5, 1.0, -1.0) / p.n_decisions
-        reward = np.where(failure > 0, -1.0, np.where(science, pay, 0.0))
-        new = BatteryState(charge, (noise[:, 0] > 0.0).astype(float))
+        new, reward, failure = battery_step(state, modes, noise, self.params, np)
         return new, StepOut(reward, failure, {}, self.observe(new, obs_model))
 
     def observe(self, state: BatteryState, obs_model: str) -> Any:
@@ -121,7 +147,62 @@ def safety_model(params: BatteryParams | None = None) -> SafetyModel:
     )
 
 
-# -- 5. the Task: everything the tools need ------------------------------------------------
+# -- 5. the functional form: the same step as jax functions, for ``--trainer jax`` ---------
+def functional(
+    params: BatteryParams, obs_model: str, backend: str | None, seed: int, ic_pool: int
+) -> FunctionalEnv:
+    import jax
+
+    jnp = jax_numpy()
+
+    def observe(s: BatteryState) -> Any:
+        return OBSERVATIONS.observe(s._asdict(), obs_model, params, jnp).astype(jnp.float32)
+
+    def sample(key: Any, n: int) -> tuple[BatteryState, Any]:  # as BatteryParams.sample
+        if params.ic == "demo":
+            s = BatteryState(*(jnp.full(n, v) for v in params.demonstration_ic()))
+        else:
+            kc, kt = jax.random.split(key)
+            lo, hi = params.min_start_charge_wh, params.battery_capacity_wh
+            charge = jax.random.uniform(kc, (n,), jnp.float64, lo, hi)
+            s = BatteryState(charge, jax.random.bernoulli(kt, 0.5, (n,)).astype(float))
+        return s, observe(s)
+
+    def noise(key: Any, n: int) -> Any:
+        return jax.random.normal(key, (n, 1), jnp.float64)
+
+    def step(s: BatteryState, modes: Any, nz: Any) -> tuple[BatteryState, Any, Any, Any]:
+        new, reward, failure = battery_step(s, modes, nz, params, jnp)
+        return new, observe(new), reward, failure
+
+    def summary(s: BatteryState) -> dict[str, Any]:
+        return {"stored_charge_wh": s.stored_charge_wh, "target": s.target}
+
+    dim = OBSERVATIONS.dims[obs_model]
+    return FunctionalEnv(dim, params.n_decisions, sample, noise, step, summary)
+
+
+# -- 6. what the studies need: compare budgets, the robustness grid (two axes) -------------
+PRESETS = StudyPresets(
+    compare={"quick": CompareBudget(ppo_timesteps=2048, ga_generations=2, episodes=10)},
+    robustness_axes=(
+        RobustnessAxis("science_cost_wh", 1.0, 3.0, log=False, nominal=2.0),
+        RobustnessAxis("charge_rate_wh", 2.0, 4.0, log=False, nominal=3.0),
+    ),
+)
+
+
+# -- 7. a start-state file format (``opsrl plan --start FILE``), as JSON Schema and functions
+def load_start(doc: dict[str, Any], params: BatteryParams) -> tuple[BatteryParams, Any]:
+    return params, (float(doc["stored_charge_wh"]), float(doc["target"]))
+
+
+def dump_start(ic: tuple[float, float], params: BatteryParams) -> dict[str, Any]:
+    return {"schema": "opsrl-start/1", "task": "battery", "stored_charge_wh": float(ic[0]),
+            "target": float(ic[1])}  # fmt: skip
+
+
+# -- 8. the Task: everything the tools need ------------------------------------------------
 def make_task(name: str = "battery") -> Task:
     return Task(
         name=name,
@@ -135,6 +216,13 @@ def make_task(name: str = "battery") -> Task:
         noise_modes=frozenset({SCIENCE, CHARGE}),
         safety_model_factory=safety_model,
         env_ids=(EnvId(f"opsrl-test/{name.capitalize()}-v0"),),
+        functional=functional,
+        presets=PRESETS,
+        start_states=StartStates(
+            "tests.conformance:battery_start.schema.json",
+            "tests.conformance.tiny_task:load_start",
+            "tests.conformance.tiny_task:dump_start",
+        ),
     )
 
 
