@@ -60,7 +60,7 @@ from opsrl.results.studies import (
     SensitivityResult,
     read_study,
 )
-from opsrl.tasks.base import ConfigError
+from opsrl.tasks.base import ConfigError, get_task
 
 IC_LABELS = {"demo": "demonstration", "random": "random ICs"}
 
@@ -424,6 +424,14 @@ def _sensitivity_gaps(r: SensitivityResult) -> str:
     return what + ("; values short of seeds: " + ", ".join(short) if short else "")
 
 
+def _has_process_backend(task: str) -> bool:
+    """Whether ``task`` declares a process backend (Basilisk: the robustness re-evaluation)."""
+    try:
+        return bool(get_task(task).process_backends)
+    except ConfigError:  # a study of a task not installed here
+        return False
+
+
 def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]]]:
     """HTML blocks and (id, title, base64 PNG) figures of one study directory.
 
@@ -456,7 +464,7 @@ def study_section(directory: Path) -> tuple[list[str], list[tuple[str, str, str]
         blocks.append(sensitivity_html(r))
     elif isinstance(r, RobustnessResult):
         blocks.append(robustness_html(r))
-        if pv.get("basilisk_grid") and r.task == "leo" and r.basilisk is None:
+        if pv.get("basilisk_grid") and _has_process_backend(r.task) and r.basilisk is None:
             blocks.append(_incomplete(d, "the Basilisk comparison of the "
                                       f"{pv['basilisk_grid']} grid has not finished"))  # fmt: skip
     else:

@@ -44,6 +44,7 @@ from opsrl.results.studies import (
     SubspacePoint,
 )
 from opsrl.studies.runner import Job, run_study
+from opsrl.tasks.base import get_task
 
 SCHEMA = INTRINSIC_DIM_SCHEMA
 EVAL_SEED = 1000
@@ -309,7 +310,8 @@ def intrinsic_dim(
 ) -> IntrinsicDimResult:
     """Run (or resume) the sweep into ``out``: results.json, table6.md, fig14.png.
 
-    ``obs_models`` default: stationkeeping ``full``, ``error_vector`` and ``ldr``; else ``ldr``.
+    ``obs_models`` default: the task's ``presets.intrinsic_dim_obs_models`` (stationkeeping
+    ``full``, ``error_vector`` and ``ldr``; LEO ``ldr``).
     ``trainer``: ``jax`` (default; ``projection`` ``auto``, ``dense`` or ``fastfood``) or
     ``sb3`` (dense projection only).
     """
@@ -324,7 +326,7 @@ def intrinsic_dim(
                           "choose auto, dense or fastfood (sb3: auto or dense)")  # fmt: skip
     pr = PRESETS[preset] if isinstance(preset, str) else preset
     if obs_models is None:
-        obs_models = ("full", "error_vector", "ldr") if task == "stationkeep" else ("ldr",)
+        obs_models = get_task(task).study_presets().intrinsic_dim_obs_models
     out = Path(out)
     rows = jobs_for(task, pr, out, obs_models, trainer, projection)
     res = run_study([j for *_, j in rows], out, backend=backend, address=address,
