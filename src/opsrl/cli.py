@@ -144,53 +144,6 @@ def _one_xla_thread_default() -> None:
     os.environ.setdefault("OPSRL_XLA_CPU_THREADS", XLA_THREADS_DEFAULT)
 
 
-def _train_jax(
-    cfg: Any, args: argparse.Namespace, seeds: list[int] | None, *, resume: bool = False
-) -> int:
-    """``opsrl train --trainer jax``: :func:`opsrl.agents.jax_ppo.train` (all members at once).
-
-    ``resume``: continue the run ``--resume DIR`` (its stored members, ``cfg.timesteps``).
-    """
-    _one_xla_thread_default()
-    from opsrl.agents import jax_ppo
-    from opsrl.agents.interrupt import Interrupted
-
-    if not resume and not args.out:
-        raise ConfigError("out", None, "--out DIR is required")
-    out = Path(args.resume if resume else args.out)
-    try:
-        if resume:
-            members = jax_ppo.stored_members(out, cfg.timesteps)
-            res = jax_ppo.train_members(
-                members, out, progress=not args.no_progress, resume=True, report=_say,
-                **jax_ppo.stored_subspace(out),
-            )  # fmt: skip
-        else:
-            res = jax_ppo.train(
-                cfg,
-                out,
-                seeds=seeds,
-                grid=_grid(args.grid),
-                force=args.force,
-                progress=not args.no_progress,
-                subspace_dim=args.subspace_dim,
-                projection=args.projection,
-            )
-    except Interrupted as e:
-        _say(_interrupted_message(e))
-        return e.exit_code
-    if "subspace" in res:
-        sp = res["subspace"]
-        _say(f"random subspace: d = {sp['d']} of D = {sp['D']} ({sp['projection']} projection)")
-    _say(
-        f"trained {res['members']} member(s) ({len(res['seeds'])} seed(s)) x "
-        f"{res['trained_timesteps']} steps ({res['num_timesteps']} in all) in "
-        f"{res['wall_s']:.1f} s + {res['compile_s']:.1f} s compile "
-        f"({res['env_steps_per_s']:.0f} env steps/s) -> {out}"
-    )
-    return 0
-
-
 def _resume_config(args: argparse.Namespace) -> Any:
     """The stored config of ``--resume DIR`` with a new ``--timesteps``.
 
@@ -247,102 +200,106 @@ def _interrupted_message(e: Any) -> str:
 
 
 def _train(cfg: Any, out: Path, args: argparse.Namespace, *, resume: bool = False) -> Any:
-    """Run :func:`opsrl.agents.ppo.train`; None (after a message) if interrupted."""
-    from opsrl.agents.ppo import Interrupted, train
+    """Train (or resume) through :mod:`opsrl.agents.trainers`.
 
+    Returns None (after a message) if interrupted; ``args.exit_code`` is then set.
+    """
+    from opsrl.agents import trainers
+    from opsrl.agents.interrupt import Interrupted
+
+    progress = not getattr(args, "no_progress", False)
     try:
-        return train(
-            cfg,
-            out,
-            force=args.force,
-            progress=not args.no_progress,
-            resume=resume,
-            export_sb3=getattr(args, "export_sb3", False),
-            report=_say,
-        )
+        if resume:
+            return trainers.resume(out, cfg.timesteps, progress=progress, report=_say, cfg=cfg)
+        options = {
+            k: v
+            for k, v in (
+                ("export_sb3", getattr(args, "export_sb3", False)),
+                ("subspace_dim", getattr(args, "subspace_dim", None)),
+                ("projection", getattr(args, "projection", None)
+                 if getattr(args, "subspace_dim", None) is not None else None),
+            )
+            if v not in (None, False)
+        }  # fmt: skip
+        return trainers.train(
+            cfg, out, seeds=getattr(args, "seed_list", None),
+            grid=_grid(getattr(args, "grid", None)), force=args.force, progress=progress,
+            report=_say, **options,
+        )  # fmt: skip
     except Interrupted as e:
         _say(_interrupted_message(e))
         args.exit_code = e.exit_code
         return None
 
 
-def _refuse_jax_only(args: argparse.Namespace, seeds: list[int] | None) -> None:
-    """ConfigError for an option only ``--trainer jax`` has, given to the SB3 trainer."""
-    if seeds is not None and len(seeds) > 1:
-        raise ConfigError("seeds", args.seeds, "several seeds need --trainer jax")
-    if args.grid:
-        raise ConfigError("grid", args.grid, "a grid in one program needs --trainer jax")
-    if args.subspace_dim is not None:
-        raise ConfigError("subspace_dim", args.subspace_dim, "needs --trainer jax")
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     """``opsrl train``: train PPO into a run directory (new, ``--force`` or ``--resume``)."""
+    _one_xla_thread_default()  # only read if the jax trainer runs
     seeds = _seeds(args.seeds)
     if args.resume:
-        from opsrl.agents.jax_policy import is_jax_run
-
         for flag, given in (("seeds", args.seeds), ("grid", args.grid)):
             if given:
                 raise ConfigError(
                     flag, given, "a resume continues the stored members; drop --" + flag
                 )
         cfg = _resume_config(args)
-        if is_jax_run(Path(args.resume)):
-            return _train_jax(cfg, args, None, resume=True)
         out = Path(args.resume)
     else:
         if seeds:
             args.seed = seeds[0]  # the first seed is the config's seed
+        args.seed_list = seeds
         cfg = _train_config(args)
-        if cfg.trainer == "jax":
-            return _train_jax(cfg, args, seeds)
-        _refuse_jax_only(args, seeds)
         if not args.out:
             raise ConfigError("out", None, "--out DIR is required (or --resume DIR)")
         out = Path(args.out)
     res = _train(cfg, out, args, resume=bool(args.resume))
     if res is None:
         return int(args.exit_code)
-    _say(
-        f"trained {res['trained_timesteps']:,} steps ({res['num_timesteps']:,} in all) in "
-        f"{res['wall_s']:.1f} s ({res['env_steps_per_s']:,.0f} env steps/s) -> {out}"
-    )
-    if res["recent_episodes"]:
-        _say(
-            f"last {res['recent_episodes']} training episodes (stochastic policy, as in "
-            f"rollout/ep_rew_mean): mean reward {res['recent_mean_reward']:.4f}, failure rate "
-            f"{res['recent_failure_rate']:.0%}"
-        )
-    _say(f"evaluate: opsrl evaluate --run {out}   TensorBoard: tensorboard --logdir {out / 'tb'}")
+    _say_trained(res, out)
     return 0
+
+
+def _say_trained(res: dict[str, Any], out: Path) -> None:
+    """What a finished training session prints (from its results.json document)."""
+    if "subspace" in res:
+        sp = res["subspace"]
+        _say(f"random subspace: d = {sp['d']} of D = {sp['D']} ({sp['projection']} projection)")
+    members = res["members"]
+    seeds = list(dict.fromkeys(m["seed"] for m in members))
+    rate = res["env_steps_per_s"]
+    compile_s = res.get("timing", {}).get("compile_s")
+    _say(
+        f"trained {len(members)} member(s) ({len(seeds)} seed(s)) x "
+        f"{res['trained_timesteps']:,} steps ({res['num_timesteps']:,} in all) in "
+        f"{res['wall_s']:.1f} s"
+        + (f" + {compile_s:.1f} s compile" if compile_s else "")
+        + (f" ({rate:,.0f} env steps/s)" if rate else "")
+        + f" -> {out}"
+    )
+    for m in members:
+        if m["final_train_reward"] is None:
+            continue
+        fail = "" if m["failure_rate"] is None else f", failure rate {m['failure_rate']:.0%}"
+        who = f"{m['dir']}: " if m["dir"] else ""
+        _say(f"{who}final training reward {m['final_train_reward']:.4f} "
+             f"({res['reward_statistic']}{fail})")  # fmt: skip
+    tb = out / "tb" if (out / "tb").is_dir() else out  # members: seed_<s>/tb, member_<k>/tb
+    _say(f"evaluate: opsrl evaluate --run {out}   TensorBoard: tensorboard --logdir {tb}")
 
 
 def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
     """Policy and the environment it runs in, from --run DIR or a named baseline."""
-    from opsrl.agents.policy import BASELINES, SB3Policy, baseline_policy
+    from opsrl.agents.policy import BASELINES, baseline_policy
     from opsrl.tasks import DEFAULT_TASK
     from opsrl.tasks.base import get_task
 
     if args.run:
-        from opsrl.agents import jax_ppo
-
-        if jax_ppo.is_jax_run(Path(args.run)):
-            cfg, jax_policy = jax_ppo.load_run(Path(args.run))
-            return {
-                "policy": jax_policy,
-                "task": cfg.task,
-                "obs_model": cfg.obs_model,
-                "backend": args.backend or cfg.backend,
-                "task_params": dict(cfg.task_params),
-                "lam": cfg.shield_lambda if (cfg.shield or args.shield) else None,
-                "shield_file": cfg.shield_file,
-            }
-        from opsrl.agents.ppo import load_run
+        from opsrl.agents.trainers import load_run
 
         if args.policy:
             raise ConfigError("policy", args.policy, "--run evaluates the run's policy; drop one")
-        cfg, model = load_run(Path(args.run))
+        run = load_run(Path(args.run))
+        cfg = run.cfg
         for field, given in (("task", args.task), ("obs_model", args.obs_model)):
             if given is not None and given != getattr(cfg, field):
                 raise ConfigError(
@@ -351,9 +308,8 @@ def _policy_for(args: argparse.Namespace) -> dict[str, Any]:
                     f"--run {args.run} was trained with {field}={getattr(cfg, field)!r} and is "
                     "evaluated on it; drop the option",
                 )
-        name = f"{'shielded ' if cfg.shield else ''}ppo ({args.run})"
         return {
-            "policy": SB3Policy(model, name=name),
+            "policy": run.policy,
             "task": cfg.task,
             "obs_model": cfg.obs_model,
             "backend": args.backend or cfg.backend,
@@ -448,8 +404,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """
     from opsrl.agents import rundir
     from opsrl.agents.evaluate import evaluate
-    from opsrl.agents.policy import SB3Policy, baseline_policy
-    from opsrl.agents.ppo import load_run
+    from opsrl.agents.policy import baseline_policy
+    from opsrl.agents.trainers import load_run
     from opsrl.config import TrainConfig
 
     out = Path(args.out)
@@ -460,11 +416,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     )
     if _train(cfg, out, args) is None:
         return int(args.exit_code)
-    _, model = load_run(out)
+    ppo = load_run(out).policy
+    ppo.name = "ppo"  # the demo table's row
     results = []
     for ic in ("demo", "random"):
         for pol in (
-            SB3Policy(model),
+            ppo,
             baseline_policy("heuristic", 3),
             baseline_policy("random", 3, args.seed),
             baseline_policy("always-science", 3),

@@ -169,10 +169,8 @@ class TrainConfig:
             raise ConfigError("shield_lambda", self.shield_lambda, "must be in [0, 1]")
         if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0):
             raise ConfigError("intervention_penalty", self.intervention_penalty, "must be >= 0")
-        if self.trainer not in ("sb3", "jax"):
-            raise ConfigError("trainer", self.trainer, "must be 'sb3' or 'jax'")
-        if self.trainer == "jax" and self.action_masking:
-            raise ConfigError("action_masking", True, "is not supported by trainer: jax")
+        if not isinstance(self.trainer, str) or not self.trainer:
+            raise ConfigError("trainer", self.trainer, "must name a trainer, e.g. 'sb3' or 'jax'")
         if self.shield_file is not None:
             if not isinstance(self.shield_file, str) or not self.shield_file:
                 raise ConfigError("shield_file", self.shield_file, "must be a file path")

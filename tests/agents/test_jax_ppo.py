@@ -247,7 +247,8 @@ def shielded_run(tmp_path_factory):
 
 def test_run_directory_holds_per_seed_arrays_and_results(shielded_run):
     res = json.loads((shielded_run / "results.json").read_text())
-    assert res["trainer"] == "jax" and res["seeds"] == [0, 1] and res["num_timesteps"] == 384
+    assert res["trainer"] == "jax" and res["num_timesteps"] == 384
+    assert [m["seed"] for m in res["members"]] == [0, 1]
     assert json.loads((shielded_run / "status.json").read_text())["status"] == "done"
     import pandas as pd
     from safetensors.numpy import load_file
@@ -255,7 +256,7 @@ def test_run_directory_holds_per_seed_arrays_and_results(shielded_run):
     weights = []
     for s in (0, 1):
         d = shielded_run / f"seed_{s}"
-        assert json.loads((d / "results.json").read_text())["seed"] == s
+        assert json.loads((d / "results.json").read_text())["members"][0]["seed"] == s
         assert "trainer: jax" in (d / "config.yaml").read_text()
         m = pd.read_csv(d / "metrics.csv")
         assert list(m["num_timesteps"]) == [128, 256, 384]
@@ -355,11 +356,12 @@ def test_grid_members_equal_their_config_trained_alone(tmp_path):
     argv += ["--grid", "learning_rate=2.5e-4,1e-3", "--grid", "ent_coef=0.1,0.3"]
     assert main([*argv, "--no-progress", "--out", str(out)]) == 0
     res = json.loads((out / "results.json").read_text())
-    assert res["members"] == 8 and res["seeds"] == [0, 1]
+    assert len(res["members"]) == 8
+    assert sorted({m["seed"] for m in res["members"]}) == [0, 1]
     assert res["grid"] == {"ent_coef": [0.1, 0.3], "learning_rate": [2.5e-4, 1e-3]}
     members = {
         (m["settings"]["learning_rate"], m["settings"]["ent_coef"], m["seed"]): out / m["dir"]
-        for m in res["per_seed"]
+        for m in res["members"]
     }
     assert len(members) == 8  # settings outer, seeds inner: member_5 = (1e-3, 0.1, seed 1)
     assert members[(1e-3, 0.1, 1)] == out / "member_5"

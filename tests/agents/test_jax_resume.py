@@ -263,7 +263,7 @@ def test_a_grid_run_resumes_bit_for_bit(tmp_path, monkeypatch):
     members = jax_ppo.stored_members(out)
     assert [(c.ent_coef, c.seed) for c in members] == [(0.0, 0), (0.1, 0)]
     res = jax_ppo.train_members(members, out, progress=False, chunk=2, resume=True)
-    assert res["grid"] == grid and [m["dir"] for m in res["per_seed"]] == ["member_0", "member_1"]
+    assert res["grid"] == grid and [m["dir"] for m in res["members"]] == ["member_0", "member_1"]
     _same_run(tmp_path / "straight", out, dirs=("member_0", "member_1"))
 
 

@@ -105,7 +105,7 @@ def test_trainer_is_identical_through_either_kernel_call(monkeypatch):
         assert a.keys() == b.keys()
         for k in a:
             np.testing.assert_allclose(a[k], b[k], rtol=1e-6, atol=1e-7, err_msg=k)
-    ra, rb = ([r["train_ep_return_last10"] for r in results[c]["per_seed"]] for c in results)
+    ra, rb = ([r["final_train_reward"] for r in results[c]["members"]] for c in results)
     assert ra == rb and results["ffi"]["num_timesteps"] == 2 * 24 * 8
 
 

@@ -239,8 +239,10 @@ def test_status_marker_and_results(trained):
     assert st["schema"] == "opsrl-run/1" and st["status"] == "done"
     assert st["num_timesteps"] == 2048 and st["checkpoint"] is True
     res = json.loads((trained / "results.json").read_text())
-    assert res["recent_episodes"] > 0 and 0.0 <= res["recent_failure_rate"] <= 1.0
-    assert -1.0 <= res["recent_mean_reward"] <= 1.0
+    assert res["schema"] == "opsrl-results/2" and res["trainer"] == "sb3"
+    (m,) = res["members"]
+    assert m["episodes"] > 0 and 0.0 <= m["failure_rate"] <= 1.0
+    assert -1.0 <= m["final_train_reward"] <= 1.0 and m["policy"] == "checkpoint.safetensors"
 
 
 def test_rollout_steps_rounds_up_to_whole_rollouts():

@@ -124,6 +124,20 @@ class JaxMLPPolicy:
         return np.asarray(a, dtype=np.int64).reshape(-1)
 
 
+def policy_layers(params: dict[str, Any]) -> tuple[list[Any], str]:
+    """The policy network as ``([(W (out, in), b)], "tanh")``.
+
+    Its ``"pi/k/w"`` arrays are (in, out) (``x @ w``), so each is transposed.
+    """
+    layers = []
+    k = 0
+    while f"pi/{k}/w" in params:
+        layers.append((np.asarray(params[f"pi/{k}/w"]).T.copy(), np.asarray(params[f"pi/{k}/b"])))
+        k += 1
+    layers.append((np.asarray(params["pi/out/w"]).T.copy(), np.asarray(params["pi/out/b"])))
+    return [(w.astype(np.float32), b.astype(np.float32)) for w, b in layers], "tanh"
+
+
 def is_jax_run(run_dir: Path) -> bool:
     """Whether ``run_dir`` (or the config it holds) was trained with ``trainer: jax``."""
     cfg_path = Path(run_dir) / "config.yaml"

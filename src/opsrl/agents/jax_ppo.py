@@ -60,8 +60,6 @@ torch ``SubspacePolicy`` of :mod:`opsrl.studies.intrinsic_dim` (whose only param
 
 from __future__ import annotations
 
-import itertools
-import json
 import math
 import shutil
 import signal
@@ -86,6 +84,7 @@ from opsrl.agents.jax_policy import (
     is_jax_run,
     load_policy_params,
     load_run,
+    policy_layers,
     policy_logits,
     save_policy,
     value,
@@ -759,10 +758,6 @@ def _file_shield(path: str, task: str, env: JaxEnv) -> JaxShield:
 
 
 # -- run directory ---------------------------------------------------------------------
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    rundir.atomic_write(path, json.dumps(data, indent=2))  # a temp name --force recognises
-
-
 def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> None:
     import pandas as pd
 
@@ -788,25 +783,7 @@ def expand_grid(
     :data:`HYPER_FIELDS` names to values (ConfigError naming a field that is not one, e.g.
     ``n_steps``, which changes shapes, or a value its TrainConfig check refuses).
     """
-    seeds = list(seeds) if seeds else [cfg.seed]
-    if len(set(seeds)) != len(seeds) or any(
-        isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds
-    ):
-        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
-    grid = dict(grid or {})
-    for name, values in grid.items():
-        if name not in HYPER_FIELDS:
-            why = "changes array shapes" if name in SHAPE_FIELDS else "is not a hyperparameter"
-            raise ConfigError(
-                "grid",
-                name,
-                f"{why}: only {', '.join(HYPER_FIELDS)} can vary inside one program "
-                "(train other settings as separate programs)",
-            )
-        if isinstance(values, str) or not isinstance(values, Sequence) or not values:
-            raise ConfigError(f"grid.{name}", values, "must be a non-empty list of numbers")
-    settings = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
-    return [cfg.replace(**st, seed=s, trainer="jax") for st in settings for s in seeds]
+    return rundir.expand_members(cfg, seeds, grid, HYPER_FIELDS, SHAPE_FIELDS, trainer="jax")
 
 
 def check_members(configs: Sequence[TrainConfig]) -> None:
@@ -848,11 +825,7 @@ def member_dirs(configs: Sequence[TrainConfig]) -> list[str]:
     One member: the run directory; several members with one setting: ``seed_<s>`` (as
     before grids); a grid: ``member_<k>`` in the order given.
     """
-    if len(configs) == 1:
-        return [""]
-    if len({hyper_of(c) for c in configs}) == 1:
-        return [f"seed_{c.seed}" for c in configs]
-    return [f"member_{k}" for k in range(len(configs))]
+    return rundir.member_dirs(configs, HYPER_FIELDS)
 
 
 def train(
@@ -977,8 +950,6 @@ def stored_subspace(run_dir: Path) -> dict[str, Any]:
 
 def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
     """ConfigError unless ``configs`` are the stored members of run ``out`` (up to resumables)."""
-    from opsrl.agents.ppo import config_diff
-
     if not rundir.is_run_dir(out):
         raise ConfigError(
             "resume", str(out), f"not an opsrl run directory (no {rundir.STATUS} marker)"
@@ -990,7 +961,7 @@ def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
             "config", where, f"the run trains {len(stored)} members, {len(configs)} were given"
         )
     for k, (c, s) in enumerate(zip(configs, stored, strict=True)):
-        diff = config_diff(c, s.to_dict(), "stored")
+        diff = rundir.config_diff(c, s.to_dict(), "stored")
         if diff:
             raise ConfigError(
                 "config",
@@ -1266,12 +1237,20 @@ def _write_outputs(
     ``record`` (e.g. the subspace) is added to the run's and every member's results.json.
     """
     cfg = configs[0]
-    seeds = [c.seed for c in configs]
     wall, cpu = time.perf_counter() - timing["t1"], time.process_time() - timing["c1"]
     rollout = cfg.n_envs * cfg.n_steps
     steps = done * rollout
-    varying = [f for f in HYPER_FIELDS if len({getattr(c, f) for c in configs}) > 1]
-    per_member = []
+    varying = rundir.varying(configs, HYPER_FIELDS)
+    trained = (done - timing["done0"]) * rollout
+    session: dict[str, Any] = {
+        "num_timesteps": steps, "trained_timesteps": trained, "wall_s": wall,
+        "env_steps_per_s": trained * len(configs) / wall if wall > 0 else None,
+        "reward_statistic": rundir.JAX_REWARD_STATISTIC,
+        "timing": {"compile_s": timing["compile_s"], "cpu_s": cpu,  # cpu: all threads
+                   "train_wall_s": timing["train_wall_s"]},  # all sessions together
+        **record,
+    }  # fmt: skip
+    members = []
     for i, (c, rel) in enumerate(zip(configs, member_dirs(configs), strict=True)):
         d = out / rel if rel else out
         d.mkdir(exist_ok=True)
@@ -1282,38 +1261,24 @@ def _write_outputs(
         seed_m = {k: v[i] for k, v in metrics.items()}
         if metrics:
             _metrics_csv(d / "metrics.csv", seed_m, rollout)
-        tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
-        tail = tail[np.isfinite(tail)]
-        res: dict[str, Any] = {
-            "seed": c.seed,
-            "status": status,
-            "num_timesteps": steps,
-            "train_ep_return_last10": float(tail.mean()) if tail.size else None,
-        }
-        if varying:
-            res = {"dir": rel, "settings": {f: getattr(c, f) for f in varying}, **res}
+            rundir.write_tensorboard(d / rundir.TENSORBOARD, seed_m, rollout)
+        last = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
+        tail = last[np.isfinite(last)]
+        n_ep = seed_m.get("episodes", np.zeros(0))[-10:][np.isfinite(last)]
+        member: dict[str, Any] = {
+            "seed": c.seed, "settings": {f: getattr(c, f) for f in varying},
+            "final_train_reward": float(tail.mean()) if tail.size else None,
+            "failure_rate": None, "episodes": int(n_ep.sum()) if tail.size else 0,
+        }  # fmt: skip
         if d != out:
-            _write_json(d / "results.json", {**res, **record})
-        per_member.append(res)
-    trained = (done - timing["done0"]) * rollout
-    results = {
-        "status": status,
-        "trainer": "jax",
-        "seeds": list(dict.fromkeys(seeds)),
-        "members": len(configs),
-        "num_timesteps": steps,
-        "trained_timesteps": trained,  # by this session (a resume continues from the rest)
-        "wall_s": wall,
-        "compile_s": timing["compile_s"],
-        "cpu_s": cpu,  # process CPU time of the training (all threads): a load-robust measure
-        "env_steps_per_s": trained * len(configs) / wall if wall > 0 else float("nan"),
-        "train_wall_s": timing["train_wall_s"],  # all sessions together
-        "per_seed": per_member,  # one entry per member (per seed when there is no grid)
-        **record,
-    }
-    if varying:
-        results["grid"] = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}
-    _write_json(out / "results.json", results)
+            own = rundir.member_result(**member, policy=POLICY_FILE)
+            rundir.write_results(d, rundir.results_document("jax", status, [own], **session))
+        rel_policy = f"{rel}/{POLICY_FILE}" if rel else POLICY_FILE
+        members.append(rundir.member_result(**member, policy=rel_policy, dir=rel))
+    grid = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}
+    extra: dict[str, Any] = {"grid": grid} if varying else {}
+    results = rundir.results_document("jax", status, members, **session, **extra)
+    rundir.write_results(out, results)
     rundir.write_status(out, status, steps, trainer="jax", checkpoint=done > 0)
     return results
 
@@ -1330,3 +1295,71 @@ def _skip(update: Callable[[Runner], tuple[Runner, Any]], r: Runner) -> Callable
         }
 
     return skip
+
+
+# -- the Trainer (opsrl.agents.trainers) ---------------------------------------------------
+class JaxTrainer:
+    """The jitted PPO behind :class:`opsrl.agents.trainers.Trainer` (all members one program).
+
+    Options of :meth:`train`: ``chunk``, ``subspace_dim``, ``projection`` (:func:`train`).
+    """
+
+    name = "jax"
+
+    def check(self, cfg: TrainConfig) -> None:
+        """ConfigError for what this trainer cannot do: action masking (the preemptive shield)."""
+        if cfg.trainer != self.name:
+            raise ConfigError("trainer", cfg.trainer, f"this is trainer {self.name!r}")
+        if cfg.action_masking:
+            raise ConfigError("action_masking", True, "is not supported by trainer: jax (the "
+                              "post-posed shield is; or use trainer: sb3)")  # fmt: skip
+
+    def train(
+        self,
+        cfg: TrainConfig,
+        out: Path,
+        *,
+        seeds: Sequence[int] | None = None,
+        grid: Mapping[str, Sequence[float]] | None = None,
+        force: bool = False,
+        progress: bool = True,
+        report: Callable[[str], None] | None = None,
+        **options: Any,
+    ) -> dict[str, Any]:
+        """:func:`train` (``options``: ``chunk``, ``subspace_dim``, ``projection``)."""
+        if options.get("export_sb3"):
+            raise ConfigError("export_sb3", True, "writes a stable-baselines3 zip: it needs "
+                              "trainer: sb3")  # fmt: skip
+        options.pop("export_sb3", None)
+        bad = sorted(set(options) - {"chunk", "subspace_dim", "projection"})
+        if bad:
+            raise ConfigError(bad[0], options[bad[0]], "is not an option of trainer: jax")
+        self.check(cfg)
+        return train(cfg, out, seeds=seeds, grid=grid, force=force, progress=progress, **options)
+
+    def resume(
+        self,
+        run_dir: Path,
+        timesteps: int | None = None,
+        *,
+        progress: bool = True,
+        report: Callable[[str], None] | None = None,
+        cfg: TrainConfig | None = None,
+    ) -> dict[str, Any]:
+        """Continue the stored members of ``run_dir`` (:func:`stored_members`)."""
+        members = stored_members(run_dir, timesteps)
+        return train_members(
+            members, Path(run_dir), progress=progress, resume=True, report=report,
+            **stored_subspace(run_dir),
+        )  # fmt: skip
+
+    def load(self, run_dir: Path) -> Any:
+        """A run (or one member) as a :class:`JaxMLPPolicy`, with the shield it trained behind."""
+        from opsrl.agents.trainers import LoadedRun, run_shield
+
+        cfg, policy = load_run(Path(run_dir))
+        return LoadedRun(cfg, policy, run_shield(cfg), Path(run_dir))
+
+    def network(self, run: Any) -> tuple[list[Any], str]:
+        """The loaded policy's network (:func:`~opsrl.agents.jax_policy.policy_layers`)."""
+        return policy_layers(run.policy.params)

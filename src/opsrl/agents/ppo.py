@@ -22,7 +22,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from stable_baselines3 import PPO
@@ -34,13 +34,16 @@ from stable_baselines3.common.vec_env import VecEnv
 from opsrl.agents import rundir
 from opsrl.agents.interrupt import Interrupted
 from opsrl.agents.interrupt import Signals as _Signals
-from opsrl.config import TrainConfig, from_dict, load_yaml
+from opsrl.config import TrainConfig
 from opsrl.envs.core import BatchCore
 from opsrl.envs.vector import OpsSB3VecEnv
 from opsrl.tasks.base import ConfigError, get_task
 
-RESUMABLE_CHANGES = frozenset({"timesteps", "checkpoint_every", "torch_threads"})
-"""Config fields a resume may change; any other difference from the checkpoint is refused."""
+if TYPE_CHECKING:
+    from opsrl.agents.trainers import LoadedRun
+
+RESUMABLE_CHANGES = rundir.RESUMABLE_CHANGES
+"""Config fields a resume may change (:data:`opsrl.agents.rundir.RESUMABLE_CHANGES`)."""
 EPISODE_WINDOW = 100
 """Training episodes behind the end-of-training summary (SB3's ``rollout/ep_rew_mean`` window)."""
 
@@ -209,36 +212,6 @@ def _load_tensors(model: BaseAlgorithm, tensors: dict[str, torch.Tensor], where:
         model.policy.optimizer.load_state_dict(sd)
 
 
-def config_diff(cfg: TrainConfig, stored: dict[str, Any], what: str) -> list[str]:
-    """``field=now (what: stored)`` for each field beyond :data:`RESUMABLE_CHANGES` that differs.
-
-    What a resume refuses (this trainer's and the jax trainer's).
-    """
-    now = cfg.to_dict()
-    return [
-        f"{k}={now.get(k)!r} ({what}: {v!r})"
-        for k, v in stored.items()
-        if k not in RESUMABLE_CHANGES and now.get(k) != v
-    ]
-
-
-def _check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
-    """Refuse to resume with a config that differs from the stored one.
-
-    Raises a ConfigError naming the fields (beyond :data:`RESUMABLE_CHANGES`) where ``cfg``
-    differs from ``stored``, the config of the checkpoint (or of ``config.yaml``) called
-    ``what``.
-    """
-    diff = config_diff(cfg, stored, what)
-    if diff:
-        raise ConfigError(
-            "config",
-            where,
-            f"differs from the configuration of the {what}: {', '.join(diff)}; restore it, or "
-            "start a new run",
-        )
-
-
 def _jsonable(entry: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in entry.items():
@@ -399,6 +372,11 @@ def train(
     """
     out = Path(out)
     say = report or (lambda _msg: None)
+    if cfg.trainer != "sb3":
+        raise ConfigError(
+            "trainer", cfg.trainer, "opsrl.agents.ppo trains with stable-baselines3 only; "
+            "opsrl.agents.trainers.train picks the trainer that cfg.trainer names",
+        )  # fmt: skip
     if resume:
         if not rundir.is_run_dir(out):
             raise ConfigError(
@@ -418,9 +396,13 @@ def train(
                 lock = rundir.open_for_resume(out)
                 ckpt = rundir.load_checkpoint(out)
                 if ckpt is not None:
-                    _check_config(cfg, ckpt[1]["config"], "checkpoint", str(out / rundir.CONFIG))
+                    rundir.check_config(
+                        cfg, ckpt[1]["config"], "checkpoint", str(out / rundir.CONFIG)
+                    )
                 else:
-                    _check_config(cfg, _read_config(out)[0].to_dict(), rundir.CONFIG, str(out))
+                    rundir.check_config(
+                        cfg, rundir.read_config(out).to_dict(), rundir.CONFIG, str(out)
+                    )
                 venv = make_vec_env(cfg)
                 claimed = True
                 with signals.deferred():
@@ -540,36 +522,23 @@ def _train_session(
             rundir.cut_metrics(out, cb.saved_at or 0)
         trained = (cb.saved_at or 0) - done_before if stop else model.num_timesteps - done_before
         eps = list(cb.episodes)
-        results = {
-            "status": status,
-            "num_timesteps": int(cb.saved_at or 0) if stop else int(model.num_timesteps),
-            "wall_s": wall,
-            "env_steps_per_s": (model.num_timesteps - done_before) / wall if wall > 0 else 0.0,
-            "trained_timesteps": int(trained),
-            "recent_episodes": len(eps),
-            "recent_mean_reward": (sum(e["r"] for e in eps) / len(eps) if eps else float("nan")),
-            "recent_failure_rate": (
-                sum(e["failed"] for e in eps) / len(eps) if eps else float("nan")
-            ),
-        }
-        rundir.atomic_write(out / rundir.RESULTS, _json(results))
+        member = rundir.member_result(
+            cfg.seed, rundir.CHECKPOINT, episodes=len(eps),
+            final_train_reward=sum(e["r"] for e in eps) / len(eps) if eps else None,
+            failure_rate=sum(e["failed"] for e in eps) / len(eps) if eps else None,
+        )  # fmt: skip
+        results = rundir.results_document(
+            "sb3", status, [member],
+            num_timesteps=int(cb.saved_at or 0) if stop else int(model.num_timesteps),
+            trained_timesteps=int(trained), wall_s=wall,
+            env_steps_per_s=(model.num_timesteps - done_before) / wall if wall > 0 else 0.0,
+            reward_statistic=rundir.SB3_REWARD_STATISTIC,
+        )  # fmt: skip
+        rundir.write_results(out, results)
     if stop is not None:
         stop.checkpoint_timesteps = cb.saved_at
         raise stop
     return results
-
-
-def _json(data: dict[str, Any]) -> str:
-    import json
-
-    return json.dumps(data, indent=2)
-
-
-def _read_config(run_dir: Path) -> tuple[TrainConfig, Path]:
-    path = run_dir / rundir.CONFIG
-    if not path.exists():
-        raise ConfigError("run", str(run_dir), f"not a run directory (no {rundir.CONFIG})")
-    return from_dict(load_yaml(path), source=str(path)), path
 
 
 def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
@@ -583,7 +552,8 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ConfigError("run", str(run_dir), "no such directory")
-    cfg, cfg_path = _read_config(run_dir)
+    cfg = rundir.read_config(run_dir)
+    cfg_path = run_dir / rundir.CONFIG
     ckpt = rundir.load_checkpoint(run_dir)
     if ckpt is None:
         pickles = [n for n in (rundir.SB3_EXPORT, "checkpoint.zip") if (run_dir / n).exists()]
@@ -595,8 +565,209 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
         )
         raise ConfigError("run", str(run_dir), why)
     tensors, state = ckpt
-    _check_config(cfg, state.get("config", {}), "checkpoint", str(cfg_path))
+    rundir.check_config(cfg, state.get("config", {}), "checkpoint", str(cfg_path))
     model = build_model(cfg, None, cfg.seed)
     _load_tensors(model, tensors, str(run_dir / rundir.CHECKPOINT))
     model.num_timesteps = state["num_timesteps"]
     return cfg, model
+
+
+# --- the Trainer (opsrl.agents.trainers) ---------------------------------------------------
+
+GRID_FIELDS = (
+    "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef", "learning_rate",
+    "max_grad_norm", "intervention_penalty",
+)  # fmt: skip
+"""Fields a grid may vary (those of the jax trainer): each member is a run of its own here."""
+
+
+class SB3Trainer:
+    """stable-baselines3 PPO behind :class:`opsrl.agents.trainers.Trainer`.
+
+    Several seeds (and grid settings) train one after another, each member a run directory
+    of its own (``seed_<s>/``, ``member_<k>/``) inside run directory ``out``, which holds the
+    marker, the first member's ``config.yaml`` and the members' ``results.json``.
+    """
+
+    name = "sb3"
+
+    def check(self, cfg: TrainConfig) -> None:
+        """Every TrainConfig the config's own checks accept trains here (masking included)."""
+        if cfg.trainer != self.name:
+            raise ConfigError("trainer", cfg.trainer, f"this is trainer {self.name!r}")
+
+    def train(
+        self,
+        cfg: TrainConfig,
+        out: Path,
+        *,
+        seeds: Any = None,
+        grid: Any = None,
+        force: bool = False,
+        progress: bool = True,
+        report: Callable[[str], None] | None = None,
+        export_sb3: bool = False,
+        **options: Any,
+    ) -> dict[str, Any]:
+        """One run (one member), or the members of ``seeds`` x ``grid`` one after another."""
+        if options:
+            name = next(iter(options))
+            raise ConfigError(name, options[name], "is not an option of trainer: sb3 (try jax)")
+        self.check(cfg)
+        members = rundir.expand_members(cfg, seeds, grid, GRID_FIELDS)
+        if len(members) == 1:
+            return train(members[0], out, force=force, progress=progress,
+                         export_sb3=export_sb3, report=report)  # fmt: skip
+        return self._train_members(members, Path(out), force, progress, export_sb3, report)
+
+    def _train_members(
+        self,
+        members: list[TrainConfig],
+        out: Path,
+        force: bool,
+        progress: bool,
+        export_sb3: bool,
+        report: Callable[[str], None] | None,
+    ) -> dict[str, Any]:
+        rundir.check_out(out, force=force)
+        for c in members:
+            make_vec_env(c).close()  # validates every member before anything is written
+        with rundir.claim(out, force=force):
+            members[0].save(out / rundir.CONFIG)
+            return self._continue(out, members, progress, export_sb3, report, fresh=True)
+
+    def _continue(
+        self,
+        out: Path,
+        members: list[TrainConfig],
+        progress: bool,
+        export_sb3: bool,
+        report: Callable[[str], None] | None,
+        *,
+        fresh: bool,
+    ) -> dict[str, Any]:
+        """Train (or resume) each member in turn, then write the run's marker and results."""
+        dirs = rundir.member_dirs(members, GRID_FIELDS)
+        settings = rundir.varying(members, GRID_FIELDS)
+        docs = []
+        rundir.write_status(out, "running", 0, trainer=self.name)
+        for c, rel in zip(members, dirs, strict=True):
+            try:
+                doc = _train_member(c, out / rel, fresh, progress, export_sb3, report)
+            except Interrupted as e:
+                e.run_dir = out
+                rundir.write_status(out, "interrupted", 0, trainer=self.name)
+                raise
+            m = doc["members"][0]
+            docs.append(doc)
+            m.update(dir=rel, policy=f"{rel}/{m['policy']}",
+                     settings={f: getattr(c, f) for f in settings})  # fmt: skip
+        wall = sum(doc["wall_s"] for doc in docs)
+        trained = max(doc["trained_timesteps"] for doc in docs)
+        results = rundir.results_document(
+            self.name, "done", [doc["members"][0] for doc in docs],
+            num_timesteps=min(doc["num_timesteps"] for doc in docs), trained_timesteps=trained,
+            wall_s=wall, reward_statistic=rundir.SB3_REWARD_STATISTIC,
+            env_steps_per_s=sum(d["trained_timesteps"] for d in docs) / wall if wall else None,
+            **({"grid": {f: list(dict.fromkeys(getattr(c, f) for c in members))
+                         for f in settings}} if settings else {}),
+        )  # fmt: skip
+        rundir.write_results(out, results)
+        rundir.write_status(out, "done", results["num_timesteps"], trainer=self.name)
+        return results
+
+    def resume(
+        self,
+        run_dir: Path,
+        timesteps: int | None = None,
+        *,
+        progress: bool = True,
+        report: Callable[[str], None] | None = None,
+        cfg: TrainConfig | None = None,
+    ) -> dict[str, Any]:
+        """Continue run ``run_dir`` (every unfinished member of a multi-member run)."""
+        run_dir = Path(run_dir)
+        members = _stored_members(run_dir)
+        if members is None:
+            cfg = cfg or rundir.read_config(run_dir)
+            if timesteps is not None:
+                cfg = cfg.replace(timesteps=timesteps)
+            return train(cfg, run_dir, resume=True, progress=progress, report=report)
+        if timesteps is not None:
+            members = [c.replace(timesteps=timesteps) for c in members]
+        with rundir.open_for_resume(run_dir):
+            members[0].save(run_dir / rundir.CONFIG)
+            return self._continue(run_dir, members, progress, False, report, fresh=False)
+
+    def load(self, run_dir: Path) -> LoadedRun:
+        """The run's PPO as an :class:`~opsrl.agents.policy.SB3Policy`, with its shield."""
+        from opsrl.agents.policy import SB3Policy
+        from opsrl.agents.trainers import LoadedRun, only_member, run_shield
+
+        run_dir = only_member(Path(run_dir), rundir.CHECKPOINT) if _stored_members(
+            Path(run_dir)) else Path(run_dir)  # fmt: skip
+        cfg, model = load_run(run_dir)
+        name = f"{'shielded ' if cfg.shield else ''}ppo ({run_dir})"
+        return LoadedRun(cfg, SB3Policy(model, name=name), run_shield(cfg), run_dir)
+
+    def network(self, run: LoadedRun) -> tuple[list[Any], str]:
+        """The loaded PPO's policy network (:func:`policy_layers`)."""
+        sb3: Any = run.policy  # an SB3Policy: this trainer loaded it
+        return policy_layers(sb3.model)
+
+
+def policy_layers(model: Any) -> tuple[list[Any], str]:
+    """The deterministic policy of an SB3 PPO ``MlpPolicy`` as ``([(W, b)], activation)``.
+
+    Flatten, the policy branch ``mlp_extractor.policy_net`` (no shared layers), then
+    ``action_net``; W is (out, in).
+    """
+    import numpy as np
+
+    pol = model.policy
+    names = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu"}
+    act = names.get(pol.activation_fn)
+    if act is None:
+        raise ConfigError("activation", pol.activation_fn.__name__, "export supports tanh, relu")
+    linears = [m for m in pol.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    linears.append(pol.action_net)
+    layers = [
+        (m.weight.detach().cpu().numpy().astype(np.float32),
+         m.bias.detach().cpu().numpy().astype(np.float32))
+        for m in linears
+    ]  # fmt: skip
+    return layers, act
+
+
+def _train_member(
+    c: TrainConfig,
+    d: Path,
+    fresh: bool,
+    progress: bool,
+    export_sb3: bool,
+    report: Callable[[str], None] | None,
+) -> dict[str, Any]:
+    """Train member directory ``d`` anew (``fresh`` or never started), or resume it."""
+    st = rundir.read_status(d) or {}
+    if fresh or not st:
+        return train(c, d, force=True, progress=progress, export_sb3=export_sb3, report=report)
+    if st.get("status") == "done" and c.timesteps <= st.get("num_timesteps", 0):
+        done = rundir.read_results(d)
+        if done is not None:
+            return done
+    return train(c, d, resume=True, progress=progress, report=report)
+
+
+def _stored_members(run_dir: Path) -> list[TrainConfig] | None:
+    """The members of a multi-member sb3 run (their ``config.yaml``), None for a single run."""
+    dirs = sorted(run_dir.glob("seed_*"), key=lambda p: int(p.name[5:]) if p.name[5:].isdigit()
+                  else -1)  # fmt: skip
+    dirs += sorted(run_dir.glob("member_*"), key=lambda p: int(p.name[7:]) if p.name[7:].isdigit()
+                   else -1)  # fmt: skip
+    dirs = [d for d in dirs if (d / rundir.CONFIG).exists()]
+    if not dirs:
+        return None
+    doc = rundir.read_results(run_dir)
+    if doc is not None and len(doc["members"]) > 1:
+        return [rundir.read_config(run_dir / m["dir"]) for m in doc["members"]]
+    return [rundir.read_config(d) for d in dirs]

@@ -30,16 +30,23 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import itertools
 import json
+import math
 import os
 import shutil
 import tempfile
+import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from opsrl.tasks.base import ConfigError
+
+if TYPE_CHECKING:
+    import torch
+
+    from opsrl.config import TrainConfig
 
 SCHEMA = "opsrl-run/1"
 CHECKPOINT_SCHEMA = "opsrl-checkpoint/1"
@@ -261,6 +268,8 @@ def clear_progress(run_dir: Path) -> None:
 
 
 def _digest(tensors: dict[str, torch.Tensor]) -> str:
+    import torch
+
     h = hashlib.sha256()
     for k in sorted(tensors):
         t = tensors[k].detach().cpu().contiguous()
@@ -365,3 +374,315 @@ def check_writable(path: Path, field: str = "json") -> None:
         raise ConfigError(field, str(path), f"cannot write in {parent}: {e.strerror or e}") from e
     if path.exists() and not os.access(path, os.W_OK):
         raise ConfigError(field, str(path), "is not writable")
+
+
+# --- resume checks (both trainers) ----------------------------------------------------------
+
+RESUMABLE_CHANGES = frozenset({"timesteps", "checkpoint_every", "torch_threads"})
+"""Config fields a resume may change; any other difference from the stored run is refused."""
+
+
+def config_diff(cfg: TrainConfig, stored: dict[str, Any], what: str) -> list[str]:
+    """``field=now (what: stored)`` for each field beyond :data:`RESUMABLE_CHANGES` that differs.
+
+    What a resume refuses, for every trainer.
+    """
+    now = cfg.to_dict()
+    return [
+        f"{k}={now.get(k)!r} ({what}: {v!r})"
+        for k, v in stored.items()
+        if k not in RESUMABLE_CHANGES and now.get(k) != v
+    ]
+
+
+def check_config(cfg: TrainConfig, stored: dict[str, Any], what: str, where: str) -> None:
+    """Refuse to resume with a config that differs from the stored one ``what`` (at ``where``).
+
+    Raises a ConfigError naming the fields (beyond :data:`RESUMABLE_CHANGES`) that differ.
+    """
+    diff = config_diff(cfg, stored, what)
+    if diff:
+        raise ConfigError(
+            "config",
+            where,
+            f"differs from the configuration of the {what}: {', '.join(diff)}; restore it, or "
+            "start a new run",
+        )
+
+
+def read_config(run_dir: Path) -> TrainConfig:
+    """The resolved ``config.yaml`` of a run (or member) directory (ConfigError if none)."""
+    from opsrl.config import from_dict, load_yaml
+
+    path = Path(run_dir) / CONFIG
+    if not path.exists():
+        raise ConfigError("run", str(run_dir), f"not a run directory (no {CONFIG})")
+    return from_dict(load_yaml(path), source=str(path))
+
+
+# --- members: seeds x grid settings -----------------------------------------------------------
+
+
+def expand_members(
+    cfg: TrainConfig,
+    seeds: Sequence[int] | None,
+    grid: Mapping[str, Sequence[float]] | None,
+    fields: Sequence[str],
+    shape_fields: Sequence[str] = (),
+    **fixed: Any,
+) -> list[TrainConfig]:
+    """The members of ``cfg`` x ``grid`` x ``seeds``: settings outer, seeds inner.
+
+    Settings are the cartesian product of the grid's values, in order. ``grid`` maps names in
+    ``fields`` to values (ConfigError naming a field that is not one; ``shape_fields`` are
+    named as changing array shapes). ``fixed`` is applied to every member.
+    """
+    seeds = list(seeds) if seeds else [cfg.seed]
+    if len(set(seeds)) != len(seeds) or any(
+        isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds
+    ):
+        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
+    grid = dict(grid or {})
+    for name, values in grid.items():
+        if name not in fields:
+            why = "changes array shapes" if name in shape_fields else "is not a hyperparameter"
+            raise ConfigError(
+                "grid",
+                name,
+                f"{why}: only {', '.join(fields)} can vary inside one program "
+                "(train other settings as separate programs)",
+            )
+        if isinstance(values, str) or not isinstance(values, Sequence) or not values:
+            raise ConfigError(f"grid.{name}", values, "must be a non-empty list of numbers")
+    settings = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
+    return [cfg.replace(**st, seed=s, **fixed) for st in settings for s in seeds]
+
+
+def member_dirs(configs: Sequence[TrainConfig], fields: Sequence[str]) -> list[str]:
+    """Each member's directory inside the run directory (relative; ``""``: the run itself).
+
+    One member: the run directory; several members with one setting of ``fields``:
+    ``seed_<s>``; a grid: ``member_<k>`` in the order given.
+    """
+    if len(configs) == 1:
+        return [""]
+    if len({tuple(getattr(c, f) for f in fields) for c in configs}) == 1:
+        return [f"seed_{c.seed}" for c in configs]
+    return [f"member_{k}" for k in range(len(configs))]
+
+
+def varying(configs: Sequence[TrainConfig], fields: Sequence[str]) -> list[str]:
+    """The ``fields`` whose value differs between members (a grid's settings)."""
+    return [f for f in fields if len({getattr(c, f) for c in configs}) > 1]
+
+
+def member_of(path: Path) -> tuple[Path, str] | None:
+    """``(run directory, member dir name)`` when ``path`` is a member of a multi-member run."""
+    path = Path(path)
+    name = path.name
+    member = (name.startswith("seed_") and name[5:].isdigit()) or (
+        name.startswith("member_") and name[7:].isdigit()
+    )
+    if member and is_run_dir(path.parent) and not is_run_dir(path):
+        return path.parent, name
+    return None
+
+
+# --- results.json: one layout for every trainer (a JSON Schema) ----------------------------
+
+RESULTS_SCHEMA = "opsrl-results/2"
+RESULTS_SCHEMA_FILE = Path(__file__).with_name("results.schema.json")
+
+
+def results_schema() -> dict[str, Any]:
+    """The JSON Schema of ``results.json`` (``src/opsrl/agents/results.schema.json``)."""
+    return dict(json.loads(RESULTS_SCHEMA_FILE.read_text()))
+
+
+def member_result(
+    seed: int,
+    policy: str,
+    *,
+    settings: Mapping[str, Any] | None = None,
+    final_train_reward: float | None,
+    failure_rate: float | None,
+    episodes: int | None,
+    dir: str = "",
+) -> dict[str, Any]:
+    """One member's entry of ``results.json`` (NaN statistics are stored as null)."""
+
+    def num(x: float | None) -> float | None:
+        return None if x is None or not math.isfinite(float(x)) else float(x)
+
+    return {
+        "seed": int(seed),
+        "dir": dir,
+        "settings": dict(settings or {}),
+        "final_train_reward": num(final_train_reward),
+        "failure_rate": num(failure_rate),
+        "episodes": None if episodes is None else int(episodes),
+        "policy": policy,
+    }
+
+
+def results_document(
+    trainer: str,
+    status: str,
+    members: Sequence[dict[str, Any]],
+    *,
+    num_timesteps: int,
+    trained_timesteps: int,
+    wall_s: float,
+    env_steps_per_s: float | None,
+    reward_statistic: str,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The ``results.json`` document (:data:`RESULTS_SCHEMA`; validated by :func:`write_results`).
+
+    ``reward_statistic`` says what each member's ``final_train_reward`` averages (each trainer
+    keeps its own statistic). ``extra``: ``grid``, ``subspace`` and the trainer's ``timing``.
+    """
+    rate = env_steps_per_s
+    return {
+        "schema": RESULTS_SCHEMA,
+        "trainer": trainer,
+        "status": status,
+        "num_timesteps": int(num_timesteps),
+        "trained_timesteps": int(trained_timesteps),
+        "wall_s": float(wall_s),
+        "env_steps_per_s": None if rate is None or not math.isfinite(rate) else float(rate),
+        "reward_statistic": reward_statistic,
+        "members": [dict(m) for m in members],
+        **extra,
+    }
+
+
+def validate_results(doc: Any, where: str) -> dict[str, Any]:
+    """``doc`` if it is a ``results.json`` of :data:`RESULTS_SCHEMA`; else one ConfigError."""
+    import jsonschema
+
+    try:
+        jsonschema.validate(doc, results_schema())
+    except jsonschema.ValidationError as e:
+        at = "/".join(str(p) for p in e.absolute_path) or "(top)"
+        raise ConfigError("results", where, f"not a valid {RESULTS_SCHEMA} document at {at}: "
+                          f"{e.message}") from None  # fmt: skip
+    return dict(doc)
+
+
+def write_results(run_dir: Path, doc: dict[str, Any]) -> None:
+    """Validate ``doc`` against the schema and write it as ``results.json`` (atomically)."""
+    path = Path(run_dir) / RESULTS
+    validate_results(doc, str(path))
+    atomic_write(path, json.dumps(doc, indent=2))
+
+
+def _from_v1_sb3(old: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """A stable-baselines3 ``results.json`` written before opsrl-results/2 (no schema key)."""
+    cfg = read_config(run_dir)
+    member = member_result(
+        cfg.seed, CHECKPOINT, final_train_reward=old["recent_mean_reward"],
+        failure_rate=old.get("recent_failure_rate"), episodes=old.get("recent_episodes"),
+    )  # fmt: skip
+    return results_document(
+        "sb3", old["status"], [member], num_timesteps=old["num_timesteps"],
+        trained_timesteps=old.get("trained_timesteps", old["num_timesteps"]),
+        wall_s=old.get("wall_s", 0.0), env_steps_per_s=old.get("env_steps_per_s"),
+        reward_statistic=SB3_REWARD_STATISTIC,
+    )  # fmt: skip
+
+
+def _from_v1_jax(old: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """A jax ``results.json`` written before opsrl-results/2 (``per_seed`` entries)."""
+    members = []
+    for m in old["per_seed"]:
+        rel = m.get("dir") or ("" if len(old["per_seed"]) == 1 else f"seed_{m['seed']}")
+        members.append(member_result(
+            m["seed"], f"{rel}/policy.safetensors" if rel else "policy.safetensors",
+            settings=m.get("settings"), final_train_reward=m.get("train_ep_return_last10"),
+            failure_rate=None, episodes=None, dir=rel,
+        ))  # fmt: skip
+    extra = {k: old[k] for k in ("grid", "subspace") if k in old}
+    if old.get("status") == "running":  # never written by a finished session
+        raise ValueError("status 'running'")
+    return results_document(
+        "jax", old["status"], members, num_timesteps=old["num_timesteps"],
+        trained_timesteps=old.get("trained_timesteps", old["num_timesteps"]),
+        wall_s=old.get("wall_s", 0.0), env_steps_per_s=old.get("env_steps_per_s"),
+        reward_statistic=JAX_REWARD_STATISTIC, **extra,
+    )  # fmt: skip
+
+
+SB3_REWARD_STATISTIC = "mean reward of the last 100 training episodes (stochastic policy)"
+JAX_REWARD_STATISTIC = "mean of the last 10 updates' mean training episode return"
+
+
+def read_results(run_dir: Path) -> dict[str, Any] | None:
+    """The ``results.json`` of a run in the current layout (None if the run has none yet).
+
+    A versioned reader: a document of :data:`RESULTS_SCHEMA` is validated; the two layouts
+    written before it (stable-baselines3's ``recent_mean_reward``, the jax trainer's
+    ``per_seed``) are converted. Anything else is one ConfigError naming the file.
+    """
+    path = Path(run_dir) / RESULTS
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError("results", str(path), f"not readable JSON: {e}") from e
+    if isinstance(doc, dict) and doc.get("schema") == RESULTS_SCHEMA:
+        return validate_results(doc, str(path))
+    try:
+        if isinstance(doc, dict) and "per_seed" in doc:
+            return validate_results(_from_v1_jax(doc, Path(run_dir)), str(path))
+        if isinstance(doc, dict) and "train_ep_return_last10" in doc:  # a jax member's own
+            return validate_results(_from_v1_jax({**doc, "per_seed": [{**doc, "dir": ""}]},
+                                                 Path(run_dir)), str(path))  # fmt: skip
+        if isinstance(doc, dict) and "recent_mean_reward" in doc:
+            return validate_results(_from_v1_sb3(doc, Path(run_dir)), str(path))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError("results", str(path), f"an old results layout opsrl cannot read ({e})"
+                          "; retrain the run with --force") from e  # fmt: skip
+    raise ConfigError(
+        "results", str(path), f"not a results document opsrl wrote (schema {RESULTS_SCHEMA!r} "
+        "or an older run's layout); retrain the run with --force",
+    )  # fmt: skip
+
+
+# --- TensorBoard events without torch ----------------------------------------------------
+
+
+def write_tensorboard(
+    tb_dir: Path, metrics: Mapping[str, Sequence[float]], steps_per_row: int
+) -> None:
+    """(Re)write ``tb_dir`` as one TensorBoard event file of ``metrics`` (one scalar per row).
+
+    Row i of every metric is logged at step ``(i + 1) * steps_per_row`` (the timesteps of
+    ``metrics.csv``'s row i), under ``train/<name>``; NaN rows (no episode finished) are left
+    out. Written with the ``tensorboard`` package's event writer (no torch), into a temporary
+    directory renamed over ``tb_dir``, so a reader sees the old or the new file, never half.
+    """
+    from tensorboard.compat.proto import event_pb2, summary_pb2
+    from tensorboard.summary.writer.event_file_writer import EventFileWriter
+
+    tb_dir = Path(tb_dir)
+    tmp = tb_dir.with_name(f".{tb_dir.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    writer = EventFileWriter(str(tmp))
+    n = max((len(v) for v in metrics.values()), default=0)
+    for i in range(n):
+        values = []
+        for name, col in metrics.items():
+            x = float(col[i])
+            if math.isfinite(x):
+                values.append(summary_pb2.Summary.Value(tag=f"train/{name}", simple_value=x))
+        step = (i + 1) * steps_per_row
+        event = event_pb2.Event(
+            step=step, wall_time=time.time(), summary=summary_pb2.Summary(value=values)
+        )
+        writer.add_event(event)
+    writer.close()
+    shutil.rmtree(tb_dir, ignore_errors=True)
+    tmp.replace(tb_dir)

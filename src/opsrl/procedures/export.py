@@ -5,6 +5,8 @@ trainer's policy plugs in: :func:`mlp_from_sb3` reads stable-baselines3's PPO (t
 ``checkpoint.safetensors`` via :func:`opsrl.agents.ppo.load_run`); a second trainer (the JAX
 PPO of ``agents/jax_ppo.py``) only needs a function returning the same
 ``MLP(layers, activation)`` from its parameters and :func:`export_npz` writes it unchanged.
+:func:`export_run` takes any run: it loads it through :func:`opsrl.agents.trainers.load_run`
+and asks the run for its network (:meth:`~opsrl.agents.trainers.LoadedRun.network`).
 The shield table (Fig. 2) travels with it: its abstraction's variables as observation
 readouts (:meth:`~opsrl.tasks.observation.ObservationModels.readout_matrix`) and thresholds,
 the allowed table and the strategy. :mod:`.onboard` runs it with numpy alone.
@@ -42,23 +44,9 @@ def mlp_from_sb3(model: Any) -> MLP:
     Flatten, the policy branch ``mlp_extractor.policy_net`` (no shared layers), then
     ``action_net``.
     """
-    import torch
+    from opsrl.agents.ppo import policy_layers
 
-    pol = model.policy
-    names = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu"}
-    act = names.get(pol.activation_fn)
-    if act is None:
-        raise ConfigError("activation", pol.activation_fn.__name__, "export supports tanh, relu")
-    linears = [m for m in pol.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
-    linears.append(pol.action_net)
-    layers = [
-        (
-            m.weight.detach().cpu().numpy().astype(np.float32),
-            m.bias.detach().cpu().numpy().astype(np.float32),
-        )
-        for m in linears
-    ]
-    return MLP(layers, act)
+    return MLP(*policy_layers(model))
 
 
 def mlp_from_jax(params: dict[str, Any]) -> MLP:
@@ -66,13 +54,9 @@ def mlp_from_jax(params: dict[str, Any]) -> MLP:
 
     Its ``"pi/k/w"`` arrays are (in, out) (``x @ w``); the MLP stores (out, in).
     """
-    layers = []
-    k = 0
-    while f"pi/{k}/w" in params:
-        layers.append((np.asarray(params[f"pi/{k}/w"]).T.copy(), np.asarray(params[f"pi/{k}/b"])))
-        k += 1
-    layers.append((np.asarray(params["pi/out/w"]).T.copy(), np.asarray(params["pi/out/b"])))
-    return MLP([(w.astype(np.float32), b.astype(np.float32)) for w, b in layers], "tanh")
+    from opsrl.agents.jax_policy import policy_layers
+
+    return MLP(*policy_layers(params))
 
 
 def shield_arrays(shield: Any, task: Task, obs_model: str, params: Params) -> dict[str, Any]:
@@ -156,17 +140,13 @@ def export_run(run: Path, out: Path, onnx_path: Path | None = None) -> dict[str,
     Returns:
         What was written: paths, task, observation model, whether shielded.
     """
-    from opsrl.agents import jax_policy
-    from opsrl.agents.ppo import load_run
+    from opsrl.agents.trainers import load_run
     from opsrl.procedures.plan import shield_for
     from opsrl.tasks.base import get_task
 
-    if jax_policy.is_jax_run(Path(run)):
-        cfg, jax_pol = jax_policy.load_run(Path(run))
-        mlp, trainer = mlp_from_jax(jax_pol.params), "jax-ppo"
-    else:
-        cfg, model = load_run(Path(run))
-        mlp, trainer = mlp_from_sb3(model), "sb3-ppo"
+    loaded = load_run(Path(run))
+    cfg = loaded.cfg
+    mlp, trainer = MLP(*loaded.network()), f"{cfg.trainer}-ppo"
     task = get_task(cfg.task)
     params = task.params_type.nominal().replace(**cfg.task_params)
     shield, _ = shield_for(cfg.task, cfg.shield_file, cfg.shield_lambda if cfg.shield else None)

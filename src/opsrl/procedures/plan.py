@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from opsrl.agents.policy import BASELINES, Policy, SB3Policy, baseline_policy
+from opsrl.agents.policy import BASELINES, Policy, baseline_policy
 from opsrl.envs.core import BatchCore
 from opsrl.procedures.start import Start
 from opsrl.tasks.base import ConfigError, Params, Task, get_task
@@ -61,14 +61,17 @@ def shield_for(task: str, shield_file: str | None, lam: float | None) -> tuple[A
 
 def policy_from_run(run: Path) -> PolicySpec:
     """A run directory's PPO policy, behind the shield its ``config.yaml`` names (if any)."""
-    from opsrl.agents.ppo import load_run
+    from opsrl.agents.trainers import load_run
 
-    cfg, model = load_run(Path(run))
+    loaded = load_run(Path(run))
+    cfg = loaded.cfg
     lam = cfg.shield_lambda if cfg.shield else None
     shield, sinfo = shield_for(cfg.task, cfg.shield_file, lam)
     name = f"{'shielded ' if shield is not None else ''}ppo ({run})"
+    policy = loaded.policy
+    policy.name = name
     return PolicySpec(
-        SB3Policy(model, name=name),
+        policy,
         cfg.task,
         cfg.obs_model,
         shield,

@@ -159,18 +159,18 @@ def agent_specs(out: Path, task: str) -> dict[str, dict[str, Any]]:
 
 def make_policy(spec: dict[str, Any], task: str) -> tuple[Policy, str, Any]:
     """(policy, obs_model, shield or None) of an agent spec."""
-    from opsrl.agents.policy import SB3Policy
     from opsrl.envs.shielding import default_shield
 
     t = get_task(task)
     lam = 1.0
     obs_model = "ldr"
     if spec["kind"] == "ppo":
-        from opsrl.agents.ppo import load_run
+        from opsrl.agents.trainers import load_run
 
-        cfg, model = load_run(Path(spec["arg"]))
-        policy: Policy = SB3Policy(model, name="PPO")
-        obs_model, lam = cfg.obs_model, cfg.shield_lambda
+        run = load_run(Path(spec["arg"]))
+        policy: Policy = run.policy
+        policy.name = "PPO"
+        obs_model, lam = run.cfg.obs_model, run.cfg.shield_lambda
     elif spec["kind"] == "timeline":
         policy = load_timeline(Path(spec["arg"]))
     else:
@@ -317,7 +317,7 @@ def trace_episode(
 def _train_part(
     out: Path, name: str, cfg: Any, progress: bool, log: Callable[[str], None]
 ) -> dict[str, Any]:
-    from opsrl.agents.ppo import train
+    from opsrl.agents import trainers
 
     run_dir = out / name
 
@@ -325,12 +325,12 @@ def _train_part(
         res: dict[str, Any] | None = None
         if run_dir.exists() and any(run_dir.iterdir()):
             try:
-                res = train(cfg, run_dir, progress=progress, resume=True)
+                res = trainers.resume(run_dir, cfg.timesteps, progress=progress, cfg=cfg)
                 log(f"{name}: resumed")
             except ConfigError:
                 res = None  # nothing resumable: start again
         if res is None:
-            res = train(cfg, run_dir, force=True, progress=progress)
+            res = trainers.train(cfg, run_dir, force=True, progress=progress)
         return {"run_dir": name, "timesteps": cfg.timesteps, "train": res}
 
     return dict(_part(out, f"train-{slug(name)}", make, log))
@@ -344,12 +344,14 @@ def read_metrics(run_dir: Path) -> dict[str, Any] | None:
     import pandas as pd
 
     df = pd.read_csv(paths[0])
-    x = "time/total_timesteps"
-    if x not in df.columns:
+    # stable-baselines3's logger names the columns time/..., rollout/...; the jax trainer's
+    # metrics.csv num_timesteps and ep_return_mean (the mean training episode return)
+    x = next((c for c in ("time/total_timesteps", "num_timesteps") if c in df.columns), None)
+    if x is None:
         return None
     rew = next(
         (c for c in df.columns if c.startswith("eval/") and "reward" in c),
-        "rollout/ep_rew_mean" if "rollout/ep_rew_mean" in df.columns else None,
+        next((c for c in ("rollout/ep_rew_mean", "ep_return_mean") if c in df.columns), None),
     )
     if rew is None:
         return None
@@ -424,11 +426,14 @@ def compare(
     preset_override: Preset | None = None,
     process_backends: bool = True,
     task_params: dict[str, Any] | None = None,
+    trainer: str = "sb3",
 ) -> dict[str, Any]:
     """Run (or resume) the comparison into ``out``; returns the results dict (results.json).
 
     ``task_params`` overrides the task's nominal parameters for every agent (training, GA,
-    evaluation on every backend), e.g. Table 5's ``{"load_w": 7.0}``.
+    evaluation on every backend), e.g. Table 5's ``{"load_w": 7.0}``. ``trainer`` trains PPO
+    and shielded PPO (:mod:`opsrl.agents.trainers`; ``sb3`` or ``jax``); a directory keeps the
+    trainer it was started with (``compare.json``).
     """
     from opsrl.config import TrainConfig
 
@@ -444,6 +449,7 @@ def compare(
         "values": asdict(pr),
         "seed": seed,
         **({"task_params": tp} if tp else {}),
+        **({"trainer": trainer} if trainer != "sb3" else {}),  # sb3: as written before
     }
     _claim_out(out, settings)
     t_start = time.perf_counter()
@@ -453,7 +459,12 @@ def compare(
     trained: dict[str, dict[str, Any]] = {}
     for name, shield in (("ppo", False), ("shielded_ppo", True)):
         cfg = TrainConfig(
-            task=t.name, timesteps=pr.ppo_timesteps, seed=seed, shield=shield, task_params=tp
+            task=t.name,
+            timesteps=pr.ppo_timesteps,
+            seed=seed,
+            shield=shield,
+            task_params=tp,
+            trainer=trainer,
         )
         trained[name] = _train_part(out, name, cfg, progress, log)
     ga = _ga_part(out, t.name, pr, seed, log, tp)

@@ -213,7 +213,7 @@ def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
     random ICs), ``D``, the ``projection`` used (None for the full network) and the program's
     wall / compile seconds.
     """
-    from opsrl.agents import jax_ppo
+    from opsrl.agents import jax_ppo, trainers
     from opsrl.agents.evaluate import evaluate
     from opsrl.config import from_dict
 
@@ -226,7 +226,7 @@ def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
                                     projection=cfg.get("projection") or "auto")  # fmt: skip
     per_seed = []
     for c, rel in zip(configs, jax_ppo.member_dirs(configs), strict=True):
-        _, policy = jax_ppo.load_run(run_dir / rel if rel else run_dir)
+        policy: Any = trainers.load_run(run_dir / rel if rel else run_dir).policy
         res = evaluate(policy, c.task, episodes=int(cfg["episodes"]), ic="random",
                        obs_model=c.obs_model, seed=EVAL_SEED)  # fmt: skip
         per_seed.append({"seed": c.seed, "mean": res.mean, "std": res.std,
@@ -235,7 +235,8 @@ def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
     n_params = sum(int(np.prod(v.shape)) for v in policy.params.values())
     return {"per_seed": per_seed, "D": n_params, "projection": sub["projection"] if sub else None,
             "trained_params": int(d) if d is not None else n_params,
-            "train_wall_s": summary["wall_s"], "compile_s": summary["compile_s"]}  # fmt: skip
+            "train_wall_s": summary["wall_s"],
+            "compile_s": summary["timing"]["compile_s"]}  # fmt: skip
 
 
 def d_int90(dims: list[int], means: list[float], baseline: float) -> int | None:

@@ -95,17 +95,10 @@ def train_and_evaluate(cfg: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError("trainer", trainer, f"choose one of {list(TRAINERS)}")
     tc = from_dict(cfg["train"], source="sensitivity job")
     run_dir = Path(cfg["run_dir"])
-    if trainer == "jax":
-        from opsrl.agents import jax_ppo
+    from opsrl.agents import trainers
 
-        summary = jax_ppo.train(tc, run_dir, force=True, progress=False)
-        policy: Any = jax_ppo.load_run(run_dir)[1]
-    else:
-        from opsrl.agents.policy import SB3Policy
-        from opsrl.agents.ppo import load_run, train
-
-        summary = train(tc, run_dir, force=True, progress=False)
-        policy = SB3Policy(load_run(run_dir)[1])
+    summary = trainers.train(tc.replace(trainer=trainer), run_dir, force=True, progress=False)
+    policy = trainers.load_run(run_dir).policy
     res = _evaluate(policy, tc, int(cfg["episodes"]))
     return {
         "mean": res.mean,
@@ -124,7 +117,7 @@ def train_and_evaluate_batch(cfg: dict[str, Any]) -> dict[str, Any]:
     ``episodes``. Returns ``{"members": {job id: the result train_and_evaluate would give},
     ...}``; each member's ``train_wall_s`` is its share of the program's wall time.
     """
-    from opsrl.agents import jax_ppo
+    from opsrl.agents import jax_ppo, trainers
     from opsrl.config import from_dict
 
     configs = [from_dict(m["train"], source="sensitivity job") for m in cfg["members"]]
@@ -132,7 +125,7 @@ def train_and_evaluate_batch(cfg: dict[str, Any]) -> dict[str, Any]:
     summary = jax_ppo.train_members(configs, run_dir, force=True, progress=False)
     out = {}
     for m, tc, rel in zip(cfg["members"], configs, jax_ppo.member_dirs(configs), strict=True):
-        _, policy = jax_ppo.load_run(run_dir / rel if rel else run_dir)
+        policy = trainers.load_run(run_dir / rel if rel else run_dir).policy
         res = _evaluate(policy, tc, int(cfg["episodes"]))
         out[m["id"]] = {
             "mean": res.mean,
@@ -142,7 +135,7 @@ def train_and_evaluate_batch(cfg: dict[str, Any]) -> dict[str, Any]:
             "timesteps": summary["num_timesteps"],
         }
     return {"members": out, "train_wall_s": summary["wall_s"],
-            "compile_s": summary["compile_s"], "members_n": len(configs)}  # fmt: skip
+            "compile_s": summary["timing"]["compile_s"], "members_n": len(configs)}  # fmt: skip
 
 
 def batch_jobs(rows: list[tuple[str, Any, Job]], out: Path) -> list[tuple[Job, list[Job]]]:
