@@ -17,6 +17,7 @@ The run directory itself (marker, lock, signals, status, atomic writes, resume c
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -216,9 +217,21 @@ def run_shield(cfg: TrainConfig) -> Any | None:
         return task_shield_from_file(cfg.shield_file, cfg.task)
     if not cfg.shield:
         return None
-    from opsrl.envs.shielding import default_shield
+    return _default_shield(cfg.task, float(cfg.shield_lambda))
 
-    return default_shield(cfg.task, cfg.shield_lambda)
+
+@functools.lru_cache(maxsize=32)
+def _default_shield(task: str, lam: float) -> Any:
+    """:func:`opsrl.envs.shielding.default_shield`, without importing that module.
+
+    It wraps stable-baselines3 VecEnvs, so importing it imports torch; a jax run loads
+    without either. The same synthesis: the task's safety model solved for ``G !fail``.
+    """
+    from opsrl.shields.synthesis import synthesize
+    from opsrl.tasks.base import get_task
+
+    shield, _, _ = synthesize(get_task(task).safety_model(), lam)
+    return shield
 
 
 def only_member(run_dir: Path, policy_file: str) -> Path:
