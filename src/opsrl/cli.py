@@ -478,6 +478,12 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
     cmp.add_argument("--workers", type=int, help="processes for Basilisk episodes")
     cmp.add_argument(
+        "--trainer",
+        default="sb3",
+        help="trainer of PPO and shielded PPO: sb3 | jax (opsrl.agents.trainers) "
+        "(default: %(default)s)",
+    )
+    cmp.add_argument(
         "--param",
         action="append",
         metavar="NAME=VALUE",
@@ -779,6 +785,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             workers=args.workers,
             log=lambda m: _say(m),
             task_params=_task_params(args),
+            trainer=args.trainer,
         )
     except KeyboardInterrupt:
         _say(f"[yellow]interrupted: finished parts kept in {out}; rerun to resume")

@@ -16,6 +16,33 @@ import yaml
 
 from opsrl.tasks.base import ConfigError, get_task
 
+BUILTIN_TRAINERS = ("sb3", "jax")
+"""The trainers opsrl ships (:mod:`opsrl.agents.trainers` holds their implementations)."""
+_TRAINER_NAMES: set[str] = set()
+
+
+def add_trainer_name(name: str) -> None:
+    """Make ``name`` a valid ``trainer``.
+
+    :func:`opsrl.agents.trainers.register_trainer` records it here, so a config naming a
+    plug-in trainer is accepted.
+    """
+    _TRAINER_NAMES.add(name)
+
+
+def remove_trainer_name(name: str) -> None:
+    """Undo :func:`add_trainer_name`."""
+    _TRAINER_NAMES.discard(name)
+
+
+def trainer_names() -> list[str]:
+    """Every valid ``trainer``: built-ins, the ``opsrl.trainers`` entry points, registered."""
+    from importlib.metadata import entry_points
+
+    plugins = {ep.name for ep in entry_points(group="opsrl.trainers")}
+    return sorted({*BUILTIN_TRAINERS, *plugins, *_TRAINER_NAMES})
+
+
 MAX_TIMESTEPS = 1_000_000_000
 """Largest ``timesteps`` accepted: about 16 hours at the ~17,000 env steps/s PPO trains here
 (README, benchmark table); a longer run is a mistake more often than a plan."""
@@ -169,8 +196,8 @@ class TrainConfig:
             raise ConfigError("shield_lambda", self.shield_lambda, "must be in [0, 1]")
         if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0):
             raise ConfigError("intervention_penalty", self.intervention_penalty, "must be >= 0")
-        if not isinstance(self.trainer, str) or not self.trainer:
-            raise ConfigError("trainer", self.trainer, "must name a trainer, e.g. 'sb3' or 'jax'")
+        if self.trainer not in BUILTIN_TRAINERS and self.trainer not in trainer_names():
+            raise ConfigError("trainer", self.trainer, f"known trainers: {trainer_names()}")
         if self.shield_file is not None:
             if not isinstance(self.shield_file, str) or not self.shield_file:
                 raise ConfigError("shield_file", self.shield_file, "must be a file path")

@@ -294,7 +294,8 @@ def test_saved_policy_acts_as_the_jitted_policy(shielded_run, tmp_path):
 def test_bad_trainer_and_seeds_are_config_errors(tmp_path):
     with pytest.raises(Exception, match="trainer"):
         TrainConfig(trainer="torch")
-    assert main(["train", "--seeds", "0-2", "--out", str(tmp_path / "x")]) == 2
+    # (sb3 trains --seeds one after another since the trainer interface: a range naming no seed)
+    assert main(["train", "--seeds", "2-0", "--out", str(tmp_path / "x")]) == 2
     assert main(["train", "--trainer", "jax", "--seeds", "a-b", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 

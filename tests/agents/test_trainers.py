@@ -155,7 +155,7 @@ def test_registry_and_refusals(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"trainer.*known trainers"):
         trainers.get_trainer("nope")
     with pytest.raises(ConfigError, match=r"trainer.*known trainers"):
-        trainers.train(TrainConfig(trainer="nope"), tmp_path / "r")
+        TrainConfig(trainer="nope")
     from opsrl.agents import ppo
 
     with pytest.raises(ConfigError, match=r"trainer='jax'"):
@@ -178,8 +178,9 @@ def test_registry_and_refusals(tmp_path: Path) -> None:
             "trained": str(tmp_path / "f")}  # fmt: skip
         assert isinstance(trainers.get_trainer("fake"), trainers.Trainer)
     finally:
-        trainers._REGISTERED.pop("fake")
-        trainers._LOADED.pop("fake")
+        trainers.unregister_trainer("fake")
+    with pytest.raises(ConfigError, match=r"trainer.*known trainers"):
+        TrainConfig(trainer="fake")
 
 
 def test_loading_and_resuming_a_jax_run_imports_no_torch(tmp_path: Path) -> None:

@@ -1,5 +1,12 @@
 """The run directory: what opsrl writes into it, who may write it, and how a checkpoint is data.
 
+The one owner of a run directory for every trainer (:mod:`opsrl.agents.trainers`): marker,
+lock, status, atomic writes, resume checks (:func:`config_diff`), members (seeds x grid
+settings), the ``results.json`` document (:func:`results_document`, one JSON Schema for every
+trainer, validated on write and on load; older layouts converted by :func:`read_results`) and
+TensorBoard events written without torch (:func:`write_tensorboard`). Signals:
+:mod:`opsrl.agents.interrupt`.
+
 Layout (``opsrl train --out DIR``)::
 
     status.json              marker {"schema": "opsrl-run/1", "status": ..., "num_timesteps": ...}
@@ -7,8 +14,11 @@ Layout (``opsrl train --out DIR``)::
     checkpoint.safetensors   policy and optimizer tensors; the counters opsrl needs to resume
                              (JSON) sit in the same file's header, so one atomic rename saves both
     metrics.csv              one row per PPO iteration (stable-baselines3's CSV logger)
-    tb/                      TensorBoard event files
-    results.json             summary of the last training session
+    tb/                      TensorBoard event files (both trainers; jax: per member)
+    seed_<s>/, member_<k>/   members of a multi-seed / grid run, each a run directory of its own
+    results.json             summary of the last training session: opsrl-results/2
+                             (results.schema.json), one entry per member (seed, settings,
+                             final training reward, failure rate, policy path)
     members.json             jax trainer (``--trainer jax``): the members' configs, for a resume;
                              its checkpoint holds every member's state (opsrl.agents.jax_checkpoint)
     model.zip                only with ``--export-sb3``: a stable-baselines3 zip for SB3 users;

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from opsrl.agents import rundir
 from opsrl.agents.policy import Policy
-from opsrl.config import TrainConfig
+from opsrl.config import TrainConfig, add_trainer_name, remove_trainer_name
 from opsrl.tasks.base import ConfigError, load_object
 
 Layers = list[tuple[NDArray[np.float32], NDArray[np.float32]]]
@@ -106,7 +106,7 @@ class Trainer(Protocol):
         """The loaded policy's network as ``(layers, activation)``."""
 
 
-BUILTIN_TRAINERS: dict[str, str] = {
+BUILTIN_TRAINERS: dict[str, str] = {  # the names of opsrl.config.BUILTIN_TRAINERS
     "sb3": "opsrl.agents.ppo:SB3Trainer",
     "jax": "opsrl.agents.jax_ppo:JaxTrainer",
 }
@@ -122,6 +122,7 @@ def register_trainer(name: str, factory: str | Callable[[], Trainer]) -> None:
     """
     _REGISTERED[name] = factory
     _LOADED.pop(name, None)
+    add_trainer_name(name)  # a TrainConfig may now name it
 
 
 def _entry_points() -> dict[str, str]:
@@ -132,6 +133,13 @@ def _entry_points() -> dict[str, str]:
 def trainer_names() -> list[str]:
     """Every trainer: built-ins, entry-point plugins and trainers registered in this process."""
     return sorted({*BUILTIN_TRAINERS, *_entry_points(), *_REGISTERED})
+
+
+def unregister_trainer(name: str) -> None:
+    """Forget a trainer registered with :func:`register_trainer` (tests, plug-in reloads)."""
+    _REGISTERED.pop(name, None)
+    _LOADED.pop(name, None)
+    remove_trainer_name(name)
 
 
 def get_trainer(name: str) -> Trainer:

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from opsrl.agents import subspace
 from opsrl.errors import ConfigError
 from opsrl.studies.runner import Job, run_study
 
@@ -56,12 +57,12 @@ PAPER_TABLE6 = {
 
 
 def projection(n_params: int, d: int, seed: int) -> torch.Tensor:
-    """A D x d matrix with orthonormal columns: QR of a seeded standard-normal matrix."""
-    if not 1 <= d <= n_params:
-        raise ConfigError("d", d, f"must be in [1, D = {n_params}]")
-    g = torch.Generator().manual_seed(int(seed))
-    q, _ = torch.linalg.qr(torch.randn(n_params, d, generator=g, dtype=torch.float64))
-    return q.to(torch.float32)
+    """A D x d matrix with orthonormal columns.
+
+    :func:`opsrl.agents.subspace.dense_projection_torch`, the sb3 trainer's draw.
+    """
+    t: torch.Tensor = subspace.dense_projection_torch(n_params, d, seed)
+    return t
 
 
 class Subspace(torch.nn.Module):
@@ -94,7 +95,7 @@ class Subspace(torch.nn.Module):
 
     def materialize(self) -> None:
         """Set the wrapped module's weights to ``theta0 + P theta_d`` (differentiably)."""
-        theta = self.theta0 + self.P @ self.theta_d
+        theta = self.theta0 + subspace.project((self.P,), self.theta_d, self.n_params)
         i = 0
         for mod, name, shape in self._slots:
             n = math.prod(shape)

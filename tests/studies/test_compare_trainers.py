@@ -1,0 +1,46 @@
+"""``opsrl compare --trainer sb3|jax``: PPO and shielded PPO train through the trainer
+interface, a rerun reuses every part, and the report reads the directory."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from opsrl.agents import trainers
+from opsrl.studies import compare as cmp
+from opsrl.studies.compare import Preset
+
+TINY = Preset(ppo_timesteps=1536, ga_generations=2, ga_noise_seeds=2, episodes=2)
+
+
+@pytest.mark.parametrize("trainer", ["sb3", "jax"])
+def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: str) -> None:
+    out = tmp_path / "cmp"
+    kw = {"progress": False, "preset_override": TINY, "process_backends": False}
+    res = cmp.compare("stationkeep", "quick", out, trainer=trainer, log=lambda _m: None, **kw)
+    for name, shielded in (("ppo", False), ("shielded_ppo", True)):
+        run = trainers.load_run(out / name)
+        assert run.cfg.trainer == trainer and (run.shield is not None) == shielded
+        doc = json.loads((out / name / "results.json").read_text())
+        assert doc["schema"] == "opsrl-results/2" and doc["trainer"] == trainer
+    assert res["agents"]["PPO"]["interactions"] == 1536
+    assert res["fig9"]["PPO"] is not None and res["fig9"]["PPO"]["interactions"][-1] == 1536
+    settings = json.loads((out / "compare.json").read_text())
+    assert settings.get("trainer", "sb3") == trainer  # sb3 dirs keep the old marker
+    logs: list[str] = []
+    again = cmp.compare("stationkeep", "quick", out, trainer=trainer, log=logs.append, **kw)
+    assert again["agents"] == res["agents"]  # every part reused: the same numbers
+    assert not [m for m in logs if "kept" not in m]
+    from opsrl.report import write_report
+
+    assert write_report(out).is_file()
+    # the robustness study takes the compare's agents (``--agents-from``), whichever trainer
+    from opsrl.studies.robustness import Preset as RobPreset
+    from opsrl.studies.robustness import robustness
+
+    rob = robustness("stationkeep", RobPreset(points=2, samples=1), tmp_path / "rob",
+                     agents_from=out, workers=1, progress=False)  # fmt: skip
+    assert {"PPO", "shielded PPO"} <= set(rob["agents"])
+    assert len(rob["agents"]["PPO"]["points"]) == 4
