@@ -869,45 +869,29 @@ def _session(
     jax, _ = _jax()
     cfg = configs[0]
     ckpt_path = out / rundir.CHECKPOINT
-    lock: rundir.RunLock | None = None
-    claimed = False
-    with Signals() as signals:
-        try:
-            with signals.deferred():
-                start = None
-                if resume:
-                    lock = rundir.open_for_resume(out)
-                    if ckpt_path.exists():  # checked against this program before any write
-                        template = jax.eval_shape(program.v_init, _member_keys(configs))
-                        runner, metrics, state = jax_checkpoint.load(ckpt_path, template)
-                        start = _Start(runner, metrics, state["n_updates"], state)
-                    else:  # stopped before its first chunk: train from update 0
-                        _clear_members(out, configs)
-                else:
-                    lock = rundir.claim(out, force=force)  # marker, lock; deletes opsrl's files
-                claimed = True
-                cfg.save(out / rundir.CONFIG)  # records a resume's new timesteps
-                jax_checkpoint.save_members(out, configs, member_dirs(configs), extra)
-                rollout = cfg.n_envs * cfg.n_steps
-                done = start.n_updates * rollout if start else 0
-                rundir.write_status(out, "running", done, trainer="jax", checkpoint=bool(start))
+    with rundir.Session(out, trainer="jax") as session:  # lock, signals, Ctrl-C -> Interrupted
+        signals = session.signals
+        with signals.deferred():
+            start = None
             if resume:
-                at = f"at step {done:,}" if start else f"from step 0 (no {rundir.CHECKPOINT} yet)"
-                say(f"resuming {out} {at}; training to {program.total * rollout:,} timesteps")
-            return _run(configs, out, program, progress, signals, start, record or {})
-        except KeyboardInterrupt as e:
-            stop = _interrupted(e)
-            stop.run_dir = out if claimed else None
-            if claimed and stop.checkpoint_timesteps is None:  # stopped before the chunk loop
-                st = rundir.read_status(out) or {}
-                ckpt, steps = bool(st.get("checkpoint")), int(st.get("num_timesteps", 0))
-                stop.checkpoint_timesteps = steps if ckpt else None
-                if st.get("status") == "running":
-                    rundir.write_status(out, "interrupted", steps, trainer="jax", checkpoint=ckpt)
-            raise stop from None
-        finally:
-            if lock is not None:
-                lock.release()
+                session.reopen()
+                if ckpt_path.exists():  # checked against this program before any write
+                    template = jax.eval_shape(program.v_init, _member_keys(configs))
+                    runner, metrics, state = jax_checkpoint.load(ckpt_path, template)
+                    start = _Start(runner, metrics, state["n_updates"], state)
+                else:  # stopped before its first chunk: train from update 0
+                    _clear_members(out, configs)
+            else:
+                session.claim(force)  # marker, lock; deletes opsrl's files
+            cfg.save(out / rundir.CONFIG)  # records a resume's new timesteps
+            jax_checkpoint.save_members(out, configs, member_dirs(configs), extra)
+            rollout = cfg.n_envs * cfg.n_steps
+            done = start.n_updates * rollout if start else 0
+            session.status("running", done, checkpoint=bool(start))
+        if resume:
+            at = f"at step {done:,}" if start else f"from step 0 (no {rundir.CHECKPOINT} yet)"
+            say(f"resuming {out} {at}; training to {program.total * rollout:,} timesteps")
+        return _run(configs, out, program, progress, signals, start, record or {})
 
 
 def _interrupted(e: KeyboardInterrupt) -> Interrupted:

@@ -387,13 +387,12 @@ def train(
     torch.set_num_threads(cfg.torch_threads)
     # Argument validation of torch distributions costs ~25% of PPO's time at this size.
     torch.distributions.Distribution.set_default_validate_args(False)
-    lock: rundir.RunLock | None = None
     venv: VecEnv | None = None
-    claimed = False
-    with _Signals(note=say) as signals:
+    with rundir.Session(out, note=say) as session:  # lock, signals, Ctrl-C -> Interrupted
+        signals = session.signals
         try:
             if resume:
-                lock = rundir.open_for_resume(out)
+                session.reopen()
                 ckpt = rundir.load_checkpoint(out)
                 if ckpt is not None:
                     rundir.check_config(
@@ -404,7 +403,6 @@ def train(
                         cfg, rundir.read_config(out).to_dict(), rundir.CONFIG, str(out)
                     )
                 venv = make_vec_env(cfg)
-                claimed = True
                 with signals.deferred():
                     cfg.save(out / rundir.CONFIG)  # records a new --timesteps
                     if ckpt is None:
@@ -414,22 +412,13 @@ def train(
                 ckpt = None
                 venv = make_vec_env(cfg)  # validates task, backend and parameters first
                 with signals.deferred():
-                    lock = rundir.claim(out, force=force)
-                    claimed = True
+                    session.claim(force)
                     cfg.save(out / rundir.CONFIG)
             return _train_session(cfg, out, venv, ckpt, signals, progress, export_sb3, say)
-        except Interrupted as e:
-            e.run_dir = out if claimed else None
-            if claimed and e.checkpoint_timesteps is None:
-                st = rundir.read_status(out) or {}
-                e.checkpoint_timesteps = st.get("num_timesteps") if st.get("checkpoint") else None
-            raise
         finally:
             if venv is not None:
                 with contextlib.suppress(Exception):  # workers may be gone after a Ctrl-C
                     venv.close()
-            if lock is not None:
-                lock.release()
 
 
 def _train_session(
@@ -574,19 +563,14 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
 
 # --- the Trainer (opsrl.agents.trainers) ---------------------------------------------------
 
-GRID_FIELDS = (
-    "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef", "learning_rate",
-    "max_grad_norm", "intervention_penalty",
-)  # fmt: skip
-"""Fields a grid may vary (those of the jax trainer): each member is a run of its own here."""
-
 
 class SB3Trainer:
     """stable-baselines3 PPO behind :class:`opsrl.agents.trainers.Trainer`.
 
-    Several seeds (and grid settings) train one after another, each member a run directory
-    of its own (``seed_<s>/``, ``member_<k>/``) inside run directory ``out``, which holds the
-    marker, the first member's ``config.yaml`` and the members' ``results.json``.
+    Several seeds train one after another, each member a run directory of its own
+    (``seed_<s>/``) inside run directory ``out``, which holds the marker, the first member's
+    ``config.yaml`` and the members' ``results.json``. A grid is refused (the jax trainer
+    trains one as one program; here each setting is a run of its own).
     """
 
     name = "sb3"
@@ -614,7 +598,10 @@ class SB3Trainer:
             name = next(iter(options))
             raise ConfigError(name, options[name], "is not an option of trainer: sb3 (try jax)")
         self.check(cfg)
-        members = rundir.expand_members(cfg, seeds, grid, GRID_FIELDS)
+        if grid:
+            raise ConfigError("grid", dict(grid), "a grid in one program needs trainer: jax; "
+                              "with sb3 train each setting as a run of its own")  # fmt: skip
+        members = rundir.expand_members(cfg, seeds, None, ())
         if len(members) == 1:
             return train(members[0], out, force=force, progress=progress,
                          export_sb3=export_sb3, report=report)  # fmt: skip
@@ -647,8 +634,7 @@ class SB3Trainer:
         fresh: bool,
     ) -> dict[str, Any]:
         """Train (or resume) each member in turn, then write the run's marker and results."""
-        dirs = rundir.member_dirs(members, GRID_FIELDS)
-        settings = rundir.varying(members, GRID_FIELDS)
+        dirs = rundir.member_dirs(members, ())
         docs = []
         rundir.write_status(out, "running", 0, trainer=self.name)
         for c, rel in zip(members, dirs, strict=True):
@@ -660,8 +646,7 @@ class SB3Trainer:
                 raise
             m = doc["members"][0]
             docs.append(doc)
-            m.update(dir=rel, policy=f"{rel}/{m['policy']}",
-                     settings={f: getattr(c, f) for f in settings})  # fmt: skip
+            m.update(dir=rel, policy=f"{rel}/{m['policy']}")
         wall = sum(doc["wall_s"] for doc in docs)
         trained = max(doc["trained_timesteps"] for doc in docs)
         results = rundir.results_document(
@@ -669,8 +654,6 @@ class SB3Trainer:
             num_timesteps=min(doc["num_timesteps"] for doc in docs), trained_timesteps=trained,
             wall_s=wall, reward_statistic=rundir.SB3_REWARD_STATISTIC,
             env_steps_per_s=sum(d["trained_timesteps"] for d in docs) / wall if wall else None,
-            **({"grid": {f: list(dict.fromkeys(getattr(c, f) for c in members))
-                         for f in settings}} if settings else {}),
         )  # fmt: skip
         rundir.write_results(out, results)
         rundir.write_status(out, "done", results["num_timesteps"], trainer=self.name)
@@ -762,8 +745,6 @@ def _stored_members(run_dir: Path) -> list[TrainConfig] | None:
     """The members of a multi-member sb3 run (their ``config.yaml``), None for a single run."""
     dirs = sorted(run_dir.glob("seed_*"), key=lambda p: int(p.name[5:]) if p.name[5:].isdigit()
                   else -1)  # fmt: skip
-    dirs += sorted(run_dir.glob("member_*"), key=lambda p: int(p.name[7:]) if p.name[7:].isdigit()
-                   else -1)  # fmt: skip
     dirs = [d for d in dirs if (d / rundir.CONFIG).exists()]
     if not dirs:
         return None

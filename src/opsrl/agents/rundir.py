@@ -45,9 +45,10 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -696,3 +697,71 @@ def write_tensorboard(
     writer.close()
     shutil.rmtree(tb_dir, ignore_errors=True)
     tmp.replace(tb_dir)
+
+
+# --- a training session: signals, lock, and what a Ctrl-C leaves behind ----------------------
+
+
+class Session:
+    """One training session of run directory ``out``, for every trainer.
+
+    A context manager: SIGINT / SIGTERM raise :class:`~opsrl.agents.interrupt.Interrupted`
+    (:class:`~opsrl.agents.interrupt.Signals`, :attr:`signals`; hold them back with
+    ``session.signals.deferred()`` while writing). :meth:`claim` creates (or, with ``force``,
+    empties) the directory and :meth:`reopen` reopens it for a resume, each holding its lock
+    until the session ends. An interruption leaving the block is an ``Interrupted`` naming the
+    run directory (once claimed) and the checkpoint on disk (from the marker, unless the
+    trainer set it), and a marker still saying ``running`` is set to ``interrupted``.
+    """
+
+    def __init__(
+        self, out: Path, trainer: str | None = None, note: Callable[[str], None] | None = None
+    ) -> None:
+        from opsrl.agents.interrupt import Signals
+
+        self.out = Path(out)
+        self.trainer = trainer
+        self.signals = Signals(note=note)
+        self.lock: RunLock | None = None
+        self.claimed = False
+
+    def claim(self, force: bool) -> None:
+        """:func:`claim` ``out``: marker written, lock held, opsrl's old entries deleted."""
+        self.lock = claim(self.out, force=force)
+        self.claimed = True
+
+    def reopen(self) -> None:
+        """:func:`open_for_resume`: the lock of an existing run directory."""
+        self.lock = open_for_resume(self.out)
+        self.claimed = True
+
+    def status(self, status: str, num_timesteps: int, **extra: Any) -> None:
+        """:func:`write_status`, naming the session's trainer."""
+        if self.trainer is not None:
+            extra = {"trainer": self.trainer, **extra}
+        write_status(self.out, status, num_timesteps, **extra)
+
+    def __enter__(self) -> Session:
+        self.signals.__enter__()
+        return self
+
+    def __exit__(self, typ: Any, e: BaseException | None, tb: Any) -> None:
+        from opsrl.agents.interrupt import Interrupted
+
+        try:
+            if isinstance(e, KeyboardInterrupt):
+                stop = e if isinstance(e, Interrupted) else Interrupted(
+                    getattr(e, "signum", signal.SIGINT))  # fmt: skip
+                stop.run_dir = self.out if self.claimed else None
+                if self.claimed and stop.checkpoint_timesteps is None:  # before any checkpoint
+                    st = read_status(self.out) or {}
+                    ckpt, steps = bool(st.get("checkpoint")), int(st.get("num_timesteps", 0))
+                    stop.checkpoint_timesteps = steps if ckpt else None
+                    if st.get("status") == "running":
+                        self.status("interrupted", steps, checkpoint=ckpt)
+                if stop is not e:
+                    raise stop from None
+        finally:
+            if self.lock is not None:
+                self.lock.release()
+            self.signals.__exit__()
