@@ -12,7 +12,7 @@ from opsrl.agents import trainers
 from opsrl.studies import compare as cmp
 from opsrl.studies.compare import Preset
 
-TINY = Preset(ppo_timesteps=1536, ga_generations=2, ga_noise_seeds=2, episodes=2)
+TINY = Preset(ppo_timesteps=3072, ga_generations=2, ga_noise_seeds=2, episodes=2)
 
 
 @pytest.mark.parametrize("trainer", ["sb3", "jax"])
@@ -25,8 +25,10 @@ def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: 
         assert run.cfg.trainer == trainer and (run.shield is not None) == shielded
         doc = json.loads((out / name / "results.json").read_text())
         assert doc["schema"] == "opsrl-results/2" and doc["trainer"] == trainer
-    assert res["agents"]["PPO"]["interactions"] == 1536
-    assert res["fig9"]["PPO"] is not None and res["fig9"]["PPO"]["interactions"][-1] == 1536
+    assert res["agents"]["PPO"]["interactions"] == 3072
+    # Fig. 9's curve from either trainer's metrics.csv (episodes of 128 decisions end at 3072)
+    curve = res["fig9"]["PPO"]
+    assert curve is not None and curve["interactions"][-1] == 3072
     settings = json.loads((out / "compare.json").read_text())
     assert settings.get("trainer", "sb3") == trainer  # sb3 dirs keep the old marker
     logs: list[str] = []
