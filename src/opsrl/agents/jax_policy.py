@@ -138,29 +138,11 @@ def policy_layers(params: dict[str, Any]) -> tuple[list[Any], str]:
     return [(w.astype(np.float32), b.astype(np.float32)) for w, b in layers], "tanh"
 
 
-def is_jax_run(run_dir: Path) -> bool:
-    """Whether ``run_dir`` (or the config it holds) was trained with ``trainer: jax``."""
-    cfg_path = Path(run_dir) / "config.yaml"
-    return cfg_path.exists() and load_yaml(cfg_path).get("trainer") == "jax"
-
-
 def load_run(run_dir: Path) -> tuple[TrainConfig, JaxMLPPolicy]:
     """Config and policy of a jax run directory (or one seed's ``seed_<s>/`` of it)."""
     run_dir = Path(run_dir)
     cfg = from_dict(load_yaml(run_dir / "config.yaml"), source=str(run_dir / "config.yaml"))
-    path = run_dir / POLICY_FILE
-    if not path.exists():
-        seeds = sorted(run_dir.glob(f"seed_*/{POLICY_FILE}"))
-        seeds += sorted(run_dir.glob(f"member_*/{POLICY_FILE}"))  # a grid's members
-        if len(seeds) != 1:
-            sub = "member_<k>" if (run_dir / "member_0").is_dir() else "seed_<s>"
-            raise ConfigError(
-                "run",
-                str(run_dir),
-                f"holds {len(seeds)} policies (one per seed or grid member); pass --run "
-                f"{run_dir}/{sub}"
-                if seeds
-                else f"holds no {POLICY_FILE}",
-            )
-        path = seeds[0]
+    from opsrl.agents.rundir import only_member
+
+    path = only_member(run_dir, POLICY_FILE) / POLICY_FILE
     return cfg, JaxMLPPolicy.load(path, name=f"{'shielded ' if cfg.shield else ''}ppo-jax")

@@ -685,9 +685,9 @@ class SB3Trainer:
     def load(self, run_dir: Path) -> LoadedRun:
         """The run's PPO as an :class:`~opsrl.agents.policy.SB3Policy`, with its shield."""
         from opsrl.agents.policy import SB3Policy
-        from opsrl.agents.trainers import LoadedRun, only_member, run_shield
+        from opsrl.agents.trainers import LoadedRun, run_shield
 
-        run_dir = only_member(Path(run_dir), rundir.CHECKPOINT) if _stored_members(
+        run_dir = rundir.only_member(Path(run_dir), rundir.CHECKPOINT) if _stored_members(
             Path(run_dir)) else Path(run_dir)  # fmt: skip
         cfg, model = load_run(run_dir)
         name = f"{'shielded ' if cfg.shield else ''}ppo ({run_dir})"

@@ -765,3 +765,25 @@ class Session:
             if self.lock is not None:
                 self.lock.release()
             self.signals.__exit__()
+
+
+def only_member(run_dir: Path, policy_file: str) -> Path:
+    """The directory holding a run's one policy; ConfigError when the run has several members.
+
+    ``run_dir`` itself when it holds ``policy_file``, else its single ``seed_*`` /
+    ``member_*`` directory holding one.
+    """
+    run_dir = Path(run_dir)
+    if (run_dir / policy_file).exists():
+        return run_dir
+    found = sorted(p.parent for p in run_dir.glob(f"seed_*/{policy_file}"))
+    found += sorted(p.parent for p in run_dir.glob(f"member_*/{policy_file}"))
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise ConfigError("run", str(run_dir), f"holds no {policy_file}")
+    sub = "member_<k>" if (run_dir / "member_0").is_dir() else "seed_<s>"
+    raise ConfigError(
+        "run", str(run_dir), f"holds {len(found)} policies (one per seed or grid member); pass "
+        f"--run {run_dir}/{sub}",
+    )  # fmt: skip

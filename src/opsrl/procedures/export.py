@@ -1,12 +1,10 @@
 """``opsrl export``: a trained policy and its shield as plain arrays (and ONNX) for onboard use.
 
 The exported network is an MLP given as ``(W, b)`` layers and an activation name, so any
-trainer's policy plugs in: :func:`mlp_from_sb3` reads stable-baselines3's PPO (the run's
-``checkpoint.safetensors`` via :func:`opsrl.agents.ppo.load_run`); a second trainer (the JAX
-PPO of ``agents/jax_ppo.py``) only needs a function returning the same
-``MLP(layers, activation)`` from its parameters and :func:`export_npz` writes it unchanged.
-:func:`export_run` takes any run: it loads it through :func:`opsrl.agents.trainers.load_run`
-and asks the run for its network (:meth:`~opsrl.agents.trainers.LoadedRun.network`).
+trainer's policy plugs in: :func:`export_run` loads the run through
+:func:`opsrl.agents.trainers.load_run` and asks it for its network
+(:meth:`~opsrl.agents.trainers.LoadedRun.network`, each trainer's ``network``);
+:func:`mlp_from_sb3` and :func:`mlp_from_jax` give the same ``MLP`` from a model or arrays.
 The shield table (Fig. 2) travels with it: its abstraction's variables as observation
 readouts (:meth:`~opsrl.tasks.observation.ObservationModels.readout_matrix`) and thresholds,
 the allowed table and the strategy. :mod:`.onboard` runs it with numpy alone.
