@@ -192,3 +192,56 @@ def test_loading_and_resuming_a_jax_run_imports_no_torch(tmp_path: Path) -> None
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def tb_scalars(tb_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """The scalars of the TensorBoard event files under ``tb_dir`` (tensorboard's reader)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tb_dir))
+    acc.Reload()
+    return {t: [(e.step, e.value) for e in acc.Scalars(t)] for t in acc.Tags()["scalars"]}
+
+
+def test_tensorboard_events_are_the_metrics(tmp_path: Path) -> None:
+    metrics = {"ep_return_mean": np.array([np.nan, 0.25, 0.5]), "episodes": np.array([0, 3, 4])}
+    rundir.write_tensorboard(tmp_path / "tb", metrics, 128)
+    rundir.write_tensorboard(tmp_path / "tb", metrics, 128)  # rewritten, not appended
+    got = tb_scalars(tmp_path / "tb")
+    assert got["train/ep_return_mean"] == [(256, 0.25), (384, 0.5)]  # NaN rows left out
+    assert got["train/episodes"] == [(128, 0.0), (256, 3.0), (384, 4.0)]
+    assert len(list((tmp_path / "tb").iterdir())) == 1
+
+
+def test_sb3_members_resume_one_after_another(tmp_path: Path) -> None:
+    out = tmp_path / "m"
+    first = trainers.train(TrainConfig(**{**SMALL, "timesteps": 512}), out, seeds=[1, 0],
+                           progress=False)  # fmt: skip
+    assert [m["dir"] for m in first["members"]] == ["seed_1", "seed_0"]
+    assert rundir.read_status(out)["status"] == "done"  # type: ignore[index]
+    again = trainers.resume(out, 1024, progress=False)
+    assert [m["seed"] for m in again["members"]] == [1, 0]
+    assert again["num_timesteps"] == 1024
+    for m in again["members"]:
+        assert rundir.read_status(out / m["dir"])["num_timesteps"] == 1024  # type: ignore[index]
+    assert trainers.load_run(out / "seed_0").cfg.timesteps == 1024  # recorded in config.yaml
+
+
+def test_training_and_resuming_a_shielded_jax_run_import_no_torch(tmp_path: Path) -> None:
+    """``opsrl train --trainer jax`` and ``--resume`` of it: neither torch nor stable-baselines3."""
+    out = tmp_path / "run"
+    cfg, run = str(tmp_path / "c.yaml"), str(out)
+    code = (
+        "import sys; from opsrl.cli import main; "
+        f"a = ['--task', 'stationkeep', '--config', {cfg!r}, '--no-progress']; "
+        f"assert main(['train', '--trainer', 'jax', '--shield', '--out', {run!r}, *a]) == 0; "
+        f"assert main(['train', '--resume', {run!r}, '--timesteps', '256', '--no-progress']) == 0; "
+        "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
+    )  # fmt: skip
+    (tmp_path / "c.yaml").write_text("timesteps: 128\nn_envs: 2\nn_steps: 64\nn_minibatches: 2\n"
+                                     "n_epochs: 1\ncheckpoint_every: 0\n")  # fmt: skip
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split()[-2:] == ["False", "False"]
+    doc = rundir.read_results(out)
+    assert doc is not None and doc["num_timesteps"] == 256 and doc["trainer"] == "jax"

@@ -29,6 +29,17 @@ def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: 
     # Fig. 9's curve from either trainer's metrics.csv (episodes of 128 decisions end at 3072)
     curve = res["fig9"]["PPO"]
     assert curve is not None and curve["interactions"][-1] == 3072
+    # TensorBoard events for either trainer, the same numbers as metrics.csv
+    from tests.agents.test_trainers import tb_scalars
+
+    tb = tb_scalars(next((out / "ppo").rglob("events.out.tfevents.*")).parent)
+    assert tb, "no TensorBoard scalars"
+    if trainer == "jax":
+        import pandas as pd
+
+        m = pd.read_csv(out / "ppo" / "metrics.csv")
+        assert [v for _, v in tb["train/episodes"]] == m["episodes"].astype(float).tolist()
+        assert [s for s, _ in tb["train/episodes"]] == m["num_timesteps"].tolist()
     settings = json.loads((out / "compare.json").read_text())
     assert settings.get("trainer", "sb3") == trainer  # sb3 dirs keep the old marker
     logs: list[str] = []

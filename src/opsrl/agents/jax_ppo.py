@@ -569,10 +569,14 @@ def make_train(
 
 
 def default_shield(task: str, lam: float) -> Any:
-    """The task's default lambda-shield (the one the SB3 trainer's BatchCore applies)."""
-    from opsrl.envs.shielding import default_shield as synth
+    """The task's default lambda-shield (the one the SB3 trainer's BatchCore applies).
 
-    return synth(task, lam)
+    Synthesised without importing :mod:`opsrl.envs.shielding` (which imports torch):
+    :func:`opsrl.agents.trainers.default_shield`, the same synthesis.
+    """
+    from opsrl.agents.trainers import default_shield as synth
+
+    return synth(task, float(lam))
 
 
 def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]:

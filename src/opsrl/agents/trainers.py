@@ -225,11 +225,11 @@ def run_shield(cfg: TrainConfig) -> Any | None:
         return task_shield_from_file(cfg.shield_file, cfg.task)
     if not cfg.shield:
         return None
-    return _default_shield(cfg.task, float(cfg.shield_lambda))
+    return default_shield(cfg.task, float(cfg.shield_lambda))
 
 
 @functools.lru_cache(maxsize=32)
-def _default_shield(task: str, lam: float) -> Any:
+def default_shield(task: str, lam: float) -> Any:
     """:func:`opsrl.envs.shielding.default_shield`, without importing that module.
 
     It wraps stable-baselines3 VecEnvs, so importing it imports torch; a jax run loads
