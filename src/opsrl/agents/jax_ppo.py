@@ -60,9 +60,6 @@ torch ``SubspacePolicy`` of :mod:`opsrl.studies.intrinsic_dim` (whose only param
 
 from __future__ import annotations
 
-import itertools
-import json
-import math
 import shutil
 import signal
 import time
@@ -83,37 +80,65 @@ from opsrl.agents.jax_policy import (
     Params,
     _jax,
     init_params,
-    is_jax_run,
     load_policy_params,
     load_run,
+    policy_layers,
     policy_logits,
     save_policy,
     value,
+)
+from opsrl.agents.subspace import (  # one subspace implementation (paper Sec. II.C)
+    DENSE_MAX,
+    PROJECTIONS,
+    Subspace,
+    SubState,
+    _flat_layout,
+    _net_layout,
+    choose_projection,
+    count_params,
+    fastfood_len,
+    flatten_params,
+    fwht,
+    jax_fold,
+    make_projection,
+    project,
+    unflatten_params,
 )
 from opsrl.config import TrainConfig
 from opsrl.envs.core import resolve_params
 from opsrl.tasks.base import ConfigError, get_task
 
-__all__ = [
+__all__ = [  # the subspace names are opsrl.agents.subspace's, re-exported
+    "DENSE_MAX",
     "HYPER_FIELDS",
     "POLICY_FILE",
     "PROJECTIONS",
     "SHAPE_FIELDS",
     "Hyper",
     "JaxMLPPolicy",
+    "SubState",
     "Subspace",
+    "_flat_layout",
     "check_members",
+    "choose_projection",
+    "count_params",
     "expand_grid",
+    "fastfood_len",
+    "flatten_params",
+    "fwht",
     "init_params",
-    "is_jax_run",
+    "jax_fold",
     "load_policy_params",
     "load_run",
     "make_parts",
+    "make_projection",
     "make_train",
     "policy_logits",
+    "project",
     "save_policy",
     "train",
     "train_members",
+    "unflatten_params",
     "value",
 ]
 
@@ -153,180 +178,6 @@ def adam_update(
         denom = jnp.sqrt(nu[k]) / jnp.sqrt(bc2) + eps
         new[k] = params[k] - (lr / bc1) * mu[k] / denom
     return new, AdamState(t, mu, nu), norm
-
-
-# -- random-subspace training (paper Sec. II.C; Li et al. 2018) ----------------------------------
-PROJECTIONS = ("auto", "dense", "fastfood")
-DENSE_MAX = 2**20
-"""``projection="auto"``: dense while D * d <= this many floats (4 MiB a member), else fastfood:
-measured in a scan on stationkeeping (D = 9,220), a gradient step through dense P costs 0.11 ms at
-d = 30, 0.68 ms at d = 300 and 4.5 ms at d = 1,000, through fastfood 0.5-0.57 ms at any d."""
-_SUBSPACE_SALT = 0x5B5
-"""``fold_in`` constant of the projection's key (the member's key itself is left unsplit)."""
-
-
-class SubState(NamedTuple):
-    """A member's subspace: ``theta = theta0 + P theta_d`` (:func:`expand`).
-
-    ``proj`` is ``(P,)`` (dense, D x d) or ``(B, perm, G)`` (fastfood, length L each).
-    """
-
-    theta_d: Any
-    theta0: Any
-    proj: tuple[Any, ...]
-
-
-def fwht(x: Any) -> Any:
-    """Unnormalised Walsh-Hadamard transform of the last axis (length L = 2^k): ``H_L x``.
-
-    ``H_L`` is Sylvester's ``[[H, H], [H, -H]]`` (``scipy.linalg.hadamard``); log2 L butterfly
-    stages, each a reshape to (..., L / 2h, 2, h) and ``(a + b, a - b)``: O(L log L).
-    """
-    _, jnp = _jax()
-    n = x.shape[-1]
-    if n & (n - 1):
-        raise ValueError(f"fwht needs a power-of-two length, got {n}")
-    lead, h = x.shape[:-1], 1
-    while h < n:
-        y = x.reshape(*lead, n // (2 * h), 2, h)
-        a, b = y[..., 0, :], y[..., 1, :]
-        x = jnp.stack([a + b, a - b], axis=-2).reshape(*lead, n)
-        h *= 2
-    return x
-
-
-def fastfood_len(n_params: int) -> int:
-    """L = 2^ceil(log2 D): the padded length of the fastfood transform."""
-    return 1 << max(0, (int(n_params) - 1).bit_length())
-
-
-def choose_projection(n_params: int, d: int, projection: str = "auto") -> str:
-    """The projection used: ``auto`` is ``dense`` when D * d <= :data:`DENSE_MAX`, else fastfood.
-
-    ConfigError for an unknown name or a d outside [1, D] (dense) / [1, L] (fastfood).
-    """
-    if projection not in PROJECTIONS:
-        raise ConfigError("projection", projection, f"choose one of {list(PROJECTIONS)}")
-    if projection == "auto":
-        projection = "dense" if n_params * d <= DENSE_MAX else "fastfood"
-    top = n_params if projection == "dense" else fastfood_len(n_params)
-    if isinstance(d, bool) or not isinstance(d, int) or not 1 <= d <= top:
-        raise ConfigError("subspace_dim", d, f"must be an integer in [1, {top}] ({projection})")
-    return projection
-
-
-def make_projection(key: Any, n_params: int, d: int, kind: str) -> tuple[Any, ...]:
-    """The random arrays of a D x d projection (``kind`` ``dense`` or ``fastfood``).
-
-    dense: ``(P,)`` with P the Q of the reduced QR of a D x d standard-normal matrix
-    (orthonormal columns; D * d floats). fastfood: ``(B, perm, G)``, B random +-1, perm a
-    random permutation of range(L), G standard normal (3 L numbers); see :func:`project`.
-    """
-    jax, jnp = _jax()
-    if kind == "dense":
-        q, _ = jnp.linalg.qr(jax.random.normal(key, (n_params, d), jnp.float32))
-        return (q,)
-    n = fastfood_len(n_params)
-    kb, kp, kg = jax.random.split(key, 3)
-    b = jax.random.rademacher(kb, (n,), jnp.float32)
-    g = jax.random.normal(kg, (n,), jnp.float32)
-    return b, jax.random.permutation(kp, n).astype(jnp.int32), g
-
-
-def project(proj: tuple[Any, ...], theta_d: Any, n_params: int) -> Any:
-    """``P theta_d`` (length D) for the arrays of :func:`make_projection`.
-
-    Fastfood (Li et al. 2018, after Le, Sarlos & Smola 2013): pad theta_d to L, then
-    ``V x = H G Pi H B x`` (H unnormalised Walsh-Hadamard, :func:`fwht`), keep the first D
-    entries. Column j of V is ``H G Pi (b_j H e_j)``: ``Pi H B e_j`` has entries +-1, so
-    ``||V e_j||^2 = (G u)^T H^T H (G u) = L sum(G^2)`` exactly (H^T H = L I). Dividing by
-    ``sqrt(L sum(G^2))`` makes every column in R^L unit norm; keeping D of its L entries
-    leaves an expected squared norm D / L, so a further ``1 / sqrt(D / L)`` gives column norms
-    ~1 (together: ``1 / sqrt(D sum(G^2))``). Columns are only nearly orthogonal (unlike dense).
-    """
-    _, jnp = _jax()
-    if len(proj) == 1:
-        return proj[0] @ theta_d
-    b, perm, g = proj
-    x = jnp.pad(theta_d, (0, b.shape[0] - theta_d.shape[0]))
-    x = fwht(g * fwht(b * x)[perm])[:n_params]
-    return x / jnp.sqrt(n_params * jnp.sum(g * g))
-
-
-def _flat_layout(params: Params) -> list[tuple[str, tuple[int, ...]]]:
-    """(name, shape) in the fixed flattening order: sorted names (pi before vf)."""
-    return [(k, tuple(params[k].shape)) for k in sorted(params)]
-
-
-def _net_layout(obs_dim: int, n_modes: int, net_arch: Sequence[int]) -> list[Any]:
-    """The :func:`_flat_layout` of the networks of :func:`init_params` (shapes only)."""
-    jax, _ = _jax()
-    shapes = jax.eval_shape(lambda: init_params(jax.random.key(0), obs_dim, n_modes, net_arch))
-    return _flat_layout(shapes)
-
-
-def flatten_params(params: Params) -> Any:
-    """The network's D parameters as one vector (:func:`_flat_layout` order)."""
-    _, jnp = _jax()
-    return jnp.concatenate([params[k].reshape(-1) for k, _ in _flat_layout(params)])
-
-
-def unflatten_params(flat: Any, layout: Sequence[tuple[str, tuple[int, ...]]]) -> Params:
-    """Inverse of :func:`flatten_params` for the layout of a template network."""
-    out, i = {}, 0
-    for k, shape in layout:
-        n = math.prod(shape)
-        out[k] = flat[i : i + n].reshape(shape)
-        i += n
-    return out
-
-
-def count_params(obs_dim: int, n_modes: int, net_arch: Sequence[int]) -> int:
-    """D: the number of parameters of the policy and value networks together."""
-    return sum(math.prod(shape) for _, shape in _net_layout(obs_dim, n_modes, net_arch))
-
-
-class Subspace(NamedTuple):
-    """Random-subspace PPO of a program: ``d`` trained numbers, ``projection`` dense/fastfood.
-
-    Every member trains ``theta_d`` (d numbers, zero at the start) with
-    ``theta = theta0 + P theta_d``: theta0 is the member's usual initialisation (the one the
-    full network of that seed starts from) and P is drawn from ``fold_in(member key,
-    0x5B5)`` (the member key is ``jax.random.key(seed, impl="rbg")``; folding leaves the
-    key's own draws, the network and the episodes, unchanged). Use :meth:`of`.
-    """
-
-    d: int
-    projection: str
-    n_params: int
-
-    @classmethod
-    def of(cls, d: int, projection: str, obs_dim: int, n_modes: int, arch: Sequence[int]) -> Any:
-        """The program's subspace (the projection chosen by :func:`choose_projection`)."""
-        n = count_params(obs_dim, n_modes, arch)
-        return cls(int(d), choose_projection(n, d, projection), n)
-
-    def info(self) -> dict[str, Any]:
-        """What results.json records: d, D, the projection and how P is seeded."""
-        return {"d": self.d, "D": self.n_params, "projection": self.projection,
-                "auto_rule": f"dense if D * d <= {DENSE_MAX} else fastfood",
-                "projection_key": "fold_in(jax.random.key(seed, impl='rbg'), 0x5B5)"}  # fmt: skip
-
-    def start(self, key: Any, params: Params) -> SubState:
-        """The member's SubState: theta_d = 0, theta0 = ``params`` flattened, P from ``key``."""
-        _, jnp = _jax()
-        proj = make_projection(jax_fold(key), self.n_params, self.d, self.projection)
-        return SubState(jnp.zeros(self.d, jnp.float32), flatten_params(params), proj)
-
-    def expand(self, s: SubState, theta_d: Any, layout: Any) -> Params:
-        """The network parameters ``theta0 + P theta_d`` (differentiable in theta_d)."""
-        return unflatten_params(s.theta0 + project(s.proj, theta_d, self.n_params), layout)
-
-
-def jax_fold(key: Any) -> Any:
-    """The projection's key of a member key (:class:`Subspace`)."""
-    jax, _ = _jax()
-    return jax.random.fold_in(key, _SUBSPACE_SALT)
 
 
 # -- the training program ---------------------------------------------------------------
@@ -718,10 +569,14 @@ def make_train(
 
 
 def default_shield(task: str, lam: float) -> Any:
-    """The task's default lambda-shield (the one the SB3 trainer's BatchCore applies)."""
-    from opsrl.envs.shielding import default_shield as synth
+    """The task's default lambda-shield (the one the SB3 trainer's BatchCore applies).
 
-    return synth(task, lam)
+    Synthesised without importing :mod:`opsrl.envs.shielding` (which imports torch):
+    :func:`opsrl.agents.trainers.default_shield`, the same synthesis.
+    """
+    from opsrl.agents.trainers import default_shield as synth
+
+    return synth(task, float(lam))
 
 
 def make_env(cfg: TrainConfig, seed: int = 0) -> tuple[JaxEnv, JaxShield | None]:
@@ -759,10 +614,6 @@ def _file_shield(path: str, task: str, env: JaxEnv) -> JaxShield:
 
 
 # -- run directory ---------------------------------------------------------------------
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    rundir.atomic_write(path, json.dumps(data, indent=2))  # a temp name --force recognises
-
-
 def _metrics_csv(path: Path, metrics: dict[str, NDArray[Any]], rollout: int) -> None:
     import pandas as pd
 
@@ -788,25 +639,7 @@ def expand_grid(
     :data:`HYPER_FIELDS` names to values (ConfigError naming a field that is not one, e.g.
     ``n_steps``, which changes shapes, or a value its TrainConfig check refuses).
     """
-    seeds = list(seeds) if seeds else [cfg.seed]
-    if len(set(seeds)) != len(seeds) or any(
-        isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds
-    ):
-        raise ConfigError("seeds", seeds, "must be distinct non-negative integers")
-    grid = dict(grid or {})
-    for name, values in grid.items():
-        if name not in HYPER_FIELDS:
-            why = "changes array shapes" if name in SHAPE_FIELDS else "is not a hyperparameter"
-            raise ConfigError(
-                "grid",
-                name,
-                f"{why}: only {', '.join(HYPER_FIELDS)} can vary inside one program "
-                "(train other settings as separate programs)",
-            )
-        if isinstance(values, str) or not isinstance(values, Sequence) or not values:
-            raise ConfigError(f"grid.{name}", values, "must be a non-empty list of numbers")
-    settings = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
-    return [cfg.replace(**st, seed=s, trainer="jax") for st in settings for s in seeds]
+    return rundir.expand_members(cfg, seeds, grid, HYPER_FIELDS, SHAPE_FIELDS, trainer="jax")
 
 
 def check_members(configs: Sequence[TrainConfig]) -> None:
@@ -848,11 +681,7 @@ def member_dirs(configs: Sequence[TrainConfig]) -> list[str]:
     One member: the run directory; several members with one setting: ``seed_<s>`` (as
     before grids); a grid: ``member_<k>`` in the order given.
     """
-    if len(configs) == 1:
-        return [""]
-    if len({hyper_of(c) for c in configs}) == 1:
-        return [f"seed_{c.seed}" for c in configs]
-    return [f"member_{k}" for k in range(len(configs))]
+    return rundir.member_dirs(configs, HYPER_FIELDS)
 
 
 def train(
@@ -977,8 +806,6 @@ def stored_subspace(run_dir: Path) -> dict[str, Any]:
 
 def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
     """ConfigError unless ``configs`` are the stored members of run ``out`` (up to resumables)."""
-    from opsrl.agents.ppo import config_diff
-
     if not rundir.is_run_dir(out):
         raise ConfigError(
             "resume", str(out), f"not an opsrl run directory (no {rundir.STATUS} marker)"
@@ -990,7 +817,7 @@ def _check_resume(out: Path, configs: Sequence[TrainConfig]) -> None:
             "config", where, f"the run trains {len(stored)} members, {len(configs)} were given"
         )
     for k, (c, s) in enumerate(zip(configs, stored, strict=True)):
-        diff = config_diff(c, s.to_dict(), "stored")
+        diff = rundir.config_diff(c, s.to_dict(), "stored")
         if diff:
             raise ConfigError(
                 "config",
@@ -1044,45 +871,29 @@ def _session(
     jax, _ = _jax()
     cfg = configs[0]
     ckpt_path = out / rundir.CHECKPOINT
-    lock: rundir.RunLock | None = None
-    claimed = False
-    with Signals() as signals:
-        try:
-            with signals.deferred():
-                start = None
-                if resume:
-                    lock = rundir.open_for_resume(out)
-                    if ckpt_path.exists():  # checked against this program before any write
-                        template = jax.eval_shape(program.v_init, _member_keys(configs))
-                        runner, metrics, state = jax_checkpoint.load(ckpt_path, template)
-                        start = _Start(runner, metrics, state["n_updates"], state)
-                    else:  # stopped before its first chunk: train from update 0
-                        _clear_members(out, configs)
-                else:
-                    lock = rundir.claim(out, force=force)  # marker, lock; deletes opsrl's files
-                claimed = True
-                cfg.save(out / rundir.CONFIG)  # records a resume's new timesteps
-                jax_checkpoint.save_members(out, configs, member_dirs(configs), extra)
-                rollout = cfg.n_envs * cfg.n_steps
-                done = start.n_updates * rollout if start else 0
-                rundir.write_status(out, "running", done, trainer="jax", checkpoint=bool(start))
+    with rundir.Session(out, trainer="jax") as session:  # lock, signals, Ctrl-C -> Interrupted
+        signals = session.signals
+        with signals.deferred():
+            start = None
             if resume:
-                at = f"at step {done:,}" if start else f"from step 0 (no {rundir.CHECKPOINT} yet)"
-                say(f"resuming {out} {at}; training to {program.total * rollout:,} timesteps")
-            return _run(configs, out, program, progress, signals, start, record or {})
-        except KeyboardInterrupt as e:
-            stop = _interrupted(e)
-            stop.run_dir = out if claimed else None
-            if claimed and stop.checkpoint_timesteps is None:  # stopped before the chunk loop
-                st = rundir.read_status(out) or {}
-                ckpt, steps = bool(st.get("checkpoint")), int(st.get("num_timesteps", 0))
-                stop.checkpoint_timesteps = steps if ckpt else None
-                if st.get("status") == "running":
-                    rundir.write_status(out, "interrupted", steps, trainer="jax", checkpoint=ckpt)
-            raise stop from None
-        finally:
-            if lock is not None:
-                lock.release()
+                session.reopen()
+                if ckpt_path.exists():  # checked against this program before any write
+                    template = jax.eval_shape(program.v_init, _member_keys(configs))
+                    runner, metrics, state = jax_checkpoint.load(ckpt_path, template)
+                    start = _Start(runner, metrics, state["n_updates"], state)
+                else:  # stopped before its first chunk: train from update 0
+                    _clear_members(out, configs)
+            else:
+                session.claim(force)  # marker, lock; deletes opsrl's files
+            cfg.save(out / rundir.CONFIG)  # records a resume's new timesteps
+            jax_checkpoint.save_members(out, configs, member_dirs(configs), extra)
+            rollout = cfg.n_envs * cfg.n_steps
+            done = start.n_updates * rollout if start else 0
+            session.status("running", done, checkpoint=bool(start))
+        if resume:
+            at = f"at step {done:,}" if start else f"from step 0 (no {rundir.CHECKPOINT} yet)"
+            say(f"resuming {out} {at}; training to {program.total * rollout:,} timesteps")
+        return _run(configs, out, program, progress, signals, start, record or {})
 
 
 def _interrupted(e: KeyboardInterrupt) -> Interrupted:
@@ -1266,12 +1077,20 @@ def _write_outputs(
     ``record`` (e.g. the subspace) is added to the run's and every member's results.json.
     """
     cfg = configs[0]
-    seeds = [c.seed for c in configs]
     wall, cpu = time.perf_counter() - timing["t1"], time.process_time() - timing["c1"]
     rollout = cfg.n_envs * cfg.n_steps
     steps = done * rollout
-    varying = [f for f in HYPER_FIELDS if len({getattr(c, f) for c in configs}) > 1]
-    per_member = []
+    varying = rundir.varying(configs, HYPER_FIELDS)
+    trained = (done - timing["done0"]) * rollout
+    session: dict[str, Any] = {
+        "num_timesteps": steps, "trained_timesteps": trained, "wall_s": wall,
+        "env_steps_per_s": trained * len(configs) / wall if wall > 0 else None,
+        "reward_statistic": rundir.JAX_REWARD_STATISTIC,
+        "timing": {"compile_s": timing["compile_s"], "cpu_s": cpu,  # cpu: all threads
+                   "train_wall_s": timing["train_wall_s"]},  # all sessions together
+        **record,
+    }  # fmt: skip
+    members = []
     for i, (c, rel) in enumerate(zip(configs, member_dirs(configs), strict=True)):
         d = out / rel if rel else out
         d.mkdir(exist_ok=True)
@@ -1282,38 +1101,24 @@ def _write_outputs(
         seed_m = {k: v[i] for k, v in metrics.items()}
         if metrics:
             _metrics_csv(d / "metrics.csv", seed_m, rollout)
-        tail = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
-        tail = tail[np.isfinite(tail)]
-        res: dict[str, Any] = {
-            "seed": c.seed,
-            "status": status,
-            "num_timesteps": steps,
-            "train_ep_return_last10": float(tail.mean()) if tail.size else None,
-        }
-        if varying:
-            res = {"dir": rel, "settings": {f: getattr(c, f) for f in varying}, **res}
+            rundir.write_tensorboard(d / rundir.TENSORBOARD, seed_m, rollout)
+        last = seed_m.get("ep_return_mean", np.zeros(0))[-10:]
+        tail = last[np.isfinite(last)]
+        n_ep = seed_m.get("episodes", np.zeros(0))[-10:][np.isfinite(last)]
+        member: dict[str, Any] = {
+            "seed": c.seed, "settings": {f: getattr(c, f) for f in varying},
+            "final_train_reward": float(tail.mean()) if tail.size else None,
+            "failure_rate": None, "episodes": int(n_ep.sum()) if tail.size else 0,
+        }  # fmt: skip
         if d != out:
-            _write_json(d / "results.json", {**res, **record})
-        per_member.append(res)
-    trained = (done - timing["done0"]) * rollout
-    results = {
-        "status": status,
-        "trainer": "jax",
-        "seeds": list(dict.fromkeys(seeds)),
-        "members": len(configs),
-        "num_timesteps": steps,
-        "trained_timesteps": trained,  # by this session (a resume continues from the rest)
-        "wall_s": wall,
-        "compile_s": timing["compile_s"],
-        "cpu_s": cpu,  # process CPU time of the training (all threads): a load-robust measure
-        "env_steps_per_s": trained * len(configs) / wall if wall > 0 else float("nan"),
-        "train_wall_s": timing["train_wall_s"],  # all sessions together
-        "per_seed": per_member,  # one entry per member (per seed when there is no grid)
-        **record,
-    }
-    if varying:
-        results["grid"] = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}
-    _write_json(out / "results.json", results)
+            own = rundir.member_result(**member, policy=POLICY_FILE)
+            rundir.write_results(d, rundir.results_document("jax", status, [own], **session))
+        rel_policy = f"{rel}/{POLICY_FILE}" if rel else POLICY_FILE
+        members.append(rundir.member_result(**member, policy=rel_policy, dir=rel))
+    grid = {f: list(dict.fromkeys(getattr(c, f) for c in configs)) for f in varying}
+    extra: dict[str, Any] = {"grid": grid} if varying else {}
+    results = rundir.results_document("jax", status, members, **session, **extra)
+    rundir.write_results(out, results)
     rundir.write_status(out, status, steps, trainer="jax", checkpoint=done > 0)
     return results
 
@@ -1330,3 +1135,71 @@ def _skip(update: Callable[[Runner], tuple[Runner, Any]], r: Runner) -> Callable
         }
 
     return skip
+
+
+# -- the Trainer (opsrl.agents.trainers) ---------------------------------------------------
+class JaxTrainer:
+    """The jitted PPO behind :class:`opsrl.agents.trainers.Trainer` (all members one program).
+
+    Options of :meth:`train`: ``chunk``, ``subspace_dim``, ``projection`` (:func:`train`).
+    """
+
+    name = "jax"
+
+    def check(self, cfg: TrainConfig) -> None:
+        """ConfigError for what this trainer cannot do: action masking (the preemptive shield)."""
+        if cfg.trainer != self.name:
+            raise ConfigError("trainer", cfg.trainer, f"this is trainer {self.name!r}")
+        if cfg.action_masking:
+            raise ConfigError("action_masking", True, "is not supported by trainer: jax (the "
+                              "post-posed shield is; or use trainer: sb3)")  # fmt: skip
+
+    def train(
+        self,
+        cfg: TrainConfig,
+        out: Path,
+        *,
+        seeds: Sequence[int] | None = None,
+        grid: Mapping[str, Sequence[float]] | None = None,
+        force: bool = False,
+        progress: bool = True,
+        report: Callable[[str], None] | None = None,
+        **options: Any,
+    ) -> dict[str, Any]:
+        """:func:`train` (``options``: ``chunk``, ``subspace_dim``, ``projection``)."""
+        if options.get("export_sb3"):
+            raise ConfigError("export_sb3", True, "writes a stable-baselines3 zip: it needs "
+                              "trainer: sb3")  # fmt: skip
+        options.pop("export_sb3", None)
+        bad = sorted(set(options) - {"chunk", "subspace_dim", "projection"})
+        if bad:
+            raise ConfigError(bad[0], options[bad[0]], "is not an option of trainer: jax")
+        self.check(cfg)
+        return train(cfg, out, seeds=seeds, grid=grid, force=force, progress=progress, **options)
+
+    def resume(
+        self,
+        run_dir: Path,
+        timesteps: int | None = None,
+        *,
+        progress: bool = True,
+        report: Callable[[str], None] | None = None,
+        cfg: TrainConfig | None = None,
+    ) -> dict[str, Any]:
+        """Continue the stored members of ``run_dir`` (:func:`stored_members`)."""
+        members = stored_members(run_dir, timesteps)
+        return train_members(
+            members, Path(run_dir), progress=progress, resume=True, report=report,
+            **stored_subspace(run_dir),
+        )  # fmt: skip
+
+    def load(self, run_dir: Path) -> Any:
+        """A run (or one member) as a :class:`JaxMLPPolicy`, with the shield it trained behind."""
+        from opsrl.agents.trainers import LoadedRun, run_shield
+
+        cfg, policy = load_run(Path(run_dir))
+        return LoadedRun(cfg, policy, run_shield(cfg), Path(run_dir))
+
+    def network(self, run: Any) -> tuple[list[Any], str]:
+        """The loaded policy's network (:func:`~opsrl.agents.jax_policy.policy_layers`)."""
+        return policy_layers(run.policy.params)

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from opsrl.agents import subspace
 from opsrl.errors import ConfigError
 from opsrl.results.base import plain
 from opsrl.results.studies import (
@@ -65,12 +66,12 @@ PAPER_TABLE6 = {
 
 
 def projection(n_params: int, d: int, seed: int) -> torch.Tensor:
-    """A D x d matrix with orthonormal columns: QR of a seeded standard-normal matrix."""
-    if not 1 <= d <= n_params:
-        raise ConfigError("d", d, f"must be in [1, D = {n_params}]")
-    g = torch.Generator().manual_seed(int(seed))
-    q, _ = torch.linalg.qr(torch.randn(n_params, d, generator=g, dtype=torch.float64))
-    return q.to(torch.float32)
+    """A D x d matrix with orthonormal columns.
+
+    :func:`opsrl.agents.subspace.dense_projection_torch`, the sb3 trainer's draw.
+    """
+    t: torch.Tensor = subspace.dense_projection_torch(n_params, d, seed)
+    return t
 
 
 class Subspace(torch.nn.Module):
@@ -103,7 +104,7 @@ class Subspace(torch.nn.Module):
 
     def materialize(self) -> None:
         """Set the wrapped module's weights to ``theta0 + P theta_d`` (differentiably)."""
-        theta = self.theta0 + self.P @ self.theta_d
+        theta = self.theta0 + subspace.project((self.P,), self.theta_d, self.n_params)
         i = 0
         for mod, name, shape in self._slots:
             n = math.prod(shape)
@@ -222,7 +223,7 @@ def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
     random ICs), ``D``, the ``projection`` used (None for the full network) and the program's
     wall / compile seconds.
     """
-    from opsrl.agents import jax_ppo
+    from opsrl.agents import jax_ppo, trainers
     from opsrl.agents.evaluate import evaluate
     from opsrl.config import from_dict
 
@@ -235,7 +236,7 @@ def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
                                     projection=cfg.get("projection") or "auto")  # fmt: skip
     per_seed = []
     for c, rel in zip(configs, jax_ppo.member_dirs(configs), strict=True):
-        _, policy = jax_ppo.load_run(run_dir / rel if rel else run_dir)
+        policy: Any = trainers.load_run(run_dir / rel if rel else run_dir).policy
         res = evaluate(policy, c.task, episodes=int(cfg["episodes"]), ic="random",
                        obs_model=c.obs_model, seed=EVAL_SEED)  # fmt: skip
         per_seed.append({"seed": c.seed, "mean": res.mean, "std": res.std,
@@ -244,7 +245,8 @@ def train_subspace_jax(cfg: dict[str, Any]) -> dict[str, Any]:
     n_params = sum(int(np.prod(v.shape)) for v in policy.params.values())
     return {"per_seed": per_seed, "D": n_params, "projection": sub["projection"] if sub else None,
             "trained_params": int(d) if d is not None else n_params,
-            "train_wall_s": summary["wall_s"], "compile_s": summary["compile_s"]}  # fmt: skip
+            "train_wall_s": summary["wall_s"],
+            "compile_s": summary["timing"]["compile_s"]}  # fmt: skip
 
 
 def d_int90(dims: list[int], means: list[float], baseline: float) -> int | None:
