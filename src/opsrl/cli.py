@@ -626,7 +626,8 @@ def _add_train_parser(sub: Any) -> None:
     )
     t.add_argument(
         "--seeds",
-        help="jax trainer: seeds trained as one program, e.g. 0-4 or 0,2,5 (default: --seed)",
+        help="seeds to train, e.g. 0-4 or 0,2,5, each in seed_<s>/ (jax: one program; sb3: one "
+        "after another) (default: --seed)",
     )
     t.add_argument(
         "--grid",
