@@ -194,24 +194,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="estimate probabilities from simulated transitions of the task (default: off: the "
         "task's declared transitions)",
     )
-    s.add_argument(
-        "--episodes",
-        type=int,
-        default=256,
-        help="parallel rollouts for --estimate (default: %(default)s)",
-    )
-    s.add_argument(
-        "--steps",
-        type=int,
-        default=200,
-        help="decisions per rollout (--estimate) (default: %(default)s)",
-    )
-    s.add_argument(
-        "--seed",
-        type=int,
-        default=0,
-        help="seed of the simulations of --estimate / --robust (default: %(default)s)",
-    )
+    s.add_argument("--episodes", type=int, default=256,
+                   help="parallel rollouts for --estimate (default: %(default)s)")  # fmt: skip
+    s.add_argument("--steps", type=int, default=200,
+                   help="decisions per rollout (--estimate) (default: %(default)s)")  # fmt: skip
+    s.add_argument("--seed", type=int, default=0, help="seed of the simulations of --estimate "
+                   "/ --robust (default: %(default)s)")  # fmt: skip
     s.add_argument(
         "--robust",
         metavar="NAME=LO:HI,...",

@@ -78,7 +78,7 @@ def test_trains_with_trainer_jax_and_exports(tmp_path, capsys):
     argv = ["train", "--task", TASK, *jax_cfg, "--seeds", "0-1", "--shield", "--no-progress"]
     assert main([*argv, "--out", str(two)]) == 0
     res = json.loads((two / "results.json").read_text())
-    assert res["seeds"] == [0, 1] and len(res["per_seed"]) == 2
+    assert [m["seed"] for m in res["members"]] == [0, 1]
     for run in (one, two / "seed_1"):
         npz = tmp_path / f"{run.name}.npz"
         assert main(["export", "--run", str(run), "--out", str(npz)]) == 0
