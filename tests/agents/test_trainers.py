@@ -227,6 +227,8 @@ def test_sb3_members_resume_one_after_another(tmp_path: Path) -> None:
     assert trainers.load_run(out / "seed_0").cfg.timesteps == 1024  # recorded in config.yaml
 
 
+@pytest.mark.slow  # ~90 s (two subprocesses compile the shielded program); the default run keeps
+# test_loading_and_resuming_a_jax_run_imports_no_torch, the same promise without a shield
 def test_training_and_resuming_a_shielded_jax_run_import_no_torch(tmp_path: Path) -> None:
     """``opsrl train --trainer jax`` and ``--resume`` of it: neither torch nor stable-baselines3."""
     out = tmp_path / "run"
