@@ -192,7 +192,13 @@ def test_interrupt_before_the_first_update_saves_nothing_and_says_so(tmp_path, m
 
 
 def test_a_second_signal_while_saving_does_not_interrupt_the_save(tmp_path, monkeypatch):
-    """Double Ctrl-C: the second one arrives while the checkpoint is written."""
+    """Double Ctrl-C: the second one arrives while the checkpoint is written.
+
+    Afterwards the SIGINT handler found before training is back. A handler of the test's own
+    is installed first, so the check does not depend on what the process inherited: started
+    with SIGINT ignored (``cmd &`` in a non-interactive shell, some CI runners) it finds
+    SIG_IGN, not Python's ``default_int_handler``.
+    """
     real_save = rundir.save_checkpoint
     calls = []
 
@@ -211,13 +217,22 @@ def test_a_second_signal_while_saving_does_not_interrupt_the_save(tmp_path, monk
     monkeypatch.setattr(ppo._Checkpoint, "_on_step", interrupt)
     monkeypatch.setattr(rundir, "save_checkpoint", save_with_second_signal)
     out = tmp_path / "run"
-    with pytest.raises(ppo.Interrupted) as e:
-        ppo.train(TrainConfig(**SMALL), out, progress=False)
+
+    def before(signum, frame):  # the handler training must restore
+        raise AssertionError("SIGINT reached the handler installed before training")
+
+    inherited = signal.signal(signal.SIGINT, before)
+    try:
+        with pytest.raises(ppo.Interrupted) as e:
+            ppo.train(TrainConfig(**SMALL), out, progress=False)
+        restored = signal.getsignal(signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert calls and e.value.checkpoint_timesteps == 1024
     tensors, state = rundir.load_checkpoint(out)
     assert state["num_timesteps"] == 1024
     assert not list(out.glob(".*.tmp"))
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert restored is before
 
 
 def test_metrics_are_cut_back_to_the_checkpoint(tmp_path):

@@ -142,10 +142,28 @@ def test_kernel_equals_reference_with_runs_of_one_mode() -> None:
     _compare(p, ics, seq, atol=1e-8)
 
 
-def test_polynomial_exp_and_atan_match_libm() -> None:
-    """exp_neg and atan_pos (the settled tail's vectorisable exp and atan) against numpy's
-    libm, over the ranges the tail uses: decay * tau in [0, 80] (clamped beyond) and |sigma|
-    from 0 to beyond 1."""
+def _exact(name: str, x: np.ndarray) -> np.ndarray:
+    """numpy function ``name`` ("exp", "arctan") at x to ~1e-19 relative: numpy's long double
+    (x87 extended) where it has 64 mantissa bits, else mpmath (long double = float64)."""
+    if np.finfo(np.longdouble).nmant >= 63:
+        return getattr(np, name)(x.astype(np.longdouble))
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.prec = 113
+    f = getattr(mpmath, {"exp": "exp", "arctan": "atan"}[name])
+    return np.array([float(f(mpmath.mpf(float(v)))) for v in x])
+
+
+def test_polynomial_exp_and_atan_match_the_exact_functions() -> None:
+    """exp_neg and atan_pos (the settled tail's vectorisable exp and atan) against the exact
+    functions, over the ranges the tail uses: decay * tau in [0, 80] (clamped beyond) and
+    |sigma| from 0 to beyond 1.
+
+    The reference is the exact value, not numpy's float64 exp: that differs by CPU (on AVX-512
+    numpy's own SIMD exp gives exp(-80) one ulp below glibc's, which is correctly rounded), so
+    "equals libm's exp(-80)" held on one CPU and failed on another (issue 20). The kernel's
+    polynomials are the same bits on every target (test_surrogate_kernel_bits.py). Measured
+    (2026-12-21): exp_neg within 1.13 ulp, 1.72e-16 relative; atan_pos within 5.9 ulp (four
+    argument halvings, each a division and a sqrt), 8.9e-16 relative."""
     import numba
 
     @numba.njit
@@ -161,9 +179,15 @@ def test_polynomial_exp_and_atan_match_libm() -> None:
     a = np.concatenate([np.linspace(0.0, 1.0, 100_001), np.logspace(-300, 3, 1000)])
     e, t = both(x, a)
     inside = x >= -80.0
-    np.testing.assert_allclose(e[inside], np.exp(x[inside]), rtol=3e-16, atol=0)
-    assert np.all(e[~inside] == np.exp(-80.0))  # clamped: <= 1.8e-35, far below any use
-    np.testing.assert_allclose(t, np.arctan(a), rtol=1e-15, atol=0)
+    exp_exact = _exact("exp", x[inside])
+    atan_exact = _exact("arctan", a)
+    rel_e = np.abs((e[inside] - exp_exact) / exp_exact).astype(float)
+    rel_t = np.abs((t[1:] - atan_exact[1:]) / atan_exact[1:]).astype(float)
+    assert rel_e.max() <= 2.5e-16 and rel_t.max() <= 1.0e-15
+    clamp = both(np.array([-80.0]), np.zeros(1))[0][0]
+    assert np.all(e[~inside] == clamp)  # clamped at -80: exp_neg(-80) = 1.8e-35, far below use
+    exact_80 = _exact("exp", np.array([-80.0]))[0]
+    assert abs((clamp - exact_80) / exact_80) <= 2.5e-16
     assert e[0] == 1.0 and t[0] == 0.0
 
 

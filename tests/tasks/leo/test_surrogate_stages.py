@@ -7,12 +7,20 @@ so both sides start the stage from the same inputs. Only the orbit's per-spacecr
 (half-angle cos/sin, Kepler at the knots) stay the kernel's own: the reference keeps them
 internal, and the first test checks the orbit they give at sample 0.
 
-Tolerances (rtol, atol) are stated per quantity, about 10x what this batch measures: the
-prologue and the dump agree to a few ulp (Sun direction 7e-16, shadow distance 2e-7 m of
-~7e6 m, on-times 2e-16 s); a stage that integrates agrees to the rounding it accumulates
-(fused multiply-adds, the kernel's once-per-window quaternion norm): after the slew window
-attitude 3e-15, H_N 4e-15 N m s, charge 4e-16 relative, peak rate^2 6e-13 relative; after the
-tail, wheel speeds 4e-12 rpm; reward 4e-19.
+Tolerances (rtol, atol) are stated per quantity. Each is at least 2x (most 10x or more) the
+largest difference measured on the three batches of :func:`case` (seeds 21, 22, 23; the kernel
+without fused multiply-adds, FASTMATH empty; 2026-12-21), which are:
+the prologue and the dump agree to a few ulp (Sun direction 2.7e-15, shadow distance 8.8e-7 m
+of ~5e6 m, on-times 9e-16 s); a stage that integrates agrees to the rounding it accumulates
+(the kernel's own increments, e.g. orbit angles by rotation and a once-per-window quaternion
+norm): after the slew window attitude 3.6e-15, H_N 2.8e-14 N m s, u_last 1.1e-14 N m, charge
+exactly, peak rate^2 7e-15 relative, sigma_old 1.6e-14; after the tail, wheel speeds 1.2e-11
+rpm, energy 1.1e-14 relative; reward 4e-19. sigma_old is the sun-pointing error MRP
+sigma = tan(theta / 4) k of the body Sun direction, which amplifies that direction's error eps
+(~2 |dq| = 7e-15 from the attitude's) by (1 + t^2) / 4 + (1 + t^2)^2 / (4 (1 - t^2)), t = |sigma|:
+2.3 at the batches' largest |sigma| = 0.8, 1.6e-14, as measured. With fused multiply-adds
+(the kernel before issue 20) the same batches measured the same orders (sigma_old 3.2e-15,
+Sun direction 6.7e-16, shadow distance 4.8e-7 m).
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ class _Ref:
     """The reference's stages on one state, each output kept."""
 
     def __init__(self, p, state, modes) -> None:
+        self.seed: int | None = None
         self.ctx = sur.step_context(p, CONSTS)
         self.sci = modes == sur.SCIENCE
         self.so = sur.sun_orbit(state, self.ctx, p, np)
@@ -107,20 +116,22 @@ def _unit_quat(rows: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=0)
 
 
-@pytest.fixture(scope="module")
-def case():
-    p, state, modes = _batch()
-    return p, state, modes, _Ref(p, state, modes)
+@pytest.fixture(scope="module", params=[21, 22, 23])
+def case(request):
+    p, state, modes = _batch(request.param)
+    ref = _Ref(p, state, modes)
+    ref.seed = request.param
+    return p, state, modes, ref
 
 
 def test_sun_orbit_stage(case) -> None:
     p, state, modes, ref = case
     rows = _kernel_until("sun_orbit", p, state, modes, ref)
-    _close(rows[[sk.R_SX, sk.R_SY, sk.R_SZ]], np.stack(ref.so.s_n), 0, 5e-15, "sun direction")
+    _close(rows[[sk.R_SX, sk.R_SY, sk.R_SZ]], np.stack(ref.so.s_n), 0, 1e-14, "sun direction")
     _close(rows[sk.R_PMAX], ref.so.p_max, 1e-14, 0, "panel power at normal incidence [W]")
     _close(rows[[sk.R_H0, sk.R_H1, sk.R_H2, sk.R_H3]], np.stack([a[0] for a in ref.so.b_hn]),
            0, 1e-13, "Hill quaternion at sample 0")  # fmt: skip
-    _close(rows[sk.R_DIST], ref.so.dist[0], 0, 1e-6, "shadow distance [m]")
+    _close(rows[sk.R_DIST], ref.so.dist[0], 0, 3e-6, "shadow distance [m]")
     _close(rows[[sk.R_ORX, sk.R_ORY, sk.R_ORZ]], np.stack([a[0] for a in ref.so.omega_rn_n]),
            0, 2e-16, "Hill frame rate [rad/s]")  # fmt: skip
 
@@ -150,9 +161,10 @@ def test_slew_stage(case) -> None:
     _close(rows[sk.R_TSET], c.t_settle, 0, 0, "settling time [s]")
     _close(rows[sk.R_LIT], c.lit_s, 1e-13, 1e-12, "sunlit seconds")
     _close(rows[[sk.R_UL0, sk.R_UL1, sk.R_UL2]], np.stack(c.u_prev), 0, 5e-14, "u_last [N m]")
-    _close(rows[[sk.R_SO0, sk.R_SO1, sk.R_SO2]], np.stack(c.sig_old), 0, 1e-14, "sigma_old")
-    # the batch has spacecraft that settle within the decision, and ones that never do
-    assert (c.t_settle < 180.0).any() and (c.t_settle == 180.0).any()
+    _close(rows[[sk.R_SO0, sk.R_SO1, sk.R_SO2]], np.stack(c.sig_old), 0, 5e-14, "sigma_old")
+    # the first batch has spacecraft that settle within the decision, and ones that never do
+    assert (c.t_settle < 180.0).any()
+    assert ref.seed != 21 or (c.t_settle == 180.0).any()
 
 
 def test_settled_tail_stage(case) -> None:

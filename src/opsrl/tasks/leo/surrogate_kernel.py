@@ -68,7 +68,13 @@ from opsrl.tasks.leo import ephemeris as eph
 from opsrl.tasks.leo import surrogate as ref
 from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
-FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
+# No fast-math flags, not even "contract" (fused multiply-adds): every operation is one IEEE
+# float64 operation rounded once, the same in a vector lane, in the scalar remainder of a loop
+# and on a CPU without FMA, so a spacecraft's results do not depend on the batch size, its
+# position in the batch or the CPU's vector width (tests: test_kernel_bits_*). With "contract",
+# LLVM fused a*b+c in the AVX-512 loop body and not in its remainder, and not at all for
+# numba's generic x86-64 target (issue 20).
+FASTMATH: set[str] = set()
 # Spacecraft per chunk: the work rows (~120 x 512 B) stay in L1/L2. Of 32-256 after the opt=max
 # compile, 64 was fastest (one core, CPU time, load 5-6: random modes 306-308k against
 # 254-296k decisions/s at 128; policy-like runs a tie at ~1.0M).
@@ -169,11 +175,23 @@ def _inline(fn: F) -> F:
 
 
 def _compiled(fn: F) -> F:
-    """Compile ``fn`` (cached on disk.
+    """Compile ``fn`` (cached on disk), always under :func:`_vectorising_compile`.
 
-    Error_model="numpy": no division checks, which would stop vectorisation).
+    error_model="numpy": no division checks, which would stop vectorisation. The dispatcher's
+    ``compile`` is wrapped, so a stage compiled on its own (a test calling it directly, before
+    any :func:`step`) gets the same pipeline as one compiled inside :func:`kernel`: compiled
+    under numba's default pipeline, the stage went to the disk cache unvectorised and every
+    later kernel linked that copy (measured: 60k against 238k decisions/s at N = 4096).
     """
-    return cast(F, numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn))
+    disp: Any = numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn)
+    plain = disp.compile
+
+    def compile_vectorising(sig: Any) -> Any:
+        with _vectorising_compile():
+            return plain(sig)
+
+    disp.compile = compile_vectorising
+    return cast(F, disp)
 
 
 cos_c = tuple(float(c) for c in ref._COS_C)
