@@ -74,6 +74,26 @@ def test_kernel_under_vmap_runs_each_row_as_its_own_batch(leo, call):
         _assert_same(got, surrogate_kernel.step(one, modes[k], p, consts), call == "ffi")
 
 
+@pytest.mark.parametrize("shape", [(1, 12), (12, 1), (2, 6), (4, 3)])
+def test_vmapped_batches_give_each_spacecraft_the_same_bits(leo, shape):
+    """Any vmapped layout of the 12 spacecraft (rows of a batch, as the trainer vmaps seeds)
+    gives each the numpy kernel's bits on all 12 at once and on it alone (the kernel's results
+    do not depend on the batch, issue 20)."""
+    p, consts, st = leo
+    modes = np.array([0, 1, 2, 2, 1, 0, 1, 1, 0, 2, 0, 2])
+    rows = jax.tree_util.tree_map(lambda a: jnp.asarray(a).reshape(*shape, *a.shape[1:]), st)
+    new, reward, failure = jax.jit(jax.vmap(leo_ffi.make_advance(p, consts)))(
+        rows, jnp.asarray(modes.reshape(shape)))  # fmt: skip
+    flat = (surrogate.SurrogateState(*(np.asarray(a).reshape(12, *a.shape[2:]) for a in new)),
+            np.asarray(reward).reshape(12), np.asarray(failure).reshape(12))  # fmt: skip
+    _assert_same(flat, surrogate_kernel.step(st, modes, p, consts))
+    for i in (0, 5, 11):
+        one = surrogate.SurrogateState(*(np.asarray(a)[i : i + 1] for a in st))
+        got = (surrogate.SurrogateState(*(a[i : i + 1] for a in flat[0])), flat[1][i : i + 1],
+               flat[2][i : i + 1])  # fmt: skip
+        _assert_same(got, surrogate_kernel.step(one, modes[i : i + 1], p, consts))
+
+
 def test_ffi_kernel_follows_task_params(leo):
     """The kernel's constants are arguments: a parameter override changes the result, as in
     the numpy kernel (one registered target, any parameter set)."""
