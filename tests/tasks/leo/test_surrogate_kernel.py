@@ -15,7 +15,7 @@ CONSTS = sur.SurrogateConstants.load()
 
 
 # The eclipse entry/exit fraction of a sample interval divides the shadow distance (~7e6 m,
-# rounded differently with fused multiply-adds) by its change over the interval (~30 km): a few
+# rounded differently by the two programs) by its change over the interval (~30 km): a few
 # mm of rounding become ~1e-7 of an interval's sunlight, and that much of the power and charge.
 # Wheel speeds are (H - I omega) / J_s - omega with J_s ~ 0.08 kg m^2: rounding of H and of the
 # attitude reached after slews grows to ~1e-8 of a speed over tens of decisions.

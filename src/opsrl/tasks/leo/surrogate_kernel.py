@@ -12,7 +12,10 @@ kept in its first columns (compaction), so a step costs only the active ones (~3
 N = 4096). On one core, CPU time (bench/surrogate_speed.py --clock cpu, 2026-12-15, load
 2-3, shared machine): ~0.33M decisions/s at N = 4096 with random modes (~65 slew steps per
 spacecraft and decision, ~2.7 us of the ~3.1 us), ~1.0M with policy-like runs of one mode
-(most spacecraft start the decision settled); everything but the slew's steps ~0.5 us.
+(most spacecraft start the decision settled); everything but the slew's steps ~0.5 us. Those
+figures are with fused multiply-adds; without them (:data:`FASTMATH`, issue 20) the same
+benchmark, the two versions run in turn 3 times each (2026-12-21, load 7-11, medians):
+random modes 188k against 242k, policy-like runs 568k against 784k decisions/s (-22 %, -28 %).
 
 Compilation (:func:`_vectorising_compile`): the first call compiles under numba's opt=max
 pipeline; under the default one the stages' loops came out ~3x slower in a freshly compiled
@@ -43,7 +46,11 @@ Same equations, same sample times, same Taylor polynomials and the same Hermite 
 Kepler's equation as the reference; the results agree to rounding (tests: per stage 1e-13 to
 1e-15, over a full episode 1e-7 of the fastest-growing quantities). The differences are in
 how the initial angles' cos/sin are computed (here a Cody-Waite range reduction and the
-polynomial, there libm), at the 1e-16 level, and in fused multiply-adds.
+polynomial, there libm), at the 1e-16 level. Neither uses fused multiply-adds, so the
+kernel's results are the same bits on every x86-64 target and for every batch
+(tests/tasks/leo/test_surrogate_kernel_bits.py); the numpy reference's are not quite: numpy
+dispatches its float64 exp and trigonometry per CPU (its AVX-512 exp(-80) is one ulp below
+glibc's).
 
 Import this module only where the kernel is used (``SurrogateBackend(array="numba")``): it
 imports numba. The compiled machine code is cached on disk (numba's ``cache=True``, in
