@@ -8,7 +8,8 @@ decisions into an episode: every batch of 1 to 17, a reversed batch and a batch 
 spanning chunks; and the kernel compiled for numba's generic x86-64 target
 (``NUMBA_CPU_NAME=generic``: SSE2, no FMA, 2 lanes) in a subprocess with a fresh
 ``NUMBA_CACHE_DIR`` against this process's host-tuned build, by a digest of the outputs.
-The subprocess compiles the kernel from scratch (~1-2 min): marked slow.
+The subprocess compiles the kernel from scratch (49 s of CPU, 199 s wall on the shared
+2-core machine at load 5, 2026-12-21): marked slow (run with ``-m slow``).
 
 Run as a script it prints the digest, and the target's vector registers used
 (``PYTHONPATH=src python tests/tasks/leo/test_surrogate_kernel_bits.py``).
