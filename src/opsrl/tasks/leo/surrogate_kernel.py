@@ -12,7 +12,10 @@ kept in its first columns (compaction), so a step costs only the active ones (~3
 N = 4096). On one core, CPU time (bench/surrogate_speed.py --clock cpu, 2026-12-15, load
 2-3, shared machine): ~0.33M decisions/s at N = 4096 with random modes (~65 slew steps per
 spacecraft and decision, ~2.7 us of the ~3.1 us), ~1.0M with policy-like runs of one mode
-(most spacecraft start the decision settled); everything but the slew's steps ~0.5 us.
+(most spacecraft start the decision settled); everything but the slew's steps ~0.5 us. Those
+figures are with fused multiply-adds; without them (:data:`FASTMATH`, issue 20) the same
+benchmark, the two versions run in turn 3 times each (2026-12-21, load 7-11, medians):
+random modes 188k against 242k, policy-like runs 568k against 784k decisions/s (-22 %, -28 %).
 
 Compilation (:func:`_vectorising_compile`): the first call compiles under numba's opt=max
 pipeline; under the default one the stages' loops came out ~3x slower in a freshly compiled
@@ -43,7 +46,11 @@ Same equations, same sample times, same Taylor polynomials and the same Hermite 
 Kepler's equation as the reference; the results agree to rounding (tests: per stage 1e-13 to
 1e-15, over a full episode 1e-7 of the fastest-growing quantities). The differences are in
 how the initial angles' cos/sin are computed (here a Cody-Waite range reduction and the
-polynomial, there libm), at the 1e-16 level, and in fused multiply-adds.
+polynomial, there libm), at the 1e-16 level. Neither uses fused multiply-adds, so the
+kernel's results are the same bits on every x86-64 target and for every batch
+(tests/tasks/leo/test_surrogate_kernel_bits.py); the numpy reference's are not quite: numpy
+dispatches its float64 exp and trigonometry per CPU (its AVX-512 exp(-80) is one ulp below
+glibc's).
 
 Import this module only where the kernel is used (``SurrogateBackend(array="numba")``): it
 imports numba. The compiled machine code is cached on disk (numba's ``cache=True``, in
@@ -69,7 +76,13 @@ from opsrl.tasks.leo import surrogate as ref
 from opsrl.tasks.leo.kernel_cache import announce_compile
 from opsrl.tasks.leo.params import THRUSTER_MAX_N, LEOParams
 
-FASTMATH = {"contract"}  # fused multiply-add only: IEEE results otherwise
+# No fast-math flags, not even "contract" (fused multiply-adds): every operation is one IEEE
+# float64 operation rounded once, the same in a vector lane, in the scalar remainder of a loop
+# and on a CPU without FMA, so a spacecraft's results do not depend on the batch size, its
+# position in the batch or the CPU's vector width (tests: test_kernel_bits_*). With "contract",
+# LLVM fused a*b+c in the AVX-512 loop body and not in its remainder, and not at all for
+# numba's generic x86-64 target (issue 20).
+FASTMATH: set[str] = set()
 # Spacecraft per chunk: the work rows (~120 x 512 B) stay in L1/L2. Of 32-256 after the opt=max
 # compile, 64 was fastest (one core, CPU time, load 5-6: random modes 306-308k against
 # 254-296k decisions/s at 128; policy-like runs a tie at ~1.0M).
@@ -170,11 +183,23 @@ def _inline(fn: F) -> F:
 
 
 def _compiled(fn: F) -> F:
-    """Compile ``fn`` (cached on disk.
+    """Compile ``fn`` (cached on disk), always under :func:`_vectorising_compile`.
 
-    Error_model="numpy": no division checks, which would stop vectorisation).
+    error_model="numpy": no division checks, which would stop vectorisation. The dispatcher's
+    ``compile`` is wrapped, so a stage compiled on its own (a test calling it directly, before
+    any :func:`step`) gets the same pipeline as one compiled inside :func:`kernel`: compiled
+    under numba's default pipeline, the stage went to the disk cache unvectorised and every
+    later kernel linked that copy (measured: 60k against 238k decisions/s at N = 4096).
     """
-    return cast(F, numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn))
+    disp: Any = numba.njit(error_model="numpy", cache=True, fastmath=FASTMATH)(fn)
+    plain = disp.compile
+
+    def compile_vectorising(sig: Any) -> Any:
+        with _vectorising_compile():
+            return plain(sig)
+
+    disp.compile = compile_vectorising
+    return cast(F, disp)
 
 
 cos_c = tuple(float(c) for c in ref._COS_C)
