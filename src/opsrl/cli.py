@@ -477,7 +477,14 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument(
         "--out", required=True, help="directory; an interrupted compare resumes (required)"
     )
-    cmp.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
+    cmp.add_argument(
+        "--seed", type=int, help="one training seed (default: the preset's seeds from 0)"
+    )
+    cmp.add_argument(
+        "--seeds",
+        help="training seeds of PPO and shielded PPO, e.g. 0-4 or 0,2,5; the GA runs over the "
+        "first of them as its budget allows (default: the preset's, 5 quick, 10 paper)",
+    )
     cmp.add_argument(
         "--workers",
         type=int,
@@ -485,9 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp.add_argument(
         "--trainer",
-        default="sb3",
-        help="trainer of PPO and shielded PPO: sb3 | jax (opsrl.agents.trainers) "
-        "(default: %(default)s)",
+        default="jax",
+        help="trainer of PPO and shielded PPO: jax (the seeds as one program) | sb3 "
+        "(stable-baselines3, one seed after another) (default: %(default)s)",
     )
     cmp.add_argument(
         "--param",
@@ -781,12 +788,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from opsrl.studies.compare import compare
 
     out = Path(args.out)
+    seeds = _seeds(args.seeds)
+    if seeds is not None and args.seed is not None:
+        raise ConfigError("seed", args.seed, "give --seed S (one seed) or --seeds, not both")
+    if seeds is None and args.seed is not None:
+        seeds = [args.seed]
     try:
         compare(
             args.task,
             args.preset,
             out,
-            seed=args.seed,
+            seeds=seeds,
             progress=not args.no_progress,
             workers=args.workers,
             log=lambda m: _say(m),

@@ -184,7 +184,7 @@ def functional(
 
 # -- 6. what the studies need: compare budgets, the robustness grid (two axes) -------------
 PRESETS = StudyPresets(
-    compare={"quick": CompareBudget(ppo_timesteps=2048, ga_generations=2, episodes=10)},
+    compare={"quick": CompareBudget(ppo_timesteps=2048, ga_generations=2, episodes=10, seeds=2)},
     robustness_axes=(
         RobustnessAxis("science_cost_wh", 1.0, 3.0, log=False, nominal=2.0),
         RobustnessAxis("charge_rate_wh", 2.0, 4.0, log=False, nominal=3.0),

@@ -146,12 +146,12 @@ from pathlib import Path
 from opsrl.studies import compare as cmp
 from opsrl.tasks.base import get_task
 d, s = sys.argv[1], float(sys.argv[2])
-specs = {f"agent {i}": {"i": i, "dir": d, "s": 0.0 if i == 0 else s} for i in range(3)}
+specs = {f"agent {i}": [(None, {"i": i, "dir": d, "s": 0.0 if i == 0 else s})] for i in range(3)}
 log = lambda m: print(m, file=sys.stderr)
 try:
     ev = cmp.process_evaluations(Path(d) / "cmp", get_task("leo"), specs, 1, 2, log,
                                  fn="tests.studies.runner_jobs:sleepy_eval")
-    print("done", len(ev), sorted({e["mean"] for e in ev.values()}))
+    print("done", len(ev), sorted({e[0][1]["mean"] for e in ev.values()}))
 except KeyboardInterrupt:
     print("interrupted")
 """

@@ -30,7 +30,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,7 @@ from opsrl.envs.core import BatchCore
 from opsrl.jobs import Job, ResultCache, run_jobs, write_json
 from opsrl.results.compare import SCHEMA as COMPARE_SCHEMA
 from opsrl.results.compare import CompareResult, slug
-from opsrl.studies.specs import agent_specs
+from opsrl.studies.specs import agent_spec, agent_specs  # noqa: F401 (cmp.agent_specs)
 from opsrl.tasks.base import CompareBudget, ConfigError, Task, get_task
 
 SCHEMA = COMPARE_SCHEMA
@@ -252,9 +252,20 @@ def trace_episode(
 
 
 def _train_part(
-    out: Path, name: str, cfg: Any, progress: bool, log: Callable[[str], None]
+    out: Path,
+    name: str,
+    cfg: Any,
+    progress: bool,
+    log: Callable[[str], None],
+    seeds: Sequence[int] | None = None,
 ) -> dict[str, Any]:
+    """Train (or resume) ``cfg`` over ``seeds`` (default: its seed) into ``out/name``.
+
+    Several seeds are members ``out/name/seed_<s>/`` of one run (one jax program).
+    """
     from opsrl.agents import trainers
+
+    seeds = [cfg.seed] if seeds is None else list(seeds)
 
     run_dir = out / name
 
@@ -267,8 +278,9 @@ def _train_part(
             except ConfigError:
                 res = None  # nothing resumable: start again
         if res is None:
-            res = trainers.train(cfg, run_dir, force=True, progress=progress)
-        return {"run_dir": name, "timesteps": cfg.timesteps, "train": res}
+            several = list(seeds) if len(seeds) > 1 else None
+            res = trainers.train(cfg, run_dir, seeds=several, force=True, progress=progress)
+        return {"run_dir": name, "timesteps": cfg.timesteps, "seeds": list(seeds), "train": res}
 
     return dict(_part(out, f"train-{slug(name)}", make, log))
 
@@ -357,62 +369,64 @@ def compare(
     out: Path,
     *,
     seed: int = 0,
+    seeds: Sequence[int] | None = None,
     progress: bool = True,
     workers: int | None = None,
     log: Callable[[str], None] = print,
     preset_override: Preset | None = None,
     process_backends: bool = True,
     task_params: dict[str, Any] | None = None,
-    trainer: str = "sb3",
+    trainer: str = "jax",
 ) -> CompareResult:
     """Run (or resume) the comparison into ``out``; returns its results (results.json).
 
-    ``task_params`` overrides the task's nominal parameters for every agent (training, GA,
-    evaluation on every backend), e.g. Table 5's ``{"load_w": 7.0}``. ``trainer`` trains PPO
-    and shielded PPO (:mod:`opsrl.agents.trainers`; ``sb3`` or ``jax``); a directory keeps the
-    trainer it was started with (``compare.json``).
+    ``seeds`` are PPO's and shielded PPO's training seeds (default: ``seed, seed + 1, ...``,
+    the preset's ``seeds`` of them), trained as one program by the jax trainer (one after
+    another by ``sb3``); the GA runs over the first ``ga_seeds`` of them. Every member (agent
+    x seed) meets the same ICs, so the statistics (:mod:`opsrl.studies.stats`, bootstrap
+    seeded from ``seeds[0]``) keep the pairing. ``task_params`` overrides the task's nominal
+    parameters for every agent (training, GA, evaluation on every backend), e.g. Table 5's
+    ``{"load_w": 7.0}``. ``trainer`` names the trainer (:mod:`opsrl.agents.trainers`); a
+    directory keeps the trainer and seeds it was started with (``compare.json``).
     """
-    from opsrl.config import TrainConfig
-
     t = get_task(task)
     pr = preset_override or preset_for(t.name, preset)
     out = Path(out)
     tp = dict(task_params or {})
     t.params_type.nominal().replace(**tp)  # ConfigError names a bad override before any work
+    seed_list = _seed_list(seed, seeds, pr)
+    ga_list = seed_list[: max(1, min(pr.ga_seeds, len(seed_list)))]
     settings = {
         "schema": SCHEMA,
         "task": t.name,
         "preset": preset,
         "values": asdict(pr),
-        "seed": seed,
+        "seed": seed_list[0],
+        "seeds": seed_list,
         **({"task_params": tp} if tp else {}),
-        **({"trainer": trainer} if trainer != "sb3" else {}),  # sb3: as written before
+        "trainer": trainer,
     }
     _claim_out(out, settings)
     t_start = time.perf_counter()
-    specs = agent_specs(out, t.name)
-    for spec in specs.values():
-        spec["task_params"] = tp
-    trained: dict[str, dict[str, Any]] = {}
-    for name, shield in (("ppo", False), ("shielded_ppo", True)):
-        cfg = TrainConfig(
-            task=t.name,
-            timesteps=pr.ppo_timesteps,
-            seed=seed,
-            shield=shield,
-            task_params=tp,
-            trainer=trainer,
-        )
-        trained[name] = _train_part(out, name, cfg, progress, log)
-    ga = _ga_part(out, t.name, pr, seed, log, tp)
-    evals = _evaluations(out, t, specs, pr, process_backends, workers, log)
+    members = member_specs(out, seed_list, ga_list)
+    for ms in members.values():
+        for _, spec in ms:
+            spec["task_params"] = tp
+    trained = {
+        name: _train_part(out, name, _train_cfg(t.name, pr, seed_list[0], shield, tp, trainer),
+                          progress, log, seed_list)
+        for name, shield in (("ppo", False), ("shielded_ppo", True))
+    }  # fmt: skip
+    ga = {s: _ga_part(out, t.name, pr, s, log, tp, len(ga_list) > 1) for s in ga_list}
+    evals = _evaluations(out, t, members, pr, process_backends, workers, log)
     trace_wall = 0.0
-    for name, spec in specs.items():  # demonstration traces, on disk for the report
+    for name, ms in members.items():  # demonstration traces (first seed), for the report
         tr = _part(
-            out, f"trace-{slug(name)}", functools.partial(trace_episode, spec, t.name, name), log
-        )
+            out, f"trace-{slug(name)}", functools.partial(trace_episode, ms[0][1], t.name, name),
+            log,
+        )  # fmt: skip
         trace_wall += tr["wall_s"]
-    results = _results(out, t, preset, pr, seed, specs, trained, ga, evals, process_backends)
+    results = _results(out, t, preset, pr, seed_list, ga_list, members, trained, ga, evals)
     results["wall_s"]["traces"] = trace_wall
     results["wall_s"]["this_call"] = time.perf_counter() - t_start
     result = CompareResult.from_json(results)
@@ -421,11 +435,72 @@ def compare(
     return result
 
 
+def _seed_list(seed: int, seeds: Sequence[int] | None, pr: Preset) -> list[int]:
+    """The training seeds: ``seeds`` as given, else ``pr.seeds`` seeds from ``seed``."""
+    out = list(seeds) if seeds is not None else [seed + i for i in range(max(1, pr.seeds))]
+    if not out or len(set(out)) != len(out) or any(s < 0 for s in out):
+        raise ConfigError("seeds", out, "must be distinct non-negative integers, at least one")
+    return out
+
+
+def _train_cfg(
+    task: str, pr: Preset, seed: int, shield: bool, tp: dict[str, Any], trainer: str
+) -> Any:
+    from opsrl.config import TrainConfig
+
+    return TrainConfig(task=task, timesteps=pr.ppo_timesteps, seed=seed, shield=shield,
+                       task_params=tp, trainer=trainer)  # fmt: skip
+
+
+def member_dir(base: Path, seed: int, several: bool) -> Path:
+    """A member's directory: ``base`` itself for one seed, else ``base/seed_<s>``."""
+    return base / f"seed_{seed}" if several else base
+
+
+def member_specs(
+    out: Path, seeds: Sequence[int], ga_seeds: Sequence[int]
+) -> dict[str, list[tuple[int | None, dict[str, Any]]]]:
+    """Per agent of Table 4 its members ``(training seed or None, spec)``, in table order.
+
+    The deterministic baselines have one member (seed None); PPO and shielded PPO one per
+    training seed; the GA timelines one per GA seed. One seed keeps the single-seed layout
+    (``out/ppo``, ``out/ga``); several: ``out/ppo/seed_<s>``, ``out/ga/seed_<s>``.
+    """
+    out = Path(out)
+    many, many_ga = len(seeds) > 1, len(ga_seeds) > 1
+
+    def tl(s: int) -> Path:
+        return member_dir(out / "ga", s, many_ga) / "timeline.json"
+
+    return {
+        "heuristic": [(None, agent_spec("baseline", "heuristic"))],
+        "GA timeline": [(s, agent_spec("timeline", tl(s))) for s in ga_seeds],
+        "shielded GA timeline": [(s, agent_spec("timeline", tl(s), shield=True)) for s in ga_seeds],
+        "PPO": [(s, agent_spec("ppo", member_dir(out / "ppo", s, many))) for s in seeds],
+        "shielded PPO": [
+            (s, agent_spec("ppo", member_dir(out / "shielded_ppo", s, many), shield=True))
+            for s in seeds
+        ],
+        "random": [(None, agent_spec("baseline", "random"))],
+    }
+
+
+def _member_key(name: str, seed: int | None, n: int) -> str:
+    """The part-name stem of one member: the agent's slug, ``-s<seed>`` when it has several."""
+    return slug(name) if n == 1 or seed is None else f"{slug(name)}-s{seed}"
+
+
 def _claim_out(out: Path, settings: dict[str, Any]) -> None:
     """Make ``out`` this study's directory: new, empty, or a resumable one with equal settings."""
     marker = out / "compare.json"
     if marker.exists():
         saved = json.loads(marker.read_text())
+        if saved.get("schema") != settings["schema"]:
+            raise ConfigError(
+                "out", str(out), f"holds a compare of schema {saved.get('schema')} (one seed, "
+                f"no intervals); `opsrl report` still reads it, but {settings['schema']} "
+                "recomputes every part: use another --out",
+            )  # fmt: skip
         if saved != settings:
             raise ConfigError(
                 "out", str(out), f"holds a compare with other settings ({saved}); use another --out"
@@ -443,8 +518,12 @@ def _ga_part(
     seed: int,
     log: Callable[[str], None],
     task_params: dict[str, Any],
+    several: bool = False,
 ) -> dict[str, Any]:
-    """The timeline GA search (paper Table 2), resumed from its state file if there is one."""
+    """The timeline GA search (paper Table 2) of one seed, resumed from its state file.
+
+    One GA seed: part ``ga`` in ``out/ga``; several: ``ga-s<seed>`` in ``out/ga/seed_<s>``.
+    """
     ga_cfg = GAConfig(
         task=task,
         generations=pr.ga_generations,
@@ -454,7 +533,7 @@ def _ga_part(
     )
 
     def run_ga_part() -> dict[str, Any]:
-        ga_dir = out / "ga"
+        ga_dir = member_dir(out / "ga", seed, several)
         resume = (ga_dir / "ga_state.json").exists()
         pol = run_ga(ga_cfg, ga_dir, resume=resume, force=not resume)
         return {
@@ -464,61 +543,74 @@ def _ga_part(
             "config": ga_cfg.to_dict(),
         }
 
-    return _part(out, "ga", run_ga_part, log)
+    return _part(out, f"ga-s{seed}" if several else "ga", run_ga_part, log)
+
+
+Members = dict[str, list[tuple[int | None, dict[str, Any]]]]
+"""Agent name -> its members ``(seed or None, spec)`` (:func:`member_specs`)."""
+Evals = dict[tuple[str, str], list[tuple[int | None, dict[str, Any]]]]
+"""``(agent, "<backend>-<ic>")`` -> per member ``(seed, evaluation part)``, members' order."""
 
 
 def _evaluations(
     out: Path,
     t: Task,
-    specs: dict[str, dict[str, Any]],
+    members: Members,
     pr: Preset,
     process_backends: bool,
     workers: int | None,
     log: Callable[[str], None],
-) -> dict[tuple[str, str], dict[str, Any]]:
-    """Every agent on demo and random ICs: default backend in-process, others in processes.
+) -> Evals:
+    """Every member on demo and random ICs: default backend in-process, others in processes.
 
-    Returns:
-        ``(agent name, "<backend>-<ic>")`` -> the evaluation part (returns, rates, wall_s).
+    Every member is evaluated on the same episodes (noise seeds / random ICs ``EVAL_SEED +
+    i``), the pairing the statistics need.
     """
-    evals: dict[tuple[str, str], dict[str, Any]] = {}
-    for name, spec in specs.items():
+    evals: Evals = {}
+    for name, ms in members.items():
         for ic in ("demo", "random"):
-            key = f"eval-{slug(name)}-{t.default_backend}-{ic}"
-            evals[name, f"{t.default_backend}-{ic}"] = _part(
-                out,
-                key,
-                functools.partial(evaluate_agent, spec, t.name, ic, pr.episodes),
-                log,
-            )
+            where = f"{t.default_backend}-{ic}"
+            evals[name, where] = [
+                (s, _part(
+                    out, f"eval-{_member_key(name, s, len(ms))}-{where}",
+                    functools.partial(evaluate_agent, spec, t.name, ic, pr.episodes), log,
+                ))
+                for s, spec in ms
+            ]  # fmt: skip
     if process_backends:
-        evals.update(process_evaluations(out, t, specs, pr.process_episodes, workers, log))
+        evals.update(process_evaluations(out, t, members, pr.process_episodes, workers, log))
     return evals
 
 
 def process_evaluations(
     out: Path,
     t: Task,
-    specs: dict[str, dict[str, Any]],
+    members: Members,
     episodes: int,
     workers: int | None,
     log: Callable[[str], None],
     fn: str = EVAL_JOB,
-) -> dict[tuple[str, str], dict[str, Any]]:
-    """Every agent on the task's process backends, one fresh process (simulation) per job.
+) -> Evals:
+    """Every member on the task's process backends, one fresh process (simulation) per job.
 
-    The jobs run on :func:`opsrl.jobs.run_jobs` with the compare's parts as the cache, so a
-    rerun skips finished evaluations and Ctrl-C stops the pool at once (finished parts kept).
-    ``fn`` is the job function (:data:`EVAL_JOB`; ``fn(config)`` with the job's config).
+    ``episodes`` per member and IC set. The jobs run on :func:`opsrl.jobs.run_jobs` with the
+    compare's parts as the cache, so a rerun skips finished evaluations and Ctrl-C stops the
+    pool at once (finished parts kept). ``fn`` is the job function (:data:`EVAL_JOB`;
+    ``fn(config)`` with the job's config).
     """
-    jobs: dict[tuple[str, str], Job] = {}
+    jobs: dict[tuple[str, str], list[tuple[int | None, Job]]] = {}
     for pb in sorted(t.process_backends):
-        for name, spec in specs.items():
+        for name, ms in members.items():
             for ic in ("demo", "random"):
-                cfg = {"spec": spec, "task": t.name, "ic": ic, "episodes": episodes, "backend": pb}
-                jobs[name, f"{pb}-{ic}"] = Job(fn, cfg, name=f"eval-{slug(name)}-{pb}-{ic}")
+                jobs[name, f"{pb}-{ic}"] = [
+                    (s, Job(fn, {"spec": spec, "task": t.name, "ic": ic, "episodes": episodes,
+                                 "backend": pb},
+                            name=f"eval-{_member_key(name, s, len(ms))}-{pb}-{ic}"))
+                    for s, spec in ms
+                ]  # fmt: skip
+    flat = [job for js in jobs.values() for _, job in js]
     cache = parts_cache(out)
-    for job in jobs.values():
+    for job in flat:
         if cache.get(job.key) is not None:
             log(f"{job.key}: kept from {cache.path(job.key)}")
 
@@ -526,16 +618,16 @@ def process_evaluations(
         log(f"{job.key}: {d['mean']:.4f} ({len(d['returns'])} episodes)")
 
     res = run_jobs(
-        jobs.values(),
+        flat,
         cache,
-        workers=workers or max(1, min(len(jobs), os.cpu_count() or 1)),
+        workers=workers or max(1, min(len(flat), os.cpu_count() or 1)),
         fresh_workers=True,
         progress=False,
         on_result=done,
         log=log,
     )
     res.raise_if_failed("compare")
-    return {ident: res.results[job.key] for ident, job in jobs.items()}
+    return {ident: [(s, res.results[j.key]) for s, j in js] for ident, js in jobs.items()}
 
 
 def _results(
@@ -543,60 +635,56 @@ def _results(
     t: Task,
     preset: str,
     pr: Preset,
-    seed: int,
-    specs: dict[str, dict[str, Any]],
+    seeds: list[int],
+    ga_seeds: list[int],
+    members: Members,
     trained: dict[str, dict[str, Any]],
-    ga: dict[str, Any],
-    evals: dict[tuple[str, str], dict[str, Any]],
-    process_backends: bool,
+    ga: dict[int, dict[str, Any]],
+    evals: Evals,
 ) -> dict[str, Any]:
     """The results document (results.json) without the trace and this-call wall times."""
-    curves = {n: read_metrics(out / n) for n in ("ppo", "shielded_ppo")}
-    fig9 = {
-        "ga": {
-            "interactions": [h["interactions"] for h in ga["history"]],
-            "best_so_far": [h["best_so_far"] for h in ga["history"]],
-        },
-        "PPO": curves["ppo"],
-        "shielded PPO": curves["shielded_ppo"],
-        "ratio": fig9_ratio(ga, curves["ppo"]),
-        "ratio_shielded": fig9_ratio(ga, curves["shielded_ppo"]),
-    }
+    ga0 = ga[ga_seeds[0]]
     agents: dict[str, dict[str, Any]] = {}
-    interactions = {
-        "heuristic": 0,
-        "random": 0,
-        "GA timeline": ga["interactions"],
-        "shielded GA timeline": ga["interactions"],
-        "PPO": trained["ppo"]["timesteps"],
-        "shielded PPO": trained["shielded_ppo"]["timesteps"],
-    }
-    for name in specs:
-        row: dict[str, Any] = {"interactions": interactions[name], "evaluations": {}}
-        for (agent, where), ev in evals.items():
-            if agent == name:
-                row["evaluations"][where] = _summarise(ev)
-        agents[name] = row
+    ga_interactions = round(float(np.mean([g["interactions"] for g in ga.values()])))
+    interactions = {"heuristic": 0, "random": 0, "GA timeline": ga_interactions,
+                    "shielded GA timeline": ga_interactions, "PPO": trained["ppo"]["timesteps"],
+                    "shielded PPO": trained["shielded_ppo"]["timesteps"]}  # fmt: skip
+    for name, ms in members.items():
+        agents[name] = {
+            "interactions": interactions[name],
+            "seeds": [s for s, _ in ms],
+            "evaluations": {w: _summarise(ev) for (a, w), ev in evals.items() if a == name},
+        }
+    others = {w.rsplit("-", 1)[0] for _, w in evals} - {t.default_backend}
+    backends = [t.default_backend, *sorted(others)]
+    stats, verdicts = compare_statistics(agents, backends[0], seeds[0])
     return {
         "schema": SCHEMA,
         "task": t.name,
         "preset": preset,
         "preset_values": asdict(pr),
-        "seed": seed,
+        "seed": seeds[0],
+        "seeds": seeds,
+        "ga_seeds": ga_seeds,
         "eval_seed": EVAL_SEED,
-        "backends": [t.default_backend, *(sorted(t.process_backends) if process_backends else [])],
+        "backends": backends,
         "agents": agents,
-        "fig9": fig9,
+        "stats": stats,
+        "verdicts": verdicts,
+        "fig9": _fig9(out, seeds, ga_seeds, ga0, ga),
         "paper_table4": paper_table4(t),
         "wall_s": {
             "train-ppo": trained["ppo"]["wall_s"],
             "train-shielded_ppo": trained["shielded_ppo"]["wall_s"],
-            "ga": ga["wall_s"],
+            "ga": sum(g["wall_s"] for g in ga.values()),
             **{
                 f"evaluations-{b} (sum over processes)"
                 if b in t.process_backends
                 else f"evaluations-{b}": sum(
-                    e["wall_s"] for (_, w), e in evals.items() if w.startswith(f"{b}-")
+                    e["wall_s"]
+                    for (_, w), evs in evals.items()
+                    if w.startswith(f"{b}-")
+                    for _, e in evs
                 )
                 for b in [t.default_backend, *sorted(t.process_backends)]
             },
@@ -604,6 +692,122 @@ def _results(
     }
 
 
-def _summarise(ev: dict[str, Any]) -> dict[str, Any]:
-    keep = ("mean", "std", "failure_rate", "intervention_rate", "backend", "ic", "wall_s")
-    return {**{k: ev.get(k) for k in keep}, "episodes": len(ev["returns"])}
+def _fig9(
+    out: Path, seeds: list[int], ga_seeds: list[int], ga0: dict[str, Any],
+    ga: dict[int, dict[str, Any]],
+) -> dict[str, Any]:  # fmt: skip
+    """Fig. 9's curves: the first seed's (and its ratio), and every seed's for the band."""
+    many = len(seeds) > 1
+    curves = {n: [read_metrics(member_dir(out / n, s, many)) for s in seeds]
+              for n in ("ppo", "shielded_ppo")}  # fmt: skip
+
+    def ga_curve(g: dict[str, Any]) -> dict[str, Any]:
+        return {"interactions": [h["interactions"] for h in g["history"]],
+                "best_so_far": [h["best_so_far"] for h in g["history"]]}  # fmt: skip
+
+    return {
+        "ga": ga_curve(ga0),
+        "PPO": curves["ppo"][0],
+        "shielded PPO": curves["shielded_ppo"][0],
+        "ratio": fig9_ratio(ga0, curves["ppo"][0]),
+        "ratio_shielded": fig9_ratio(ga0, curves["shielded_ppo"][0]),
+        "per_seed": {
+            "seeds": seeds,
+            "ga_seeds": ga_seeds,
+            "ga": [ga_curve(ga[s]) for s in ga_seeds],
+            "PPO": curves["ppo"],
+            "shielded PPO": curves["shielded_ppo"],
+        },
+    }
+
+
+def _summarise(parts: list[tuple[int | None, dict[str, Any]]]) -> dict[str, Any]:
+    """One agent on one backend and IC set over its members: pooled numbers, per-seed arrays.
+
+    ``returns`` / ``failed`` are ``(n_seeds, n_ics)`` lists (row = member, column = episode
+    ``EVAL_SEED + j``); one member keeps its evaluation's own mean and std.
+    """
+    one = parts[0][1]
+    returns = [[float(r) for r in p["returns"]] for _, p in parts]
+    failed = [[f != "" for f in p["failures"]] for _, p in parts]
+    flat = np.asarray(returns, dtype=np.float64)
+    if len(parts) == 1:
+        mean, std = one["mean"], one["std"]
+    else:
+        mean, std = float(flat.mean()), float(flat.std())
+    iv_rate = None
+    if one.get("interventions") is not None:
+        iv = sum(sum(p["interventions"]) for _, p in parts)
+        iv_rate = iv / max(1, sum(sum(p["lengths"]) for _, p in parts))
+    return {
+        "mean": mean,
+        "std": std,
+        "failure_rate": float(np.mean(failed)),
+        "intervention_rate": iv_rate,
+        "backend": one.get("backend"),
+        "ic": one.get("ic"),
+        "wall_s": sum(float(p.get("wall_s") or 0.0) for _, p in parts),
+        "episodes": len(one["returns"]),
+        "n_seeds": len(parts),
+        "seeds": [s for s, _ in parts],
+        "returns": returns,
+        "failed": failed,
+    }
+
+
+PROFILE_TAUS = 51
+"""Points of the performance profile's reward grid (min to max reward of the IC set)."""
+
+
+def compare_statistics(
+    agents: dict[str, dict[str, Any]], main_backend: str, seed: int, n_boot: int | None = None
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Statistics of every evaluation (:mod:`opsrl.studies.stats`) and the claims' verdicts.
+
+    Per ``"<backend>-<ic>"``: one paired-bootstrap draw (``numpy.random.default_rng([seed,
+    crc32(key)])``: the same config gives the same numbers) shared by every agent's mean and
+    IQM, the probabilities of improvement (each agent over the heuristic, shielded PPO over
+    PPO) and the performance profiles; each evaluation entry gains ``stats`` and ``spread``
+    (in place). The verdicts (paper Sec. V.B, :data:`~opsrl.studies.stats.PAPER_CLAIMS`) are
+    judged on the main backend with the same draws.
+
+    Returns:
+        ``(stats by key, verdicts)`` as JSON-able data.
+    """
+    import zlib
+
+    from opsrl.studies import stats as st
+
+    nb = st.N_BOOT if n_boot is None else n_boot
+    keys = list(dict.fromkeys(w for a in agents.values() for w in a["evaluations"]))
+    out: dict[str, Any] = {}
+    scores_by: dict[str, dict[str, Any]] = {}
+    fails_by: dict[str, dict[str, Any]] = {}
+    draws: dict[str, st.Resamples] = {}
+    for key in keys:
+        evs = {a: d["evaluations"][key] for a, d in agents.items() if key in d["evaluations"]}
+        scores = {a: np.asarray(e["returns"], dtype=np.float64) for a, e in evs.items()}
+        fails = {a: np.asarray(e["failed"], dtype=bool) for a, e in evs.items()}
+        rng = np.random.default_rng([seed, zlib.crc32(key.encode())])
+        rs = st.draw_resamples({a: v.shape for a, v in scores.items()}, rng, nb)
+        for a, s in st.agent_stats(scores, fails, resamples=rs).items():
+            evs[a]["stats"] = s.to_json()
+            evs[a]["spread"] = st.seed_spread(scores[a])
+        pairs = st.improvement_pairs(list(scores))
+        poi = st.probabilities_of_improvement(scores, pairs, resamples=rs)
+        allv = np.concatenate([v.ravel() for v in scores.values()])
+        lo, hi = float(allv.min()), float(allv.max())
+        if hi - lo < 1e-9:
+            lo, hi = lo - 0.5, hi + 0.5
+        taus = np.linspace(lo, hi, PROFILE_TAUS).tolist()
+        prof = st.performance_profile(scores, taus, resamples=rs)
+        out[key] = {
+            "n_boot": nb,
+            "improvement": [{"x": x, "y": y, **e.to_json()} for (x, y), e in poi.items()],
+            "profile": {a: p.to_json() for a, p in prof.items()},
+        }
+        if key.startswith(f"{main_backend}-"):
+            ic = key.removeprefix(f"{main_backend}-")
+            scores_by[ic], fails_by[ic], draws[ic] = scores, fails, rs
+    verdicts = st.judge_claims(st.PAPER_CLAIMS, scores_by, fails_by, resamples=draws)
+    return out, [v.to_json() for v in verdicts]

@@ -34,17 +34,30 @@ def agent_spec(
 def agent_specs(out: Path, task: str) -> dict[str, dict[str, Any]]:
     """The six agents of Table 4 of a compare directory ``out``, by name.
 
-    ``task`` is accepted for the callers' symmetry; the specs of every task are the same.
+    ``task`` is accepted for the callers' symmetry; the specs of every task are the same. In a
+    compare over several seeds (members ``seed_<s>/``) each agent is its lowest seed's member.
     """
-    timeline = Path(out) / "ga" / "timeline.json"
+    timeline = _first_member(Path(out) / "ga", "timeline.json") / "timeline.json"
     return {
         "heuristic": agent_spec("baseline", "heuristic"),
         "GA timeline": agent_spec("timeline", timeline),
         "shielded GA timeline": agent_spec("timeline", timeline, shield=True),
-        "PPO": agent_spec("ppo", Path(out) / "ppo"),
-        "shielded PPO": agent_spec("ppo", Path(out) / "shielded_ppo", shield=True),
+        "PPO": agent_spec("ppo", _first_member(Path(out) / "ppo", "config.yaml")),
+        "shielded PPO": agent_spec(
+            "ppo", _first_member(Path(out) / "shielded_ppo", "config.yaml"), shield=True
+        ),
         "random": agent_spec("baseline", "random"),
     }
+
+
+def _first_member(base: Path, marker: str) -> Path:
+    """The lowest seed's member ``base/seed_<s>/`` when ``base`` holds members, else ``base``."""
+    found = sorted(
+        (int(p.parent.name[5:]), p.parent)
+        for p in base.glob(f"seed_*/{marker}")
+        if p.parent.name[5:].isdigit()
+    )
+    return found[0][1] if found else base  # one seed: the run directory itself
 
 
 def shield_file_specs(
@@ -63,6 +76,6 @@ def shield_file_specs(
         )
         if agents_from:
             extra[f"PPO behind {name}"] = agent_spec(
-                "ppo", Path(agents_from) / "ppo", shield_file=path
+                "ppo", _first_member(Path(agents_from) / "ppo", "config.yaml"), shield_file=path
             )
     return extra

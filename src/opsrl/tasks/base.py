@@ -298,7 +298,11 @@ class CompareBudget:
     episodes: int = 100
     """Evaluation episodes per agent and IC set (Table 4: 100)."""
     process_episodes: int = 10
-    """Episodes per agent and IC set on the process backend (Basilisk)."""
+    """Episodes per agent, training seed and IC set on the process backend (Basilisk)."""
+    seeds: int = 1
+    """Training seeds of PPO and shielded PPO (``opsrl compare`` without ``--seed(s)``)."""
+    ga_seeds: int = 1
+    """Seeds of the timeline GA (the first ``ga_seeds`` training seeds; at most ``seeds``)."""
 
 
 class RobustnessAxis(NamedTuple):

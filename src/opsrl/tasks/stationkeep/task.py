@@ -240,8 +240,9 @@ _INFO_KEYS = (
 # ~10x PPO's interactions for the GA (300 x 24 x 8 x 100 = 5.8M; Fig. 9: the GA needs 10-100x).
 PRESETS = StudyPresets(
     compare={
-        "quick": CompareBudget(300_000, 60, process_episodes=2),
-        "paper": CompareBudget(1_000_000, 300, process_episodes=10),
+        # quick: 5 jax seeds, the GA (60 generations) over 3; paper 10 and 5
+        "quick": CompareBudget(300_000, 60, process_episodes=2, seeds=5, ga_seeds=3),
+        "paper": CompareBudget(1_000_000, 300, process_episodes=10, seeds=10, ga_seeds=5),
     },
     # Table 5: J2 and process-noise scale, 0.1x..100x on log axes, nominal 1x
     robustness_axes=(
