@@ -1,4 +1,7 @@
-"""Figures shared by the report and the procedures: the mode timeline (paper Fig. 5's output).
+"""Figures shared by the report, the studies and the procedures.
+
+The mode timeline (paper Fig. 5's output), and Table 4's statistics figures (performance
+profiles, probabilities of improvement) that ``opsrl.studies.stats`` and the report draw.
 
 It sits below both (imports only numpy and matplotlib), so ``opsrl report`` and ``opsrl plan``
 draw one and the same figure.
@@ -7,6 +10,7 @@ draw one and the same figure.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import matplotlib
@@ -105,4 +109,50 @@ def mode_timeline_figure(trace: dict[str, Any], title: str) -> Figure:
         ax.set_ylabel(k, fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel(f"time ({unit})")
+    return fig
+
+
+def performance_profile_figure(
+    profiles: Mapping[
+        str, tuple[Sequence[float], Sequence[float], Sequence[float], Sequence[float]]
+    ],
+    title: str,
+) -> Figure:
+    """Performance profiles with bands: agent -> ``(taus, fraction, lo, hi)``.
+
+    The fraction of (seed, IC) runs whose episode reward exceeds tau (Agarwal et al. 2021),
+    with its pointwise 95 % bootstrap band (:func:`opsrl.studies.stats.performance_profile`).
+    """
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for i, (name, (taus, frac, lo, hi)) in enumerate(profiles.items()):
+        colour = MODE_COLOURS[i % len(MODE_COLOURS)]
+        ax.plot(taus, frac, color=colour, lw=1.5, label=name)
+        ax.fill_between(taus, lo, hi, color=colour, alpha=0.2, lw=0)
+    ax.set_xlabel(r"episode reward $\tau$")
+    ax.set_ylabel(r"fraction of runs with reward $> \tau$")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def improvement_intervals_figure(
+    items: Sequence[tuple[str, float, float, float]], title: str
+) -> Figure:
+    """Probabilities of improvement: per ``(label, value, lo, hi)`` a point and its interval."""
+    fig, ax = plt.subplots(figsize=(6.4, 0.9 + 0.5 * max(1, len(items))))
+    for row, (_, value, lo, hi) in enumerate(items):
+        ax.plot([lo, hi], [row, row], color=MODE_COLOURS[0], lw=4, alpha=0.5)
+        ax.plot([value], [row], "o", color=MODE_COLOURS[0])
+    ax.set_yticks(range(len(items)), [label for label, *_ in items], fontsize=8)
+    ax.axvline(0.5, color="0.4", ls="--", lw=1)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.6, len(items) - 0.4)
+    ax.invert_yaxis()
+    ax.set_xlabel("probability of improvement")
+    ax.grid(alpha=0.3, axis="x")
+    ax.set_title(title)
+    fig.tight_layout()
     return fig

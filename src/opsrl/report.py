@@ -5,8 +5,13 @@
 figure embedded as a base64 PNG (it opens offline: no network, no script or style from
 elsewhere), plus the same figures as PNG files:
 
-* ``table4.png``: mean +/- 1 sigma per agent and IC set, the paper's Table 4 values marked;
-* ``fig9.png``: best reward so far against environment interactions (log x), GA and PPO;
+* ``table4.png``: the mean per agent and IC set with its 95 % bootstrap interval (an old
+  single-seed result: +/- 1 sigma), the paper's Table 4 values marked; below the table the
+  probabilities of improvement and the verdicts on paper Sec. V.B's claims;
+* ``fig9.png``: best reward so far against environment interactions (log x), GA and PPO: the
+  median over seeds and the min-max band over seeds;
+* ``profile-<ic>.png``, ``improvement-<ic>.png``: performance profiles (fraction of runs with
+  reward > tau, with bootstrap bands) and probabilities of improvement with their intervals;
 * ``training.png``: PPO's training reward (and failure rate, when logged) against steps;
 * ``trace-<agent>.png``: one demonstration-IC episode per agent: modes as coloured bands
   over time (eclipse shaded, shield overrides marked), stacked over every quantity of the
@@ -51,7 +56,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from opsrl.figures import mode_timeline_figure
+from opsrl.figures import (
+    improvement_intervals_figure,
+    mode_timeline_figure,
+    performance_profile_figure,
+)
 from opsrl.results.base import slug
 from opsrl.results.compare import CompareResult, pct
 from opsrl.results.studies import (
@@ -87,7 +96,10 @@ def _png(fig: Figure, path: Path) -> str:
 
 
 def table4_figure(results: CompareResult) -> Figure:
-    """Grouped bars (mean +/- 1 sigma) per agent and IC set; the paper's values as diamonds."""
+    """Grouped bars per agent and IC set; the paper's values as diamonds.
+
+    Error bars: the mean's 95 % paired bootstrap interval (``opsrl-compare/2``), else 1 sigma.
+    """
     agents = list(results.agents)
     cols = [f"{b}-{ic}" for b in results.backends for ic in ("demo", "random")]
     fig, ax = plt.subplots(figsize=(10, 4.2))
@@ -100,7 +112,11 @@ def table4_figure(results: CompareResult) -> Figure:
     for j, c in enumerate(cols):
         evs = [results.agents[a].evaluations.get(c) for a in agents]
         means = [np.nan if ev is None else ev.mean for ev in evs]
-        stds = [0.0 if ev is None else ev.std for ev in evs]
+        stds: Any = [0.0 if ev is None else ev.std for ev in evs]
+        if results.stats:  # the 95 % bootstrap interval of the mean instead of 1 sigma
+            sts = [None if ev is None else ev.statistics for ev in evs]
+            stds = np.array([[0.0, 0.0] if s is None else [s.mean.value - s.mean.lo,
+                              s.mean.hi - s.mean.value] for s in sts]).T  # fmt: skip
         b, ic = c.rsplit("-", 1)
         ax.bar(
             x + (j - (len(cols) - 1) / 2) * width,
@@ -125,40 +141,83 @@ def table4_figure(results: CompareResult) -> Figure:
     return fig
 
 
+def _best_so_far_on(grid: np.ndarray, xs: Sequence[float], ys: Sequence[float]) -> np.ndarray:
+    """A curve's running maximum at each ``grid`` point (NaN before its first point)."""
+    x = np.asarray(xs, dtype=np.float64)
+    best = np.maximum.accumulate(np.asarray(ys, dtype=np.float64))
+    idx = np.searchsorted(x, grid, side="right") - 1
+    return np.where(idx >= 0, best[np.clip(idx, 0, None)], np.nan)
+
+
+def _band(
+    ax: Any, curves: Sequence[tuple[Sequence[float], Sequence[float]]], colour: str, label: str
+) -> None:
+    """The median over seeds of the best reward so far and its min-max band over seeds."""
+    lo = min(float(c[0][0]) for c in curves)
+    hi = max(float(c[0][-1]) for c in curves)
+    grid = np.geomspace(max(lo, 1.0), max(hi, lo + 1.0), 200)
+    m = np.stack([_best_so_far_on(grid, x, y) for x, y in curves])
+    ok = ~np.isnan(m).any(axis=0)
+    n = len(curves)
+    ax.plot(grid[ok], np.median(m[:, ok], axis=0), color=colour,
+            label=f"{label}, median of {n} seed{'s' if n > 1 else ''}")  # fmt: skip
+    if n > 1:
+        ax.fill_between(grid[ok], m[:, ok].min(axis=0), m[:, ok].max(axis=0), color=colour,
+                        alpha=0.2, lw=0, label=f"{label}, min-max over seeds")  # fmt: skip
+
+
 def fig9_figure(results: CompareResult) -> Figure:
-    """Best reward so far against environment interactions (paper Fig. 9, log x)."""
+    """Best reward so far against environment interactions (paper Fig. 9, log x).
+
+    Per agent the median over its seeds and the min-max band over seeds (GA: its seeds on the
+    demonstration IC; PPO: each seed's logged training reward on random ICs).
+    """
     f9 = results.fig9
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    ga = f9.ga
-    ax.step(
-        ga.interactions,
-        ga.best_so_far,
-        where="post",
-        label="GA timeline (demo IC)",
-        color="C3",
-    )
+    fig, ax = plt.subplots(figsize=(7.5, 4.4))
+    gas = [(g.interactions, g.best_so_far) for g in f9.ga_curves() if g.interactions]
+    if gas:
+        _band(ax, gas, "C3", "GA timeline (demo IC)")
     for name, colour in (("PPO", "C0"), ("shielded PPO", "C2")):
-        c = f9.curve(name)
-        if c is not None and c.reward:
-            ax.plot(
-                c.interactions,
-                np.maximum.accumulate(c.reward),
-                color=colour,
-                label=f"{name} ({c.column}, random ICs)",
-            )
+        cs = [(c.interactions, c.reward) for c in f9.seed_curves(name) if c.reward]
+        if cs:
+            col = f9.seed_curves(name)[0].column
+            _band(ax, cs, colour, f"{name} ({col}, random ICs)")
     r = f9.ratio
     ax.axhline(r.ga_best, color="C3", ls=":", lw=1)
     ax.set_xscale("log")
     ax.set_xlabel("environment interactions (decisions simulated)")
     ax.set_ylabel("best episode reward so far")
+    seed = results.seeds[0] if results.seeds else results.seed
     if r.ratio is not None:
         what = "reach GA best" if r.reached else f"reach {r.level:.3f}"
-        ax.set_title(f"Fig. 9: PPO/GA interactions to {what} = {r.ratio:.3g}")
+        ax.set_title(f"Fig. 9: PPO/GA interactions to {what} = {r.ratio:.3g} (seed {seed})")
     else:
         ax.set_title("Fig. 9: best reward so far")
-    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
     ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
     return fig
+
+
+def stats_figures(results: CompareResult, d: Path) -> list[tuple[str, str, str]]:
+    """The performance profiles and probabilities of improvement of the first backend."""
+    main = results.backends[0]
+    figs: list[tuple[str, str, str]] = []
+    for ic in ("random", "demo"):
+        st = results.stats.get(f"{main}-{ic}")
+        if not st:
+            continue
+        label = IC_LABELS[ic]
+        prof = {a: (p["taus"], p["fraction"], p["lo"], p["hi"]) for a, p in st["profile"].items()}
+        fig = performance_profile_figure(prof, f"Performance profile, {label} ({main})")
+        figs.append((f"profile-{ic}", f"Performance profile: {label}",
+                     _png(fig, d / f"profile-{ic}.png")))  # fmt: skip
+        items = [(f"P({x} > {y})", e.value, e.lo, e.hi) for x, y, e in results.improvements(
+            f"{main}-{ic}")]  # fmt: skip
+        fig = improvement_intervals_figure(items, f"Probability of improvement, {label}")
+        figs.append((f"improvement-{ic}", f"Probability of improvement: {label}",
+                     _png(fig, d / f"improvement-{ic}.png")))  # fmt: skip
+    return figs
 
 
 def training_figure(results: CompareResult) -> Figure:
@@ -535,6 +594,24 @@ def write_report(directory: Path, studies: Sequence[Path] = ()) -> Path:
     return out
 
 
+def _table_intro(results: CompareResult, eval_seed: Any) -> str:
+    """The sentence above Table 4: what a cell shows (with or without intervals)."""
+    if not results.stats:
+        return ("<p>Mean episode reward &plusmn; 1 sigma (episodes in brackets); demonstration IC "
+                "with different noise seeds and random ICs, seeds from "
+                f"{eval_seed}. Paper values: Table 4.</p>")  # fmt: skip
+    seeds = ", ".join(str(s) for s in results.seeds)
+    return (
+        "<p>Per cell: mean episode reward over training seeds x episodes with its 95 % paired "
+        "bootstrap interval (seeds and ICs resampled, the same ICs for every agent); below it "
+        "the interquartile mean (IQM) with its interval, the seed-to-seed spread (sample std "
+        "of the per-seed means) and seeds x episodes. Demonstration IC with different noise "
+        f"seeds and random ICs, seeds from {eval_seed}; training seeds {html.escape(seeds)}, "
+        f"GA seeds {html.escape(', '.join(str(s) for s in results.ga_seeds))}. Paper values: "
+        "Table 4.</p>"
+    )
+
+
 def _compare_body(d: Path) -> tuple[list[str], str]:
     """The compare directory's part of the page (Table 4, Fig. 9, training, traces)."""
     doc = _load(d / "results.json")
@@ -544,6 +621,7 @@ def _compare_body(d: Path) -> tuple[list[str], str]:
     figs: list[tuple[str, str, str]] = []
     figs.append(("table4", "Table 4 reproduction", _png(table4_figure(results), d / "table4.png")))
     figs.append(("fig9", "Fig. 9: sample efficiency", _png(fig9_figure(results), d / "fig9.png")))
+    figs += stats_figures(results, d)
     figs.append(
         ("training", "PPO training curves", _png(training_figure(results), d / "training.png"))
     )
@@ -576,14 +654,14 @@ def _compare_body(d: Path) -> tuple[list[str], str]:
     else:
         ratio_txt = "Fig. 9 ratio: not available (no PPO learning curve logged)."
     walls = ", ".join(f"{k} {v:.0f} s" for k, v in results.wall_s.items())
+    table = results.table4()
     eval_seed = "" if results.eval_seed is None else results.eval_seed
     body = [
         f"<h1>opsrl compare: {html.escape(results.task)} "
         f"({html.escape(str(results.preset))} preset)</h1>",
-        "<p>Mean episode reward &plusmn; 1 sigma (episodes in brackets); demonstration IC "
-        "with different noise seeds and random ICs, seeds from "
-        f"{eval_seed}. Paper values: Table 4.</p>",
-        results.table4().to_html(),
+        _table_intro(results, eval_seed),
+        table.to_html(),
+        table.verdicts_html(),
         f"<p id='fig9-ratio'>{html.escape(ratio_txt)}</p>",
         f"<p><small>wall time: {html.escape(walls)}</small></p>",
     ]

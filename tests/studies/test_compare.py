@@ -191,7 +191,7 @@ def test_compare_on_basilisk_in_parallel_processes(tmp_path: Path) -> None:
 
 def test_task_params_reach_every_agent(compare_dir: dict[str, Any], tmp_path: Path) -> None:
     """A Table 5 variant (7 W load) is trained, optimised and evaluated as asked."""
-    from opsrl.agents.ppo import load_run
+    from opsrl.agents.trainers import load_run
     from opsrl.cli import main
 
     res = cmp.compare(
@@ -206,8 +206,8 @@ def test_task_params_reach_every_agent(compare_dir: dict[str, Any], tmp_path: Pa
     )
     settings = json.loads((tmp_path / "load7" / "compare.json").read_text())
     assert settings["task_params"] == {"load_w": 7.0}
-    cfg, _ = load_run(tmp_path / "load7" / "ppo")
-    assert cfg.task_params == {"load_w": 7.0}
+    cfg = load_run(tmp_path / "load7" / "ppo").cfg  # compare's default trainer: jax
+    assert cfg.trainer == "jax" and cfg.task_params == {"load_w": 7.0}
     ga = json.loads((tmp_path / "load7" / "parts" / "ga.json").read_text())
     assert ga["config"]["task_params"] == {"load_w": 7.0}
     # a 2 W larger load drains the battery faster: the heuristic's demonstration score drops

@@ -38,16 +38,12 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 from scipy import stats as sps
 
 from opsrl.errors import ConfigError
-from opsrl.figures import MODE_COLOURS
+from opsrl.figures import improvement_intervals_figure, performance_profile_figure
 
 __all__ = [
     "PAPER_CLAIMS",
@@ -778,35 +774,13 @@ def judge_claims(
 
 def profile_figure(profiles: Mapping[str, Profile], title: str) -> Figure:
     """Performance profiles (fraction of runs with reward > tau) with their bootstrap bands."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for i, (name, p) in enumerate(profiles.items()):
-        colour = MODE_COLOURS[i % len(MODE_COLOURS)]
-        ax.plot(p.taus, p.fraction, color=colour, lw=1.5, label=name)
-        ax.fill_between(p.taus, p.lo, p.hi, color=colour, alpha=0.2, lw=0)
-    ax.set_xlabel(r"episode reward $\tau$")
-    ax.set_ylabel(r"fraction of runs with reward $> \tau$")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, frameon=False)
-    ax.set_title(title)
-    fig.tight_layout()
-    return fig
+    return performance_profile_figure(
+        {k: (p.taus, p.fraction, p.lo, p.hi) for k, p in profiles.items()}, title
+    )
 
 
 def improvement_figure(estimates: Mapping[tuple[str, str], Estimate], title: str) -> Figure:
     """Probabilities of improvement P(X > Y): a point and its interval per pair, 0.5 marked."""
-    items = list(estimates.items())
-    fig, ax = plt.subplots(figsize=(6.4, 0.9 + 0.5 * max(1, len(items))))
-    for row, (_, e) in enumerate(items):
-        ax.plot([e.interval.lo, e.interval.hi], [row, row], color=MODE_COLOURS[0], lw=4, alpha=0.5)
-        ax.plot([e.value], [row], "o", color=MODE_COLOURS[0])
-    ax.set_yticks(range(len(items)), [f"P({x} > {y})" for (x, y), _ in items], fontsize=8)
-    ax.axvline(0.5, color="0.4", ls="--", lw=1)
-    ax.set_xlim(-0.02, 1.02)
-    ax.set_ylim(-0.6, len(items) - 0.4)
-    ax.invert_yaxis()
-    ax.set_xlabel("probability of improvement")
-    ax.grid(alpha=0.3, axis="x")
-    ax.set_title(title)
-    fig.tight_layout()
-    return fig
+    items = [(f"P({x} > {y})", e.value, e.interval.lo, e.interval.hi)
+             for (x, y), e in estimates.items()]  # fmt: skip
+    return improvement_intervals_figure(items, title)
