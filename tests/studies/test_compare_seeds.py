@@ -167,17 +167,24 @@ def test_report_shows_intervals_verdicts_and_figures(run: dict[str, Any]) -> Non
 
 def test_old_single_seed_directories(tmp_path: Path) -> None:
     """An opsrl-compare/1 results.json is read (no intervals, no verdicts: the old table); a
-    compare into such a directory is refused with one message instead of mixing parts."""
+    compare into such a directory moves its files aside, says so once, and recomputes."""
     doc = json.loads((DATA / "demo_results.json").read_text())
     old = CompareResult.from_json(doc)
     assert old.seeds == [0] and old.verdicts == [] and old.stats == {}
     assert old.table4().to_markdown() == (DATA / "demo_table4.md").read_text()
     assert old.to_json() == doc
     out = tmp_path / "old"
-    out.mkdir()
+    (out / "parts").mkdir(parents=True)
     (out / "compare.json").write_text(json.dumps({"schema": "opsrl-compare/1", "task": "leo"}))
-    with pytest.raises(ConfigError, match=r"opsrl-compare/1.*another --out"):
-        cmp.compare("leo", "quick", out, progress=False, preset_override=TINY)
+    (out / "parts" / "ga.json").write_text("{}")
+    settings = {"schema": cmp.SCHEMA, "task": "leo"}
+    logs: list[str] = []
+    cmp._claim_out(out, settings, logs.append)
+    assert len(logs) == 1 and "opsrl-compare/1" in logs[0] and "recomputing" in logs[0]
+    kept = out / cmp.OLD_SCHEMA_DIR
+    assert (kept / "parts" / "ga.json").read_text() == "{}"  # kept, not reused
+    assert sorted(p.name for p in out.iterdir()) == ["compare.json", cmp.OLD_SCHEMA_DIR]
+    assert json.loads((out / "compare.json").read_text()) == settings
     with pytest.raises(ConfigError, match="schema"):
         CompareResult.from_json({**doc, "schema": "opsrl-compare/9"})
 

@@ -406,7 +406,7 @@ def compare(
         **({"task_params": tp} if tp else {}),
         "trainer": trainer,
     }
-    _claim_out(out, settings)
+    _claim_out(out, settings, log)
     t_start = time.perf_counter()
     members = member_specs(out, seed_list, ga_list)
     for ms in members.values():
@@ -490,18 +490,31 @@ def _member_key(name: str, seed: int | None, n: int) -> str:
     return slug(name) if n == 1 or seed is None else f"{slug(name)}-s{seed}"
 
 
-def _claim_out(out: Path, settings: dict[str, Any]) -> None:
-    """Make ``out`` this study's directory: new, empty, or a resumable one with equal settings."""
+OLD_SCHEMA_DIR = "opsrl-compare-1"
+"""Where an ``opsrl-compare/1`` directory's files are moved before it is recomputed."""
+
+
+def _claim_out(out: Path, settings: dict[str, Any], log: Callable[[str], None] = print) -> None:
+    """Make ``out`` this study's directory: new, empty, or a resumable one with equal settings.
+
+    A directory of the single-seed schema ``opsrl-compare/1`` is not reused part by part (its
+    parts have no per-seed rows): its files move to ``out/opsrl-compare-1/`` (kept, and
+    still readable by ``opsrl report``) and everything is recomputed, with one message.
+    """
     marker = out / "compare.json"
     if marker.exists():
         saved = json.loads(marker.read_text())
-        if saved.get("schema") != settings["schema"]:
-            raise ConfigError(
-                "out", str(out), f"holds a compare of schema {saved.get('schema')} (one seed, "
-                f"no intervals); `opsrl report` still reads it, but {settings['schema']} "
-                "recomputes every part: use another --out",
-            )  # fmt: skip
-        if saved != settings:
+        if saved.get("schema") == "opsrl-compare/1":
+            keep = out / OLD_SCHEMA_DIR
+            if keep.exists():
+                raise ConfigError("out", str(out), f"holds an opsrl-compare/1 compare and {keep}")
+            entries = list(out.iterdir())
+            keep.mkdir()
+            for p in entries:
+                p.rename(keep / p.name)
+            log(f"{out} held a single-seed compare (opsrl-compare/1): moved to {keep}; "
+                f"recomputing every part for {settings['schema']}")  # fmt: skip
+        elif saved != settings:
             raise ConfigError(
                 "out", str(out), f"holds a compare with other settings ({saved}); use another --out"
             )
