@@ -13,6 +13,7 @@ their values for tests): the two renderers share every number and every rounding
 from __future__ import annotations
 
 import html
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -607,7 +608,7 @@ class Table4:
             p = row.paper
             cells.append(f"{p[0]:.4g} / {p[1]:.4g}" if p else "-")
             lines.append("| " + " | ".join(cells) + " |")
-        lines += ["", _legend(self.backends, self.seeds)]
+        lines += ["", _legend(self.backends, self.seeds, self.rows)]
         if self.improvements:
             lines += ["", f"Probability of improvement on {self.backends[0]} (paired bootstrap "
                       "over seeds and ICs, 95 % interval):", ""]  # fmt: skip
@@ -738,16 +739,25 @@ def _html_cell(c: Table4Cell | None) -> str:
     )
 
 
-def _legend(backends: tuple[str, ...], seeds: tuple[int, ...]) -> str:
-    return (
-        f"Each cell: mean episode reward over seeds x episodes [95 % paired bootstrap interval "
-        f"over training seeds and ICs], interquartile mean (IQM) [interval], seed-to-seed spread "
+def _legend(backends: tuple[str, ...], seeds: tuple[int, ...], rows: Sequence[Table4Row]) -> str:
+    text = (
+        "Each cell: mean episode reward over seeds x episodes [95 % paired bootstrap interval "
+        "over training seeds and ICs], interquartile mean (IQM) [interval], seed-to-seed spread "
         f"(sample std of the per-seed means). Training seeds {_seed_text(seeds)}; every agent "
-        f"and seed meets the same episodes (demonstration-IC noise seeds, random ICs); the GA "
-        f"rows are over the GA's seeds, the heuristic and random have one run. "
-        + (f"{', '.join(backends[1:])}: the episodes per seed and IC set in brackets of "
-           "results.json's episodes." if len(backends) > 1 else "")
-    ).strip()  # fmt: skip
+        "and seed meets the same episodes (demonstration-IC noise seeds, random ICs); the GA "
+        "rows are over the GA's seeds, the heuristic and random have one run."
+    )
+    for b in backends[1:]:
+        cells = [c for r in rows for c in r.cells if c is not None and c.key.startswith(f"{b}-")]
+        if not cells:
+            continue
+        ics = sorted({c.key.removeprefix(f"{b}-") for c in cells}, key=IC_SETS.index)
+        eps = sorted({c.episodes for c in cells})
+        text += (f" {b}: {'/'.join(str(e) for e in eps)} episode(s) per seed on "
+                 f"{' and '.join(IC_LABELS[ic] for ic in ics)}"
+                 + ("" if len(ics) == len(IC_SETS) else " only (n/a: not re-run there)")
+                 + ".")  # fmt: skip
+    return text
 
 
 def _seed_text(seeds: tuple[int, ...]) -> str:

@@ -1,12 +1,18 @@
 """The paper's performance comparison (Sec. V.B): Table 4 and Fig. 9.
 
-``compare(task, preset, out)`` trains (or reuses) PPO and shielded PPO, runs the timeline GA
-on the demonstration IC, and evaluates the heuristic (Algorithm 2), the GA timeline (also
-behind the shield), PPO, shielded PPO and random on the demonstration IC (``episodes`` runs,
-noise seeds 1000, 1001, ...) and on ``episodes`` random ICs (seeds 1000, ...). On tasks with
-a process backend (LEO: Basilisk) every agent is re-evaluated there too, a few episodes per
-agent, in parallel processes (one simulation per process) on the job runner
-(:mod:`opsrl.jobs`), whose Ctrl-C / SIGTERM behaviour they share with the studies: queued
+``compare(task, preset, out)`` trains (or reuses) PPO and shielded PPO over the training
+seeds (the preset's ``seeds``, or ``seeds=``; with the jax trainer all seeds of one agent are
+one program), runs the timeline GA on the demonstration IC over the first ``ga_seeds`` of
+them, and evaluates every member (agent x seed) of the heuristic (Algorithm 2), the GA
+timeline (also behind the shield), PPO, shielded PPO and random on the demonstration IC
+(``episodes`` runs, noise seeds 1000, 1001, ...) and on ``episodes`` random ICs (seeds 1000,
+...): the same episodes for every member, so the statistics of :mod:`opsrl.studies.stats`
+(:func:`compare_statistics`: mean and IQM with paired-bootstrap intervals, failure rates,
+probabilities of improvement, performance profiles, the verdicts on paper Sec. V.B's claims)
+keep the pairing. On tasks with a process backend (LEO: Basilisk) every member is
+re-evaluated there too, ``process_episodes`` per member and IC set (random ICs only where the
+budget's ``process_demo`` is False), in parallel processes (one simulation per process) on
+the job runner (:mod:`opsrl.jobs`), whose Ctrl-C / SIGTERM behaviour they share with the studies: queued
 evaluations are cancelled, running ones terminated, finished ones kept.
 
 Every part (a training run, the GA, one evaluation, one demonstration trace) is written to
@@ -591,7 +597,10 @@ def _evaluations(
                 for s, spec in ms
             ]  # fmt: skip
     if process_backends:
-        evals.update(process_evaluations(out, t, members, pr.process_episodes, workers, log))
+        ics = ("demo", "random") if pr.process_demo else ("random",)
+        evals.update(
+            process_evaluations(out, t, members, pr.process_episodes, workers, log, ics=ics)
+        )
     return evals
 
 
@@ -603,18 +612,19 @@ def process_evaluations(
     workers: int | None,
     log: Callable[[str], None],
     fn: str = EVAL_JOB,
+    ics: Sequence[str] = ("demo", "random"),
 ) -> Evals:
     """Every member on the task's process backends, one fresh process (simulation) per job.
 
-    ``episodes`` per member and IC set. The jobs run on :func:`opsrl.jobs.run_jobs` with the
-    compare's parts as the cache, so a rerun skips finished evaluations and Ctrl-C stops the
+    ``episodes`` per member and IC set of ``ics``. The jobs run on :func:`opsrl.jobs.run_jobs`
+    with the compare's parts as the cache, so a rerun skips finished evaluations and Ctrl-C stops the
     pool at once (finished parts kept). ``fn`` is the job function (:data:`EVAL_JOB`;
     ``fn(config)`` with the job's config).
     """
     jobs: dict[tuple[str, str], list[tuple[int | None, Job]]] = {}
     for pb in sorted(t.process_backends):
         for name, ms in members.items():
-            for ic in ("demo", "random"):
+            for ic in ics:
                 jobs[name, f"{pb}-{ic}"] = [
                     (s, Job(fn, {"spec": spec, "task": t.name, "ic": ic, "episodes": episodes,
                                  "backend": pb},

@@ -303,6 +303,8 @@ class CompareBudget:
     """Training seeds of PPO and shielded PPO (``opsrl compare`` without ``--seed(s)``)."""
     ga_seeds: int = 1
     """Seeds of the timeline GA (the first ``ga_seeds`` training seeds; at most ``seeds``)."""
+    process_demo: bool = True
+    """Re-evaluate the demonstration IC on the process backend too (else random ICs only)."""
 
 
 class RobustnessAxis(NamedTuple):

@@ -342,10 +342,12 @@ _CORNERS = ({"mass_kg": 330.0, "load_w": 5.0},
             *({"mass_kg": m, "load_w": w} for m in (200.0, 400.0) for w in (3.0, 7.0)))  # fmt: skip
 PRESETS = StudyPresets(
     compare={
-        # quick: 5 jax seeds; the GA's 150 generations cost ~25 s a seed, so 2 seeds (an
-        # inter-seed band) fit make demo's 9 minutes; Basilisk: 1 episode per member and IC
-        # set (16 members x 2 IC sets, ~20 s each on 2 cores)
-        "quick": CompareBudget(300_000, 150, process_episodes=1, seeds=5, ga_seeds=2),
+        # quick: 5 jax seeds; the GA's 150 generations cost ~40 s a seed here, so 2 seeds (an
+        # inter-seed band) fit make demo's 9 minutes; Basilisk: 1 random-IC episode per member
+        # (16 members; a Basilisk process costs ~25 s, 2 at a time: both IC sets took 8.7 min)
+        "quick": CompareBudget(
+            300_000, 150, process_episodes=1, seeds=5, ga_seeds=2, process_demo=False
+        ),
         "paper": CompareBudget(1_000_000, 800, process_episodes=4, seeds=10, ga_seeds=3),
     },
     # Table 5: spacecraft mass and electrical load, linear axes, nominal 330 kg and 5 W
