@@ -12,8 +12,8 @@ probabilities of improvement, performance profiles, the verdicts on paper Sec. V
 keep the pairing. On tasks with a process backend (LEO: Basilisk) every member is
 re-evaluated there too, ``process_episodes`` per member and IC set (random ICs only where the
 budget's ``process_demo`` is False), in parallel processes (one simulation per process) on
-the job runner (:mod:`opsrl.jobs`), whose Ctrl-C / SIGTERM behaviour they share with the studies: queued
-evaluations are cancelled, running ones terminated, finished ones kept.
+the job runner (:mod:`opsrl.jobs`), whose Ctrl-C / SIGTERM behaviour they share with the
+studies: queued evaluations are cancelled, running ones terminated, finished ones kept.
 
 Every part (a training run, the GA, one evaluation, one demonstration trace) is written to
 ``out/parts/<name>.json`` atomically when it finishes and skipped when present (the runner's
@@ -617,9 +617,9 @@ def process_evaluations(
     """Every member on the task's process backends, one fresh process (simulation) per job.
 
     ``episodes`` per member and IC set of ``ics``. The jobs run on :func:`opsrl.jobs.run_jobs`
-    with the compare's parts as the cache, so a rerun skips finished evaluations and Ctrl-C stops the
-    pool at once (finished parts kept). ``fn`` is the job function (:data:`EVAL_JOB`;
-    ``fn(config)`` with the job's config).
+    with the compare's parts as the cache, so a rerun skips finished evaluations and Ctrl-C
+    stops the pool at once (finished parts kept). ``fn`` is the job function
+    (:data:`EVAL_JOB`; ``fn(config)`` with the job's config).
     """
     jobs: dict[tuple[str, str], list[tuple[int | None, Job]]] = {}
     for pb in sorted(t.process_backends):
