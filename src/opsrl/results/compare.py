@@ -657,9 +657,9 @@ class Table4:
                 cells.append(f"<td class='num' data-seeds='{row.n_seeds}'>{row.n_seeds}</td>")
             cells += [_html_cell(c) for c in row.cells]
             if v2:
-                fails = " / ".join(_rate_ci(r, ci) for r, ci in
-                                   zip(row.failure_rate, row.failure_ci, strict=True))  # fmt: skip
-                cells.append(f"<td>{fails}</td>")
+                fails = zip(row.failure_rate, row.failure_ci, strict=True)
+                text = " /<br>".join(_rate_ci(r, ci) for r, ci in fails)
+                cells.append(f'<td style="white-space:nowrap">{text}</td>')
             else:
                 cells.append(f"<td>{_pair(row.failure_rate)}</td>")
             cells.append(f"<td>{_pair(row.intervention_rate)}</td>")
@@ -728,12 +728,13 @@ def _html_cell(c: Table4Cell | None) -> str:
         return "<td>n/a</td>"
     attrs = f'class="num" data-key="{c.key}" data-mean="{c.mean!r}"'
     st = c.stats
+    nowrap = 'style="white-space:nowrap"'
     if st is None:
         return (f"<td {attrs}>{c.mean:.4f} &plusmn; {c.std:.4f}<small> ({c.episodes})</small>"
                 "</td>")  # fmt: skip
     spread = "-" if c.spread is None or c.n_seeds < 2 else f"{c.spread:.4f}"
     return (
-        f'<td {attrs} data-lo="{st.mean.lo!r}" data-hi="{st.mean.hi!r}" '
+        f'<td {attrs} {nowrap} data-lo="{st.mean.lo!r}" data-hi="{st.mean.hi!r}" '
         f'data-iqm="{st.iqm.value!r}" data-seeds="{c.n_seeds}">{st.mean.text()}<br>'
         f"<small>IQM {st.iqm.text()}<br>spread {spread} ({c.n_seeds} x {c.episodes})</small></td>"
     )
