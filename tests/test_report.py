@@ -32,9 +32,12 @@ def test_report_is_self_contained(report: Path) -> None:
     assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
     assert "http://" not in page and "https://" not in page  # opens offline
     results = json.loads((report.parent / "results.json").read_text())
-    expected = 3 + len(results["agents"])  # Table 4, Fig. 9, training, one trace per agent
+    # Table 4, Fig. 9, training, one trace per agent, and per IC set of the first backend a
+    # performance profile and the probabilities of improvement
+    expected = 3 + len(results["agents"]) + 2 * 2
     assert len(srcs) == expected
-    for name in ("table4.png", "fig9.png", "training.png", "trace-shielded-ppo.png"):
+    for name in ("table4.png", "fig9.png", "training.png", "trace-shielded-ppo.png",
+                 "profile-random.png", "improvement-demo.png"):  # fmt: skip
         assert (report.parent / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -60,7 +63,7 @@ def test_report_renders_in_chromium(report: Path, tmp_path: Path) -> None:
     assert m is not None, "the page's check script did not run"
     images = json.loads(m.group(2))
     results = json.loads((report.parent / "results.json").read_text())
-    assert len(images) == 3 + len(results["agents"])
+    assert len(images) == 3 + len(results["agents"]) + 2 * 2
     assert all(im["ok"] and im["w"] > 100 and im["h"] > 100 for im in images), images
     assert m.group(1) == "true"
     # every number of results.json's table is in the rendered table
@@ -71,7 +74,11 @@ def test_report_renders_in_chromium(report: Path, tmp_path: Path) -> None:
         assert tr is not None, name
         for key, ev in row["evaluations"].items():
             assert f'data-key="{key}" data-mean="{ev["mean"]!r}"' in tr.group(1)
-            assert f"{ev['mean']:.4f} ± {ev['std']:.4f}" in tr.group(1)
+            m_ = ev["stats"]["mean"]  # the mean with its 95 % bootstrap interval, and the IQM
+            lo, hi = m_["interval"]["lo"], m_["interval"]["hi"]
+            assert f"{m_['value']:.4f} [{lo:.4f}, {hi:.4f}]" in tr.group(1)
+            assert f'data-lo="{lo!r}" data-hi="{hi!r}"' in tr.group(1)
+            assert f"IQM {ev['stats']['iqm']['value']:.4f}" in tr.group(1)
         assert f"{row['interactions']:,}" in tr.group(1)
     shot = tmp_path / "report.png"
     _chromium(f"--screenshot={shot}", "--window-size=1200,3000", url)
