@@ -135,7 +135,8 @@ def test_report_adds_every_study_table_and_figure(
     assert [m for m in re.findall(r'<h2 class="study" data-kind="([\w-]+)"', page)] == [
         "robustness", "sensitivity", "intrinsic-dim"]  # fmt: skip
     srcs = re.findall(r'src="([^"]*)"', page)
-    base = 3 + len(json.loads((compare_dir["out"] / "results.json").read_text())["agents"])
+    # Table 4, Fig. 9, training, a trace per agent, 2 statistics figures per IC set
+    base = 3 + len(json.loads((compare_dir["out"] / "results.json").read_text())["agents"]) + 4
     rob = json.loads((study_dirs["rob"] / "results.json").read_text())
     n_rob = 2 if "basilisk" in rob else 1
     assert len(srcs) == base + n_rob + 2  # fig12 (+ fig12_basilisk), fig10, fig14

@@ -25,10 +25,10 @@ def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: 
         assert run.cfg.trainer == trainer and (run.shield is not None) == shielded
         doc = json.loads((out / name / "results.json").read_text())
         assert doc["schema"] == "opsrl-results/2" and doc["trainer"] == trainer
-    assert res["agents"]["PPO"]["interactions"] == 3072
+    assert res.agents["PPO"].interactions == 3072 and res.seeds == [0]
     # Fig. 9's curve from either trainer's metrics.csv (episodes of 128 decisions end at 3072)
-    curve = res["fig9"]["PPO"]
-    assert curve is not None and curve["interactions"][-1] == 3072
+    curve = res.fig9.ppo
+    assert curve is not None and curve.interactions[-1] == 3072
     # TensorBoard events for either trainer, the same numbers as metrics.csv
     from tests.agents.test_trainers import tb_scalars
 
@@ -41,10 +41,10 @@ def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: 
         assert [v for _, v in tb["train/episodes"]] == m["episodes"].astype(float).tolist()
         assert [s for s, _ in tb["train/episodes"]] == m["num_timesteps"].tolist()
     settings = json.loads((out / "compare.json").read_text())
-    assert settings.get("trainer", "sb3") == trainer  # sb3 dirs keep the old marker
+    assert settings["trainer"] == trainer and settings["schema"] == "opsrl-compare/2"
     logs: list[str] = []
     again = cmp.compare("stationkeep", "quick", out, trainer=trainer, log=logs.append, **kw)
-    assert again["agents"] == res["agents"]  # every part reused: the same numbers
+    assert again.agents == res.agents  # every part reused: the same numbers
     assert not [m for m in logs if "kept" not in m]
     from opsrl.report import write_report
 
@@ -55,5 +55,5 @@ def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: 
 
     rob = robustness("stationkeep", RobPreset(points=2, samples=1), tmp_path / "rob",
                      agents_from=out, workers=1, progress=False)  # fmt: skip
-    assert {"PPO", "shielded PPO"} <= set(rob["agents"])
-    assert len(rob["agents"]["PPO"]["points"]) == 4
+    assert {"PPO", "shielded PPO"} <= set(rob.agents)
+    assert len(rob.agents["PPO"].points) == 4
