@@ -56,3 +56,21 @@ def test_shield_file_specs_keep_the_job_ids(tmp_path: Path) -> None:
 def test_unknown_kind_is_a_config_error() -> None:
     with pytest.raises(ConfigError, match="kind"):
         agent_spec("sb3", "x")
+
+
+def test_a_multi_seed_compare_gives_its_lowest_seed_to_other_studies(tmp_path: Path) -> None:
+    """``opsrl study robustness --agents-from`` a compare over seeds 2-3: seed 2's members."""
+    out = tmp_path / "cmp"
+    for d in ("ppo/seed_3", "ppo/seed_2", "shielded_ppo/seed_2", "shielded_ppo/seed_3"):
+        (out / d).mkdir(parents=True)
+        (out / d / "config.yaml").write_text("task: leo\n")
+    (out / "ppo" / "config.yaml").write_text("task: leo\n")  # a multi-seed run's own config
+    for s in (2, 3):
+        (out / "ga" / f"seed_{s}").mkdir(parents=True)
+        (out / "ga" / f"seed_{s}" / "timeline.json").write_text("{}")
+    specs = agent_specs(out, "leo")
+    assert specs["PPO"]["arg"] == str(out / "ppo" / "seed_2")
+    assert specs["shielded PPO"]["arg"] == str(out / "shielded_ppo" / "seed_2")
+    assert specs["GA timeline"]["arg"] == str(out / "ga" / "seed_2" / "timeline.json")
+    extra = shield_file_specs([tmp_path / "s.json"], out)
+    assert extra["PPO behind s.json"]["arg"] == str(out / "ppo" / "seed_2")
