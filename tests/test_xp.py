@@ -66,3 +66,68 @@ def test_train_jax_starts_xla_with_one_thread_unless_the_user_chose(tmp_path, gi
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == f"0 [{want}]"
+
+
+ISA_SNIPPET = """
+import os, sys
+import opsrl.cli as cli
+seen = []
+real = cli._train
+def spy(*a, **k):  # where the trainer is about to start jax
+    seen.append((os.environ.get("XLA_FLAGS"), "jax" in sys.modules))
+    return real(*a, **k)
+cli._train = spy
+cfg, out = sys.argv[1], sys.argv[2]
+rc = cli.main(["train", "--trainer", "jax", "--no-progress", "--config", cfg, "--out", out])
+print(rc, seen[0][1], repr(seen[0][0]))
+"""
+
+
+@pytest.mark.parametrize(
+    ("given", "want"),
+    [
+        ({}, "--xla_cpu_max_isa=AVX2"),
+        ({"OPSRL_XLA_CPU_MAX_ISA": "SSE4_2"}, "--xla_cpu_max_isa=SSE4_2"),
+        ({"OPSRL_XLA_CPU_MAX_ISA": ""}, None),
+        ({"XLA_FLAGS": "--xla_cpu_max_isa=AVX"}, "--xla_cpu_max_isa=AVX"),
+        (
+            {"XLA_FLAGS": "--xla_cpu_enable_fast_math=false"},
+            "--xla_cpu_enable_fast_math=false --xla_cpu_max_isa=AVX2",
+        ),
+    ],
+)
+def test_train_jax_caps_xla_isa_before_jax_starts_unless_the_user_chose(tmp_path, given, want):
+    """`opsrl train` caps XLA:CPU at AVX2 in XLA_FLAGS before its first jax use; a user's
+    --xla_cpu_max_isa or OPSRL_XLA_CPU_MAX_ISA wins, OPSRL_XLA_CPU_MAX_ISA="" sets no cap, and
+    the user's other XLA flags are kept."""
+    pytest.importorskip("jax")
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text("n_envs: 4\nn_steps: 8\nn_minibatches: 1\nn_epochs: 1\ntimesteps: 32\n"
+                   "task_params: {integrator_dt_s: 300.0}\n")  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k not in ("OPSRL_XLA_CPU_MAX_ISA", "XLA_FLAGS")}
+    env.update(given, OPSRL_JAX_CACHE="")
+    out = subprocess.run(
+        [sys.executable, "-c", ISA_SNIPPET, str(cfg), str(tmp_path / "run")],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == f"0 False {want!r}"
+
+
+def test_isa_cap_leaves_xla_flags_alone_where_jax_has_started():
+    """An in-process `main()` after this process started jax: the cap could no longer apply
+    here, so XLA_FLAGS stay as they were (child processes compute like their parent)."""
+    pytest.importorskip("jax")
+    code = (
+        "import os\nfrom opsrl import cli\nfrom opsrl.xp import jax_numpy\n"
+        "cli._xla_cpu_isa_default()\nbefore = os.environ.get('XLA_FLAGS')\n"
+        "os.environ.pop('XLA_FLAGS')\njax_numpy().ones(1)\ncli._xla_cpu_isa_default()\n"
+        "print(repr(before), repr(os.environ.get('XLA_FLAGS')))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("OPSRL_XLA_CPU_MAX_ISA", "XLA_FLAGS")}
+    env.update(OPSRL_JAX_CACHE="", OPSRL_XLA_CPU_THREADS="")
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "'--xla_cpu_max_isa=AVX2' None"

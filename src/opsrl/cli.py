@@ -144,6 +144,41 @@ def _one_xla_thread_default() -> None:
     os.environ.setdefault("OPSRL_XLA_CPU_THREADS", XLA_THREADS_DEFAULT)
 
 
+XLA_CPU_MAX_ISA_DEFAULT = "AVX2"
+"""The vector ISA XLA:CPU may use (``--xla_cpu_max_isa``) unless OPSRL_XLA_CPU_MAX_ISA is set.
+
+XLA:CPU generates code for the CPU it runs on, and its float results depend on the vector
+width it picks: on an AVX-512 machine (AMD EPYC here) one LEO seed of 300,000 jax-trainer
+decisions trained three different policies with no cap, with ``--xla_cpu_max_isa=AVX2`` and
+with ``SSE4_2``. Capped at AVX2, an AVX-512 machine and an AVX2 machine run the same XLA code
+(README, "Which numbers are the same on every CPU"); the cost is measured there.
+"""
+
+
+def _xla_cpu_isa_default() -> None:
+    """Cap XLA:CPU's ISA at :data:`XLA_CPU_MAX_ISA_DEFAULT` (``OPSRL_XLA_CPU_MAX_ISA``).
+
+    Appends ``--xla_cpu_max_isa=<ISA>`` to ``XLA_FLAGS`` unless the user's ``XLA_FLAGS``
+    already names ``--xla_cpu_max_isa`` (theirs wins) or ``OPSRL_XLA_CPU_MAX_ISA`` is set to
+    the empty string (no cap: XLA's own choice). Effective only before the process first
+    starts XLA (:func:`opsrl.xp.jax_numpy`), so nothing is changed where this process has
+    started it already (``main()`` called in-process): its child processes then run the same
+    XLA code as it does. Inherited by a study's worker processes. The value is XLA's
+    (SSE4_2, AVX, AVX2, AVX512, AVX512_VNNI, AVX512_BF16, AVX512_FP16...).
+    """
+    isa = os.environ.get("OPSRL_XLA_CPU_MAX_ISA", XLA_CPU_MAX_ISA_DEFAULT).strip()
+    flags = os.environ.get("XLA_FLAGS", "")
+    if not isa or "--xla_cpu_max_isa" in flags or _xla_started():
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_max_isa={isa}".strip()
+
+
+def _xla_started() -> bool:
+    """Whether this process has started a jax backend (XLA_FLAGS were read then)."""
+    bridge = sys.modules.get("jax._src.xla_bridge")
+    return bool(bridge is not None and getattr(bridge, "_backends", None))
+
+
 def _resume_config(args: argparse.Namespace) -> Any:
     """The stored config of ``--resume DIR`` with a new ``--timesteps``.
 
@@ -235,6 +270,7 @@ def _train(cfg: Any, out: Path, args: argparse.Namespace, *, resume: bool = Fals
 def cmd_train(args: argparse.Namespace) -> int:
     """``opsrl train``: train PPO into a run directory (new, ``--force`` or ``--resume``)."""
     _one_xla_thread_default()  # only read if the jax trainer runs
+    _xla_cpu_isa_default()
     seeds = _seeds(args.seeds)
     if args.resume:
         for flag, given in (("seeds", args.seeds), ("grid", args.grid)):
@@ -777,6 +813,7 @@ def _add_task_tools(sub: Any) -> None:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``opsrl compare``: the Table 4 study into ``--out`` (resumable), then its report."""
+    _xla_cpu_isa_default()  # before jax starts (its PPO agents may train with jax)
     from opsrl.report import write_report
     from opsrl.studies.compare import compare
 
@@ -859,6 +896,7 @@ def _add_study_parser(sub: Any) -> None:
 def cmd_study(args: argparse.Namespace) -> int:
     """Run (or resume) one study; prints its table."""
     _one_xla_thread_default()
+    _xla_cpu_isa_default()
     common = {"backend": args.backend, "address": args.address, "workers": args.workers,
               "progress": not args.no_progress}  # fmt: skip
     out = Path(args.out)
