@@ -7,7 +7,9 @@ one run with the user's explicit ``XLA_FLAGS=--xla_cpu_max_isa=AVX2``. stable-ba
 (``--trainer sb3``): default against ``MKL_CBWR=AVX2`` (MKL's conditional numerical
 reproducibility), alternately. Each run is its own ``opsrl train`` process; the figures are
 results.json's env steps/s and training CPU seconds (all threads) and the SHA-256 of the
-trained policy file, so "same bits" means the same trained parameters.
+trained policy file, so "same bits" means the same trained parameters (jax's safetensors file;
+stable-baselines3's zip also stores the time it was written, so its hash differs per run),
+and each process's CPU seconds (user + system, all threads; the steadier figure under load).
 
     python bench/cpu_isa.py [--tasks stationkeep,leo] [--timesteps 300000] [--repeats 3]
         [--sb3-timesteps 30000] [--out bench/results/cpu_isa.json]
@@ -20,6 +22,7 @@ import datetime
 import hashlib
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -45,7 +48,9 @@ def train(task: str, trainer: str, timesteps: int, extra: dict[str, str], out: P
     cmd = [OPSRL, "train", "--task", task, "--trainer", trainer, "--timesteps", str(timesteps),
            "--out", str(out), "--force", "--no-progress"]  # fmt: skip
     load = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-3000:]}")
     res = json.loads((out / "results.json").read_text())
@@ -53,6 +58,7 @@ def train(task: str, trainer: str, timesteps: int, extra: dict[str, str], out: P
     cpu = (res.get("timing") or {}).get("cpu_s")
     return {
         "rate": res["env_steps_per_s"], "train_wall_s": res["wall_s"], "cpu_s": cpu,
+        "process_cpu_s": after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime,
         "policy_sha256": hashlib.sha256(policy.read_bytes()).hexdigest(), "load_1min": load,
     }  # fmt: skip
 
@@ -66,7 +72,8 @@ def series(task: str, trainer: str, timesteps: int, variants: dict[str, dict[str
                 r = train(task, trainer, timesteps, extra, tmp / f"{task}-{trainer}")
                 runs[name].append(r)
                 print(f"  {task:12s} {trainer:3s} {name:34s} {r['rate']:9,.0f} steps/s "
-                      f"cpu {r['cpu_s'] or 0:6.1f} s  {r['policy_sha256'][:12]}  "
+                      f"cpu {r['cpu_s'] or 0:6.1f} s (process {r['process_cpu_s']:5.1f} s)  "
+                      f"{r['policy_sha256'][:12]}  "
                       f"load {r['load_1min']:.1f}", flush=True)  # fmt: skip
     return runs
 
@@ -78,6 +85,7 @@ def summary(runs: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, Any]]:
             "median_rate": statistics.median(r["rate"] for r in rs),
             "median_train_wall_s": statistics.median(r["train_wall_s"] for r in rs),
             "median_cpu_s": statistics.median(r["cpu_s"] or 0.0 for r in rs),
+            "median_process_cpu_s": statistics.median(r["process_cpu_s"] for r in rs),
             "policies": sorted({r["policy_sha256"] for r in rs}),
         }
     return out
@@ -117,7 +125,8 @@ def main(argv: list[str] | None = None) -> None:
         for name, s in row["summary"].items():
             print(f"{row['task']:12s} {row['trainer']:3s} {name:34s} median "
                   f"{s['median_rate']:9,.0f} steps/s ({s['median_rate'] / base - 1:+.1%} vs "
-                  f"first), cpu {s['median_cpu_s']:.1f} s  "
+                  f"first), cpu {s['median_cpu_s']:.1f} s, "
+                  f"process {s['median_process_cpu_s']:.1f} s  "
                   f"policies {[p[:12] for p in s['policies']]}")  # fmt: skip
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -107,6 +107,25 @@ def measure(task: str, mode: str, args: argparse.Namespace, tmp: Path) -> dict[s
             "median": med}  # fmt: skip
 
 
+def write(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    """The JSON document (machine, date, timesteps, the env's ISA settings, rows) to --out."""
+    doc = {
+        "machine": machine(),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "timesteps": args.timesteps,
+        "env": {
+            k: os.environ[k]
+            for k in ("XLA_FLAGS", "OPSRL_XLA_CPU_MAX_ISA", "MKL_CBWR")
+            if k in os.environ
+        },
+        "load_1min_end": os.getloadavg()[0],
+        "rows": rows,
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", default="stationkeep,leo")
@@ -121,6 +140,7 @@ def main(argv: list[str] | None = None) -> None:
         for task in args.tasks.split(","):
             for mode in args.modes.split(","):
                 rows.append(measure(task, mode, args, Path(d)))
+                write(args, rows)  # after every row: an interrupted bench keeps its rows
     print(f"\n{'task':12s} {'mode':5s} {'n':>2s} {'wall s':>8s} {'CPU s':>7s} {'train s':>8s} "
           f"{'compile s':>9s} {'overhead s':>10s} {'sb3/this':>8s} {'CPU ratio':>9s}")  # fmt: skip
     sb3 = {r["task"]: r["median"] for r in rows if r["mode"] == "sb3"}
@@ -132,21 +152,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{r['task']:12s} {r['mode']:5s} {len(r['runs']):2d} {m['wall_s']:8.1f} "
               f"{m['cpu_s']:7.1f} {m['train_s']:8.1f} {m['compile_s']:9.1f} {over:10.1f} "
               f"{ratio}")  # fmt: skip
-    doc = {
-        "machine": machine(),
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "timesteps": args.timesteps,
-        "env": {
-            k: os.environ[k]
-            for k in ("XLA_FLAGS", "OPSRL_XLA_CPU_MAX_ISA", "MKL_CBWR")
-            if k in os.environ
-        },
-        "rows": rows,
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"-> {out}")
+    print(f"-> {args.out}")
 
 
 if __name__ == "__main__":

@@ -131,3 +131,24 @@ def test_isa_cap_leaves_xla_flags_alone_where_jax_has_started():
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "'--xla_cpu_max_isa=AVX2' None"
+
+
+@pytest.mark.parametrize(
+    ("given", "torch_first", "want"),
+    [(None, False, "AVX2"), ("AUTO", False, "AUTO"), (None, True, None)],
+)
+def test_mkl_cbwr_is_pinned_before_torch_loads_unless_the_user_chose(given, torch_first, want):
+    """The CLI's MKL_CBWR default: AVX2 before torch is imported, a user's value kept, and
+    nothing changed once torch (hence MKL) is loaded."""
+    code = (
+        "import os\n" + ("import torch\n" if torch_first else "") + "from opsrl import cli\n"
+        "cli._mkl_cbwr_default()\nprint(repr(os.environ.get('MKL_CBWR')))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MKL_CBWR"}
+    if given is not None:
+        env["MKL_CBWR"] = given
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == repr(want)

@@ -173,6 +173,24 @@ def _xla_cpu_isa_default() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_max_isa={isa}".strip()
 
 
+MKL_CBWR_DEFAULT = "AVX2"
+"""``MKL_CBWR`` (MKL's conditional numerical reproducibility branch) unless the user set it.
+
+torch's MKL picks its float kernels per CPU; pinned to the AVX2 branch, an AVX-512 machine
+computes stable-baselines3's matrix products as an AVX2 machine does (oneDNN and ATen's own
+kernels still choose per CPU; README, "Which numbers are the same on every CPU").
+"""
+
+
+def _mkl_cbwr_default() -> None:
+    """Set ``MKL_CBWR`` to :data:`MKL_CBWR_DEFAULT` unless set (``MKL_CBWR=AUTO``: MKL's own).
+
+    MKL reads it when torch loads it, so nothing is changed once this process imported torch.
+    """
+    if "torch" not in sys.modules:
+        os.environ.setdefault("MKL_CBWR", MKL_CBWR_DEFAULT)
+
+
 def _xla_started() -> bool:
     """Whether this process has started a jax backend (XLA_FLAGS were read then)."""
     bridge = sys.modules.get("jax._src.xla_bridge")
@@ -271,6 +289,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     """``opsrl train``: train PPO into a run directory (new, ``--force`` or ``--resume``)."""
     _one_xla_thread_default()  # only read if the jax trainer runs
     _xla_cpu_isa_default()
+    _mkl_cbwr_default()
     seeds = _seeds(args.seeds)
     if args.resume:
         for flag, given in (("seeds", args.seeds), ("grid", args.grid)):
@@ -814,6 +833,7 @@ def _add_task_tools(sub: Any) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     """``opsrl compare``: the Table 4 study into ``--out`` (resumable), then its report."""
     _xla_cpu_isa_default()  # before jax starts (its PPO agents may train with jax)
+    _mkl_cbwr_default()
     from opsrl.report import write_report
     from opsrl.studies.compare import compare
 
@@ -897,6 +917,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     """Run (or resume) one study; prints its table."""
     _one_xla_thread_default()
     _xla_cpu_isa_default()
+    _mkl_cbwr_default()
     common = {"backend": args.backend, "address": args.address, "workers": args.workers,
               "progress": not args.no_progress}  # fmt: skip
     out = Path(args.out)
