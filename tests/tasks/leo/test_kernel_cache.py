@@ -13,7 +13,13 @@ from types import ModuleType
 
 import pytest
 
-from opsrl.tasks.leo.kernel_cache import COMPILE_NOTICE, announce_compile, is_cached
+from opsrl.tasks.leo.kernel_cache import (
+    COMPILE_NOTICE,
+    announce_compile,
+    cfunc_cached,
+    is_cached,
+    notice,
+)
 
 SRC = textwrap.dedent(
     """
@@ -56,6 +62,41 @@ def test_is_cached_follows_numbas_disk_cache(tmp_path: Path) -> None:
     assert quiet.getvalue() == ""
     assert second.twice(1.5) == 3.0
     assert sum(second.twice.stats.cache_hits.values()) == 1  # loaded, as predicted
+
+
+CFUNC_SRC = textwrap.dedent(
+    """
+    from numba.core import sigutils, types
+    from numba.core.ccallback import CFunc
+
+    def thrice(x):
+        return 3.0 * x
+
+    def build():
+        cf = CFunc(thrice, sigutils.normalize_signature(types.float64(types.float64)), {}, {})
+        cf.enable_caching()
+        return cf
+    """
+)
+
+
+def test_cfunc_cached_follows_numbas_disk_cache(tmp_path: Path) -> None:
+    """The FFI handler's check (a numba cfunc): a miss before its first compile, a hit after."""
+    path = tmp_path / "numba_cfunc_probe.py"
+    path.write_text(CFUNC_SRC)
+    cf = _fresh_module(path, "numba_cfunc_probe_a").build()
+    assert cfunc_cached(cf) is False
+    buf = io.StringIO()
+    assert notice(cfunc_cached(cf), buf) is True and buf.getvalue() == COMPILE_NOTICE + "\n"
+    cf.compile()
+    assert cf._cache_hits == 0
+    again = _fresh_module(path, "numba_cfunc_probe_b").build()
+    assert cfunc_cached(again) is True
+    quiet = io.StringIO()
+    assert notice(cfunc_cached(again), quiet) is False and quiet.getvalue() == ""
+    again.compile()
+    assert again._cache_hits == 1  # loaded, as predicted
+    assert cfunc_cached(object()) is None
 
 
 def test_unknown_cache_layout_stays_quiet() -> None:

@@ -40,7 +40,7 @@ import numpy as np
 from numba import types as nt
 from numba.extending import intrinsic
 
-from opsrl.tasks.leo import surrogate, surrogate_kernel
+from opsrl.tasks.leo import kernel_cache, surrogate, surrogate_kernel
 
 TARGET = "opsrl_leo_surrogate_kernel"
 FFI_API = (0, 3)  # XLA_FFI_API_MAJOR, XLA_FFI_API_MINOR of the headers this layout is from
@@ -135,7 +135,16 @@ def _make_handler(stamp: str) -> Any:
         _ = stamp  # a closure variable: part of numba's cache key
         return _handle(frame)
 
-    return numba.cfunc(nt.voidptr(nt.voidptr), cache=True)(handler)
+    # numba.cfunc(sig, cache=True)(handler), in its steps, so that a first compile (~1 min on a
+    # fresh install) is announced before it starts
+    from numba.core import sigutils
+    from numba.core.ccallback import CFunc
+
+    cf = CFunc(handler, sigutils.normalize_signature(nt.voidptr(nt.voidptr)), {}, {})
+    cf.enable_caching()
+    kernel_cache.notice(kernel_cache.cfunc_cached(cf))
+    cf.compile()
+    return cf
 
 
 @numba.njit(cache=True, inline="always")

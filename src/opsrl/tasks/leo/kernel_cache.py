@@ -39,6 +39,29 @@ def is_cached(dispatcher: Any, args: Sequence[Any]) -> bool | None:
         return None
 
 
+def cfunc_cached(cfunc: Any) -> bool | None:
+    """Whether numba's disk cache holds the code of a ``numba.core.ccallback.CFunc``.
+
+    The CFunc must be built with caching enabled but not compiled yet (what ``numba.cfunc(...,
+    cache=True)`` does in one step); the key is the one its ``compile`` looks up (its signature
+    and this machine's code generator). None when numba's cache cannot be read this way.
+    """
+    try:
+        cache = cfunc._cache
+        key = cache._index_key(cfunc._sig, cfunc._targetdescr.target_context.codegen())
+        return key in cache._cache_file._load_index()
+    except (AttributeError, TypeError, ValueError, OSError):
+        return None
+
+
+def notice(cached: bool | None, stream: TextIO | None = None) -> bool:
+    """Print :data:`COMPILE_NOTICE` when ``cached`` is False (a compile follows); whether it did."""
+    if cached is not False:
+        return False
+    print(COMPILE_NOTICE, file=sys.stderr if stream is None else stream, flush=True)
+    return True
+
+
 def announce_compile(dispatcher: Any, args: Sequence[Any], stream: TextIO | None = None) -> bool:
     """Print :data:`COMPILE_NOTICE` to ``stream`` (stderr) when the call with ``args`` compiles.
 
@@ -47,8 +70,4 @@ def announce_compile(dispatcher: Any, args: Sequence[Any], stream: TextIO | None
     """
     if getattr(dispatcher, "signatures", None):  # compiled or loaded in this process already
         return False
-    if is_cached(dispatcher, args) is not False:
-        return False
-    out = sys.stderr if stream is None else stream
-    print(COMPILE_NOTICE, file=out, flush=True)
-    return True
+    return notice(is_cached(dispatcher, args), stream)
