@@ -131,7 +131,10 @@ def exceedances(res: dict, table: dict) -> list[tuple]:
     return out
 
 
-@pytest.mark.parametrize("changes", [{}, {"mass_kg": 200.0, "load_w": 7.0}])
+# the corner case is slow (~60 s); the default run keeps the nominal case, the same guard
+@pytest.mark.parametrize(
+    "changes", [{}, pytest.param({"mass_kg": 200.0, "load_w": 7.0}, marks=pytest.mark.slow)]
+)
 def test_held_out_gap_within_readme_table(changes) -> None:
     p = LEOParams().replace(**changes)
     res = gap.measure_gap(p, n_random=20, seed=gap.HELD_OUT_SEED, jobs=2)

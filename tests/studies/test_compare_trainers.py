@@ -15,7 +15,8 @@ from opsrl.studies.compare import Preset
 TINY = Preset(ppo_timesteps=3072, ga_generations=2, ga_noise_seeds=2, episodes=2)
 
 
-@pytest.mark.parametrize("trainer", ["sb3", "jax"])
+# sb3 is slow here (~40 s); tests/studies/test_compare.py trains compare's agents with it too
+@pytest.mark.parametrize("trainer", [pytest.param("sb3", marks=pytest.mark.slow), "jax"])
 def test_compare_trains_and_reuses_with_either_trainer(tmp_path: Path, trainer: str) -> None:
     out = tmp_path / "cmp"
     kw = {"progress": False, "preset_override": TINY, "process_backends": False}

@@ -46,6 +46,8 @@ def _compare(params, ics, modes_seq, atol=1e-9) -> list[np.ndarray]:
     return failures
 
 
+@pytest.mark.slow  # ~70 s (a whole episode of 24 through the numpy reference); the default run
+# keeps test_surrogate_golden.py's kernel-and-reference recordings and the stage tests
 def test_kernel_equals_reference_over_an_episode() -> None:
     p = LEOParams()
     rng = np.random.default_rng(3)
