@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from opsrl.tasks.base import ConfigError, loaded_tasks, task_names
+from opsrl.tasks.base import EVAL_SEED, ConfigError, loaded_tasks, task_names
 
 
 @functools.cache
@@ -559,6 +559,14 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: none)",
     )
     cmp.add_argument(
+        "--eval-seed",
+        type=int,
+        default=EVAL_SEED,
+        help="first evaluation seed: every agent meets the demonstration IC with noise seeds "
+        "and the random ICs from seeds EVAL_SEED, EVAL_SEED + 1, ...; another value gives a "
+        "hold-out set of ICs (default: %(default)s)",
+    )
+    cmp.add_argument(
         "--no-progress", action="store_true", help="no progress bar (default: show it)"
     )
     cmp.set_defaults(func=cmd_compare)
@@ -862,6 +870,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             log=lambda m: _say(m),
             task_params=_task_params(args),
             trainer=args.trainer,
+            eval_seed=args.eval_seed,
         )
     except KeyboardInterrupt:
         _say(f"[yellow]interrupted: finished parts kept in {out}; rerun to resume")

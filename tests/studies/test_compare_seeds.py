@@ -203,3 +203,40 @@ def test_seed_options(tmp_path: Path) -> None:
     assert not (tmp_path / "x").exists()
     assert cmp.preset_for("leo", "quick").seeds == 5
     assert cmp.preset_for("leo", "paper").seeds == 10
+
+
+def test_a_hold_out_eval_seed_reaches_every_evaluation_and_is_part_of_the_settings(
+    run: dict[str, Any], tmp_path: Path
+) -> None:
+    # the directory of the run fixture was evaluated from EVAL_SEED: another first seed is
+    # another study, refused by name before any work
+    with pytest.raises(ConfigError, match="other settings"):
+        cmp.compare("stationkeep", "quick", run["out"], seeds=SEEDS, progress=False,
+                    preset_override=TINY, process_backends=False, log=lambda _m: None,
+                    eval_seed=5000)  # fmt: skip
+    real = cmp.evaluate
+    seeds: set[tuple[str, int]] = set()
+
+    def recording(policy: Any, task: str, **kw: Any) -> Any:
+        seeds.add((kw["ic"], kw["seed"]))
+        return real(policy, task, **kw)
+
+    cmp.evaluate = recording  # type: ignore[assignment]
+    tiny = Preset(ppo_timesteps=2048, ga_generations=1, ga_noise_seeds=2, episodes=3, seeds=1)
+    try:
+        res = cmp.compare("stationkeep", "quick", tmp_path / "hold", seeds=[7], progress=False,
+                          preset_override=tiny, process_backends=False, log=lambda _m: None,
+                          eval_seed=5000)  # fmt: skip
+    finally:
+        cmp.evaluate = real  # type: ignore[assignment]
+    assert seeds == {("demo", 5000), ("random", 5000)}
+    assert res.eval_seed == 5000
+    assert json.loads((tmp_path / "hold" / "compare.json").read_text())["eval_seed"] == 5000
+    # the heuristic's random-IC row is evaluate() from seed 5000 on three ICs
+    from opsrl.agents.policy import baseline_policy
+    from opsrl.tasks.base import get_task
+
+    heuristic = baseline_policy("heuristic", get_task("stationkeep").n_modes, task="stationkeep")
+    want = real(heuristic, "stationkeep", episodes=3, ic="random", seed=5000)
+    got = res.agents["heuristic"].evaluations[WHERE]
+    assert got.returns is not None and got.returns[0] == pytest.approx(list(want.returns))

@@ -51,10 +51,9 @@ from opsrl.jobs import Job, ResultCache, run_jobs, write_json
 from opsrl.results.compare import SCHEMA as COMPARE_SCHEMA
 from opsrl.results.compare import CompareResult, slug
 from opsrl.studies.specs import agent_spec, agent_specs  # noqa: F401 (cmp.agent_specs)
-from opsrl.tasks.base import CompareBudget, ConfigError, Task, get_task
+from opsrl.tasks.base import EVAL_SEED, CompareBudget, ConfigError, Task, get_task
 
 SCHEMA = COMPARE_SCHEMA
-EVAL_SEED = 1000
 AGENTS = ("heuristic", "GA timeline", "shielded GA timeline", "PPO", "shielded PPO", "random")
 
 Preset = CompareBudget
@@ -159,7 +158,11 @@ class CountingShield:
 def evaluate_agent(
     spec: dict[str, Any], task: str, ic: str, episodes: int, backend: str | None = None
 ) -> dict[str, Any]:
-    """Evaluate one agent (seeds EVAL_SEED + i) with shield-intervention counts."""
+    """Evaluate one agent with shield-intervention counts.
+
+    Episode ``i`` uses seed ``spec["eval_seed"] + i`` (default :data:`EVAL_SEED`): the noise
+    seed on the demonstration IC, the IC's seed on random ICs.
+    """
     policy, obs_model, shield = make_policy(spec, task)
     counting = CountingShield(shield) if shield is not None else None
     res = evaluate(
@@ -168,7 +171,7 @@ def evaluate_agent(
         episodes=episodes,
         ic=ic,
         obs_model=obs_model,
-        seed=EVAL_SEED,
+        seed=int(spec.get("eval_seed", EVAL_SEED)),
         backend=backend,
         task_params=spec.get("task_params") or {},
         shield=counting,
@@ -195,9 +198,13 @@ def evaluation_job(cfg: dict[str, Any]) -> dict[str, Any]:
 
 
 def trace_episode(
-    spec: dict[str, Any], task: str, name: str | None = None, seed: int = EVAL_SEED
+    spec: dict[str, Any], task: str, name: str | None = None, seed: int | None = None
 ) -> dict[str, Any]:
-    """One demonstration-IC episode of an agent, step by step, for the report's timeline."""
+    """One demonstration-IC episode of an agent, step by step, for the report's timeline.
+
+    ``seed`` is the noise seed (default: the spec's ``eval_seed``, else :data:`EVAL_SEED`).
+    """
+    seed = int(spec.get("eval_seed", EVAL_SEED)) if seed is None else seed
     from opsrl.envs.shielding import default_shield
 
     policy, obs_model, shield = make_policy(spec, task)
@@ -383,6 +390,7 @@ def compare(
     process_backends: bool = True,
     task_params: dict[str, Any] | None = None,
     trainer: str = "jax",
+    eval_seed: int = EVAL_SEED,
 ) -> CompareResult:
     """Run (or resume) the comparison into ``out``; returns its results (results.json).
 
@@ -394,6 +402,9 @@ def compare(
     parameters for every agent (training, GA, evaluation on every backend), e.g. Table 5's
     ``{"load_w": 7.0}``. ``trainer`` names the trainer (:mod:`opsrl.agents.trainers`); a
     directory keeps the trainer and seeds it was started with (``compare.json``).
+    ``eval_seed`` is the first evaluation seed (episode ``i``: ``eval_seed + i``); a value other
+    than :data:`EVAL_SEED` gives a hold-out set of ICs that no other part of a default compare
+    meets.
     """
     t = get_task(task)
     pr = preset_override or preset_for(t.name, preset)
@@ -410,6 +421,7 @@ def compare(
         "seed": seed_list[0],
         "seeds": seed_list,
         **({"task_params": tp} if tp else {}),
+        **({"eval_seed": eval_seed} if eval_seed != EVAL_SEED else {}),
         "trainer": trainer,
     }
     _claim_out(out, settings, log)
@@ -418,6 +430,7 @@ def compare(
     for ms in members.values():
         for _, spec in ms:
             spec["task_params"] = tp
+            spec["eval_seed"] = eval_seed
     trained = {
         name: _train_part(out, name, _train_cfg(t.name, pr, seed_list[0], shield, tp, trainer),
                           progress, log, seed_list)
@@ -689,7 +702,7 @@ def _results(
         "seed": seeds[0],
         "seeds": seeds,
         "ga_seeds": ga_seeds,
-        "eval_seed": EVAL_SEED,
+        "eval_seed": int(next(iter(members.values()))[0][1].get("eval_seed", EVAL_SEED)),
         "backends": backends,
         "agents": agents,
         "stats": stats,

@@ -45,10 +45,9 @@ from opsrl.results.studies import (
     SubspacePoint,
 )
 from opsrl.studies.runner import Job, run_study
-from opsrl.tasks.base import get_task
+from opsrl.tasks.base import EVAL_SEED, get_task
 
 SCHEMA = INTRINSIC_DIM_SCHEMA
-EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.intrinsic_dim:train_subspace"
 JAX_FN = "opsrl.studies.intrinsic_dim:train_subspace_jax"
 TRAINERS = ("jax", "sb3")

@@ -54,10 +54,9 @@ from opsrl.results.studies import (
     RobustnessResult,
 )
 from opsrl.studies.runner import Job, run_study
-from opsrl.tasks.base import RobustnessAxis, get_task
+from opsrl.tasks.base import EVAL_SEED, RobustnessAxis, get_task
 
 SCHEMA = ROBUSTNESS_SCHEMA
-EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.robustness:evaluate_point"
 AGENTS = ("heuristic", "GA timeline", "PPO", "shielded PPO")
 

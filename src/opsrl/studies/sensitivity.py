@@ -41,9 +41,9 @@ from opsrl.results.studies import (
     SensitivityValue,
 )
 from opsrl.studies.runner import Job, load_results, record_result, run_study
+from opsrl.tasks.base import EVAL_SEED
 
 SCHEMA = SENSITIVITY_SCHEMA
-EVAL_SEED = 1000
 JOB_FN = "opsrl.studies.sensitivity:train_and_evaluate"
 BATCH_FN = "opsrl.studies.sensitivity:train_and_evaluate_batch"
 TRAINERS = ("sb3", "jax")

@@ -285,6 +285,12 @@ FunctionalFactory = Callable[[Any, str, Any, int, int], FunctionalEnv]
 """``(params, obs_model, backend, seed, ic_pool) -> FunctionalEnv`` (:attr:`Task.functional`)."""
 
 
+EVAL_SEED = 1000
+"""First evaluation seed of every study: episode ``i`` of an evaluation uses seed ``EVAL_SEED +
+i`` (the noise seed on the demonstration IC, the IC's seed on random ICs), so every agent meets
+the same episodes; training seeds count from 0 and never reach it."""
+
+
 @dataclass(frozen=True)
 class CompareBudget:
     """Budget of one ``opsrl compare`` (paper Table 4) on a task, for one preset name."""
