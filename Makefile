@@ -18,8 +18,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/opsrl compare --task leo --preset quick --out runs/demo
 
+# One test process per core (pytest-xdist), each test file in one process (module fixtures are
+# built once); TEST_WORKERS=0 runs the suite in this process alone.
+TEST_WORKERS ?= auto
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests bench

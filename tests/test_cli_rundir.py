@@ -420,7 +420,12 @@ sys.exit(main(sys.argv[1:]))
 
 
 @pytest.mark.parametrize(
-    "sig,delay_s", [(signal.SIGINT, 0.0), (signal.SIGINT, 0.5), (signal.SIGTERM, 0.2)]
+    "sig,delay_s",
+    [
+        (signal.SIGINT, 0.0),
+        pytest.param(signal.SIGINT, 0.5, marks=pytest.mark.slow),
+        (signal.SIGTERM, 0.2),
+    ],
 )
 def test_early_interrupt_is_a_message_that_does_not_lie(tmp_path, sig, delay_s):
     run = tmp_path / "run"

@@ -37,15 +37,18 @@ def test_one_xla_cpu_thread_leaves_no_thread_pinned():
 
 
 CLI_SNIPPET = """
-import sys
+import os, sys
 import opsrl.xp as xp
-calls = []
 real = xp._cpu_backend_with_threads
-xp._cpu_backend_with_threads = lambda jax, n: (calls.append(n), real(jax, n))
+def spy(jax, n):  # jax's CPU backend starts: the thread count is decided, stop before compiling
+    backend = real(jax, n)
+    print("started", [n], flush=True)
+    os._exit(0)
+xp._cpu_backend_with_threads = spy
 from opsrl.cli import main
 cfg, out = sys.argv[1], sys.argv[2]
 rc = main(["train", "--trainer", "jax", "--no-progress", "--config", cfg, "--out", out])
-print(rc, calls)
+print("never started jax", rc)
 """
 
 
@@ -65,21 +68,19 @@ def test_train_jax_starts_xla_with_one_thread_unless_the_user_chose(tmp_path, gi
         env=env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip().splitlines()[-1] == f"0 [{want}]"
+    assert out.stdout.strip().splitlines()[-1] == f"started [{want}]"
 
 
 ISA_SNIPPET = """
 import os, sys
 import opsrl.cli as cli
-seen = []
-real = cli._train
-def spy(*a, **k):  # where the trainer is about to start jax
-    seen.append((os.environ.get("XLA_FLAGS"), "jax" in sys.modules))
-    return real(*a, **k)
+def spy(*a, **k):  # where the trainer is about to start jax: record, stop before compiling
+    print(0, "jax" in sys.modules, repr(os.environ.get("XLA_FLAGS")), flush=True)
+    os._exit(0)
 cli._train = spy
 cfg, out = sys.argv[1], sys.argv[2]
 rc = cli.main(["train", "--trainer", "jax", "--no-progress", "--config", cfg, "--out", out])
-print(rc, seen[0][1], repr(seen[0][0]))
+print("never reached the trainer", rc)
 """
 
 

@@ -456,6 +456,7 @@ def test_reused_simulation_dumps_again_after_reset():
     assert np.linalg.norm(ends[1]) < 0.5 * np.linalg.norm([1500.0, -1200.0, 900.0])
 
 
+@pytest.mark.slow  # the default run keeps Basilisk episodes in processes (procedures, shields)
 def test_ppo_trains_on_basilisk_through_subprocesses(tmp_path):
     """``opsrl train --task leo --backend basilisk``: one simulation per worker process."""
     from opsrl.agents import ppo

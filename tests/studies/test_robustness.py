@@ -62,6 +62,7 @@ def test_tiny_robustness_study(tmp_path: Path) -> None:
     assert "heuristic" in (out / "table5.md").read_text()
 
 
+@pytest.mark.slow  # the default run keeps the report test's robustness study with its Basilisk grid
 def test_leo_basilisk_grid_reports_the_backend_difference(tmp_path: Path) -> None:
     """Each Basilisk point's numbers are the two backends' own evaluations, and their gap."""
     pytest.importorskip("Basilisk")

@@ -64,6 +64,7 @@ def test_local_pool_survives_a_killed_worker(tmp_path: Path) -> None:
     _check_complete(tmp_path, study, jobs, res)
 
 
+@pytest.mark.slow  # the default run keeps the local pool with a killed worker
 def test_ray_survives_a_killed_worker(tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     study = tmp_path / "study"
@@ -120,7 +121,11 @@ def _gone(pids: list[int]) -> None:
             os.kill(pid, 0)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize(
+    "sig",
+    [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],  # SIGTERM: test_jobs.py
+    ids=["SIGINT", "SIGTERM"],
+)
 def test_ctrl_c_stops_the_pool_at_once_and_a_rerun_finishes(tmp_path: Path, sig: int) -> None:
     """Ctrl-C (or SIGTERM) while two jobs run: the study stops in seconds (the running jobs'
     workers are terminated, the queued jobs never start) instead of running the queue to its

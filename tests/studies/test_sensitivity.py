@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from opsrl.results.studies import SensitivityResult
 from opsrl.studies.sensitivity import Preset, jobs_for, sensitivity
@@ -54,6 +55,7 @@ def test_tiny_sensitivity_study(tmp_path: Path) -> None:
     assert not out.exists()
 
 
+@pytest.mark.slow  # the default run keeps test_tiny_sensitivity_study (jobs through the pool)
 def test_jax_sensitivity_batches_jobs_of_one_shape(tmp_path: Path) -> None:
     """``trainer: jax``: the jobs of one n_steps train as one program (a runner job each),
     yet every (config, seed) job is recorded as before and the study resumes job by job."""

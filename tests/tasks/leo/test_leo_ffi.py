@@ -108,6 +108,7 @@ def test_ffi_kernel_follows_task_params(leo):
     assert not np.array_equal(np.asarray(got[0].stored_charge_wh), base.stored_charge_wh)
 
 
+@pytest.mark.slow  # the default run keeps the env-level equality of both kernel calls
 def test_trainer_is_identical_through_either_kernel_call(monkeypatch):
     """Two PPO updates (2 seeds) give the same policies (float32, to 1e-6) and
     training returns whether XLA calls the kernel or a pure_callback does: the call path

@@ -331,7 +331,10 @@ def test_jax_step_returns_the_state_types_it_takes() -> None:
         assert (b.shape, b.dtype, b.weak_type) == (a.shape, a.dtype, a.weak_type), name
 
 
-@pytest.mark.parametrize("mass_kg", [200.0, 330.0, 400.0])
+@pytest.mark.parametrize(
+    "mass_kg",  # the default run keeps the light end (the largest slew rates)
+    [200.0, *(pytest.param(m, marks=pytest.mark.slow) for m in (330.0, 400.0))],
+)
 def test_attitude_integration_is_stable_over_the_mass_range(mass_kg) -> None:
     # Table 5's 200-400 kg. With explicit rate damping, P dt / I = 2.8 for the 200 kg box at
     # dt = 4 s: the loop chattered against the torque limit and a 1e-12 rad/s perturbation grew

@@ -60,8 +60,8 @@ def test_kernel_equals_reference_over_an_episode() -> None:
     "change",
     [
         {"mass_kg": 400.0, "load_w": 7.0},
-        {"mass_kg": 200.0, "load_w": 3.0, "earth_j2": 0.0},
-        {"decision_dt_s": 120.0, "n_decisions": 30},
+        pytest.param({"mass_kg": 200.0, "load_w": 3.0, "earth_j2": 0.0}, marks=pytest.mark.slow),
+        pytest.param({"decision_dt_s": 120.0, "n_decisions": 30}, marks=pytest.mark.slow),
     ],
 )
 def test_kernel_follows_parameter_changes(change) -> None:
