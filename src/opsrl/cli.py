@@ -848,6 +848,7 @@ def _add_task_tools(sub: Any) -> None:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``opsrl compare``: the Table 4 study into ``--out`` (resumable), then its report."""
+    _one_xla_thread_default()  # the trainer beside the GA's seeds, one core each
     _xla_cpu_isa_default()  # before jax starts (its PPO agents may train with jax)
     _mkl_cbwr_default()
     from opsrl.report import write_report

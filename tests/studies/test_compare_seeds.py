@@ -240,3 +240,22 @@ def test_a_hold_out_eval_seed_reaches_every_evaluation_and_is_part_of_the_settin
     want = real(heuristic, "stationkeep", episodes=3, ic="random", seed=5000)
     got = res.agents["heuristic"].evaluations[WHERE]
     assert got.returns is not None and got.returns[0] == pytest.approx(list(want.returns))
+
+
+def test_learning_parts_in_worker_processes_equal_the_parts_trained_here(
+    run: dict[str, Any], tmp_path: Path
+) -> None:
+    # the fixture's compare trained PPO, shielded PPO and the GA's seeds as jobs in worker
+    # processes (two CPUs); one worker trains them one after another in this process
+    res: CompareResult = run["res"]
+    assert (run["out"] / "parts" / "train-ppo.json").is_file()
+    here = cmp.compare("stationkeep", "quick", tmp_path / "here", seeds=SEEDS, progress=False,
+                       preset_override=TINY, process_backends=False, log=lambda _m: None,
+                       workers=1)  # fmt: skip
+    for name, agent in res.agents.items():
+        for where, ev in agent.evaluations.items():
+            assert here.agents[name].evaluations[where].returns == ev.returns, (name, where)
+    for s in SEEDS:
+        a = json.loads((run["out"] / "parts" / f"ga-s{s}.json").read_text())
+        b = json.loads((tmp_path / "here" / "parts" / f"ga-s{s}.json").read_text())
+        assert a["fitness"] == b["fitness"] and a["history"] == b["history"]

@@ -51,7 +51,14 @@ from opsrl.jobs import Job, ResultCache, run_jobs, write_json
 from opsrl.results.compare import SCHEMA as COMPARE_SCHEMA
 from opsrl.results.compare import CompareResult, slug
 from opsrl.studies.specs import agent_spec, agent_specs  # noqa: F401 (cmp.agent_specs)
-from opsrl.tasks.base import EVAL_SEED, CompareBudget, ConfigError, Task, get_task
+from opsrl.tasks.base import (
+    EVAL_SEED,
+    CompareBudget,
+    ConfigError,
+    Task,
+    get_task,
+    loads_in_a_fresh_process,
+)
 
 SCHEMA = COMPARE_SCHEMA
 AGENTS = ("heuristic", "GA timeline", "shielded GA timeline", "PPO", "shielded PPO", "random")
@@ -264,6 +271,75 @@ def trace_episode(
 # -- PPO runs ----------------------------------------------------------------------------
 
 
+TRAIN_JOB = "opsrl.studies.compare:training_job"
+GA_JOB = "opsrl.studies.compare:ga_job"
+
+
+def _learning_parts(
+    out: Path,
+    t: Task,
+    pr: Preset,
+    seeds: list[int],
+    ga_seeds: list[int],
+    tp: dict[str, Any],
+    trainer: str,
+    progress: bool,
+    workers: int | None,
+    log: Callable[[str], None],
+) -> tuple[dict[str, dict[str, Any]], dict[int, dict[str, Any]]]:
+    """PPO's and shielded PPO's training and the GA's seeds: the parts that learn.
+
+    They are independent, so where a fresh process finds the task
+    (:func:`~opsrl.tasks.base.loads_in_a_fresh_process`) and more than one CPU is given, they
+    run as jobs of :func:`opsrl.jobs.run_jobs` in ``workers`` processes (default: the CPU
+    count): the jax trainer computes on one core (``OPSRL_XLA_CPU_THREADS=1``), so the GA's
+    seeds fill the others. Each part is the same computation either way (its own seed, its
+    own directory), so the results do not depend on where it ran. Else one after another here.
+    """
+    several = len(ga_seeds) > 1
+    cfgs = {name: _train_cfg(t.name, pr, seeds[0], shield, tp, trainer)
+            for name, shield in (("ppo", False), ("shielded_ppo", True))}  # fmt: skip
+    n = workers or os.cpu_count() or 1
+    if n < 2 or not loads_in_a_fresh_process(t.name):
+        trained = {name: _train_part(out, name, cfg, progress, log, seeds)
+                   for name, cfg in cfgs.items()}  # fmt: skip
+        return trained, {s: _ga_part(out, t.name, pr, s, log, tp, several) for s in ga_seeds}
+    jobs = [Job(TRAIN_JOB, {"config": cfg.to_dict(), "seeds": seeds, "run_dir": name},
+                context={"out": str(out)}, name=f"train-{slug(name)}")
+            for name, cfg in cfgs.items()]  # fmt: skip
+    jobs += [Job(GA_JOB, {"config": _ga_cfg(t.name, pr, s, tp).to_dict(), "several": several},
+                 context={"out": str(out)}, name=ga_part_name(s, several))
+             for s in ga_seeds]  # fmt: skip
+    cache = parts_cache(out)
+    for job in jobs:
+        if cache.get(job.key) is not None:
+            log(f"{job.key}: kept from {cache.path(job.key)}")
+
+    def done(job: Job, d: dict[str, Any]) -> None:
+        log(f"{job.key}: {d['wall_s']:.1f} s")
+
+    res = run_jobs(jobs, cache, workers=min(n, len(jobs)), progress=progress, on_result=done,
+                   log=log)  # fmt: skip
+    res.raise_if_failed("compare")
+    trained = {name: dict(res.results[f"train-{slug(name)}"]) for name in cfgs}
+    return trained, {s: res.results[ga_part_name(s, several)] for s in ga_seeds}
+
+
+def training_job(cfg: dict[str, Any]) -> dict[str, Any]:
+    """One agent's training part as a job (:func:`_train_part` in a worker process)."""
+    from opsrl.config import from_dict
+
+    part = _train_run(Path(cfg["out"]), cfg["run_dir"], from_dict(cfg["config"]), False,
+                      lambda _m: None, cfg["seeds"])  # fmt: skip
+    return part
+
+
+def ga_job(cfg: dict[str, Any]) -> dict[str, Any]:
+    """One GA seed's part as a job (:func:`_ga_part` in a worker process)."""
+    ga_cfg = GAConfig(**cfg["config"])
+    return _ga_run(Path(cfg["out"]), ga_cfg, cfg["several"])
+
+
 def _train_part(
     out: Path,
     name: str,
@@ -276,26 +352,43 @@ def _train_part(
 
     Several seeds are members ``out/name/seed_<s>/`` of one run (one jax program).
     """
+    make = functools.partial(_train_run, out, name, cfg, progress, log, seeds, timed=False)
+    return dict(_part(out, f"train-{slug(name)}", make, log))
+
+
+def _train_run(
+    out: Path,
+    name: str,
+    cfg: Any,
+    progress: bool,
+    log: Callable[[str], None],
+    seeds: Sequence[int] | None = None,
+    *,
+    timed: bool = True,
+) -> dict[str, Any]:
+    """Train (or resume) ``cfg`` into ``out/name``: the training part's data.
+
+    With its ``wall_s`` when ``timed`` (:func:`_part` adds it otherwise).
+    """
     from opsrl.agents import trainers
 
+    t0 = time.perf_counter()
     seeds = [cfg.seed] if seeds is None else list(seeds)
-
     run_dir = out / name
-
-    def make() -> dict[str, Any]:
-        res: dict[str, Any] | None = None
-        if run_dir.exists() and any(run_dir.iterdir()):
-            try:
-                res = trainers.resume(run_dir, cfg.timesteps, progress=progress, cfg=cfg)
-                log(f"{name}: resumed")
-            except ConfigError:
-                res = None  # nothing resumable: start again
-        if res is None:
-            several = list(seeds) if len(seeds) > 1 else None
-            res = trainers.train(cfg, run_dir, seeds=several, force=True, progress=progress)
-        return {"run_dir": name, "timesteps": cfg.timesteps, "seeds": list(seeds), "train": res}
-
-    return dict(_part(out, f"train-{slug(name)}", make, log))
+    res: dict[str, Any] | None = None
+    if run_dir.exists() and any(run_dir.iterdir()):
+        try:
+            res = trainers.resume(run_dir, cfg.timesteps, progress=progress, cfg=cfg)
+            log(f"{name}: resumed")
+        except ConfigError:
+            res = None  # nothing resumable: start again
+    if res is None:
+        several = list(seeds) if len(seeds) > 1 else None
+        res = trainers.train(cfg, run_dir, seeds=several, force=True, progress=progress)
+    part = {"run_dir": name, "timesteps": cfg.timesteps, "seeds": list(seeds), "train": res}
+    if timed:
+        part["wall_s"] = time.perf_counter() - t0
+    return part
 
 
 def read_metrics(run_dir: Path) -> dict[str, Any] | None:
@@ -431,12 +524,8 @@ def compare(
         for _, spec in ms:
             spec["task_params"] = tp
             spec["eval_seed"] = eval_seed
-    trained = {
-        name: _train_part(out, name, _train_cfg(t.name, pr, seed_list[0], shield, tp, trainer),
-                          progress, log, seed_list)
-        for name, shield in (("ppo", False), ("shielded_ppo", True))
-    }  # fmt: skip
-    ga = {s: _ga_part(out, t.name, pr, s, log, tp, len(ga_list) > 1) for s in ga_list}
+    trained, ga = _learning_parts(out, t, pr, seed_list, ga_list, tp, trainer, progress,
+                                  workers, log)  # fmt: skip
     evals = _evaluations(out, t, members, pr, process_backends, workers, log)
     trace_wall = 0.0
     for name, ms in members.items():  # demonstration traces (first seed), for the report
@@ -556,26 +645,32 @@ def _ga_part(
 
     One GA seed: part ``ga`` in ``out/ga``; several: ``ga-s<seed>`` in ``out/ga/seed_<s>``.
     """
-    ga_cfg = GAConfig(
-        task=task,
-        generations=pr.ga_generations,
-        noise_seeds=pr.ga_noise_seeds,
-        seed=seed,
-        task_params=dict(task_params),
-    )
+    ga_cfg = _ga_cfg(task, pr, seed, task_params)
+    make = functools.partial(_ga_run, out, ga_cfg, several, timed=False)
+    return _part(out, ga_part_name(seed, several), make, log)
 
-    def run_ga_part() -> dict[str, Any]:
-        ga_dir = member_dir(out / "ga", seed, several)
-        resume = (ga_dir / "ga_state.json").exists()
-        pol = run_ga(ga_cfg, ga_dir, resume=resume, force=not resume)
-        return {
-            "fitness": pol.fitness,
-            "interactions": pol.interactions,
-            "history": pol.history,
-            "config": ga_cfg.to_dict(),
-        }
 
-    return _part(out, f"ga-s{seed}" if several else "ga", run_ga_part, log)
+def ga_part_name(seed: int, several: bool) -> str:
+    """The GA part of ``seed``: ``ga`` for a single GA seed, else ``ga-s<seed>``."""
+    return f"ga-s{seed}" if several else "ga"
+
+
+def _ga_cfg(task: str, pr: Preset, seed: int, task_params: dict[str, Any]) -> GAConfig:
+    return GAConfig(task=task, generations=pr.ga_generations, noise_seeds=pr.ga_noise_seeds,
+                    seed=seed, task_params=dict(task_params))  # fmt: skip
+
+
+def _ga_run(out: Path, ga_cfg: GAConfig, several: bool, *, timed: bool = True) -> dict[str, Any]:
+    """Run (or resume from its state file) one GA seed: its part's data."""
+    t0 = time.perf_counter()
+    ga_dir = member_dir(out / "ga", ga_cfg.seed, several)
+    resume = (ga_dir / "ga_state.json").exists()
+    pol = run_ga(ga_cfg, ga_dir, resume=resume, force=not resume)
+    part = {"fitness": pol.fitness, "interactions": pol.interactions, "history": pol.history,
+            "config": ga_cfg.to_dict()}  # fmt: skip
+    if timed:
+        part["wall_s"] = time.perf_counter() - t0
+    return part
 
 
 Members = dict[str, list[tuple[int | None, dict[str, Any]]]]

@@ -535,6 +535,16 @@ def _factory(name: str) -> str | Callable[[], Task]:
     raise ConfigError("task", name, f"known tasks: {task_names()}")
 
 
+def loads_in_a_fresh_process(name: str) -> bool:
+    """Whether a fresh interpreter finds task ``name`` by itself.
+
+    True for a built-in, an entry point or a factory registered as an importable
+    ``"module:object"`` string, so work on it can run in worker processes; a factory object
+    registered in this process cannot be found there.
+    """
+    return isinstance(_factory(name), str)
+
+
 def get_task(name: str) -> Task:
     """The task registered under ``name`` (its module is imported on first use)."""
     if name in _LOADED:
