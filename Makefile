@@ -5,12 +5,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint docs bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[leo,shields,ray,dev]'
+	$(PY) -m pip install --quiet -e '.[leo,shields,ray,dev,docs]'
 	touch $(STAMP)
 
 # The main job: the LEO comparison of paper Table 4 at the quick budget (an existing runs/demo
@@ -22,10 +22,16 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check src tests bench
-	$(VENV)/bin/ruff format --check src tests bench
+	$(VENV)/bin/ruff check src tests bench docs
+	$(VENV)/bin/ruff format --check src tests bench docs
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
+
+# The documentation site into site/ (strict: a broken link or reference fails), then the docs'
+# tests: every example of the pages executed, the built site opened in headless Chromium.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
+	$(PY) -m pytest -q -m docs tests/docs
 
 bench: $(STAMP)
 	$(PY) bench/env_throughput.py
@@ -38,4 +44,4 @@ bench: $(STAMP)
 	$(PY) bench/jax_ppo_throughput.py
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) runs build site *.egg-info

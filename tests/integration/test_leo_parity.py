@@ -12,16 +12,17 @@ Both backends run the same open-loop sequences from the demonstration IC and two
   FSW period until it settles, the measured worst is ~10 %);
 * the nadir attitude error after science decisions within 5e-3 (both settle below it).
 
-README's gap table (``opsrl gap leo --corners --markdown``) is a tolerance too: at nominal
-and at the 200 kg / 7 W corner, the same 20 held-out ICs must give, per policy and quantity,
-a median, 90th percentile and maximum no larger than the table's (plus half a unit of its
-last printed digit). The figures are deterministic, so this fails on any regression that
-moves one of them, and a model fix that improves them should update the table.
+The recorded gap table (``opsrl gap leo --corners --markdown``, its figures in
+``bench/results/leo_gap.json``, which the docs' Benchmarks page renders) is a tolerance too:
+at nominal and at the 200 kg / 7 W corner, the same 20 held-out ICs must give, per policy and
+quantity, a median, 90th percentile and maximum no larger than the table's (plus half a unit
+of its last printed digit). The figures are deterministic, so this fails on any regression
+that moves one of them, and a model fix that improves them should update the file.
 """
 
 from __future__ import annotations
 
-import re
+import json
 from pathlib import Path
 
 import numpy as np
@@ -84,8 +85,8 @@ def test_wheels_and_attitude(runs, name) -> None:
                 assert a["sigma_nadir_norm"] < 5e-3 and b["sigma_nadir_norm"] < 5e-3
 
 
-README = Path(__file__).resolve().parents[2] / "README.md"
-README_COLUMNS = (  # quantity, half a unit of the printed last digit
+GAP_FILE = Path(__file__).resolve().parents[2] / "bench" / "results" / "leo_gap.json"
+GAP_COLUMNS = (  # quantity, half a unit of the printed last digit
     ("reward_diff", 5e-5),
     ("battery_err_wh", 5e-4),
     ("wheel_err_pct", 0.05),
@@ -94,23 +95,20 @@ README_COLUMNS = (  # quantity, half a unit of the printed last digit
 )
 
 
-def readme_gap_table() -> dict[tuple[str, str], dict[str, dict[str, float]]]:
-    """(case label, policy) -> {quantity: {"median", "p90", "max"}} as README prints them."""
-    text = README.read_text()
-    block = text.split("<!-- gap-table:start -->", 1)[1].split("<!-- gap-table:end -->", 1)[0]
+def recorded_gap_table() -> dict[tuple[str, str], dict[str, dict[str, float]]]:
+    """(case label, policy) -> {quantity: {"median", "p90", "max"}} as the table prints them."""
+    doc = json.loads(GAP_FILE.read_text())
     table = {}
-    for line in block.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) != 8 or not cells[0].startswith("mass "):
-            continue
-        stats = [dict(zip(gap.STATS, map(float, re.split(r"\s*/\s*", c)), strict=True))
-                 for c in cells[2:7]]  # fmt: skip
-        table[(cells[0], cells[1])] = dict(zip((q for q, _ in README_COLUMNS), stats, strict=True))
+    for res in doc["results"]:
+        for name, dist in res["distribution"].items():
+            table[(gap.case_label(res["params"]), name)] = {
+                q: {st: float(dist["orbit"][q][st]) for st in gap.STATS} for q, _ in GAP_COLUMNS
+            }
     return table
 
 
-def test_readme_gap_table_is_complete() -> None:
-    table = readme_gap_table()
+def test_recorded_gap_table_is_complete() -> None:
+    table = recorded_gap_table()
     cases = {gap.case_label({"mass_kg": 330.0, "load_w": 5.0})} | {
         gap.case_label(c) for c in gap.TABLE5_CORNERS
     }
@@ -119,11 +117,11 @@ def test_readme_gap_table_is_complete() -> None:
 
 
 def exceedances(res: dict, table: dict) -> list[tuple]:
-    """(policy, quantity, statistic, measured, README) wherever a measurement exceeds README."""
+    """(policy, quantity, statistic, measured, recorded) wherever a measurement exceeds it."""
     label = gap.case_label(res["params"])
     out = []
     for name, dist in res["distribution"].items():
-        for q, half_unit in README_COLUMNS:
+        for q, half_unit in GAP_COLUMNS:
             for st in gap.STATS:
                 got, bound = dist["orbit"][q][st], table[(label, name)][q][st]
                 if not got <= bound + half_unit:
@@ -135,9 +133,9 @@ def exceedances(res: dict, table: dict) -> list[tuple]:
 @pytest.mark.parametrize(
     "changes", [{}, pytest.param({"mass_kg": 200.0, "load_w": 7.0}, marks=pytest.mark.slow)]
 )
-def test_held_out_gap_within_readme_table(changes) -> None:
+def test_held_out_gap_within_recorded_table(changes) -> None:
     p = LEOParams().replace(**changes)
     res = gap.measure_gap(p, n_random=20, seed=gap.HELD_OUT_SEED, jobs=2)
     assert res["n_ics"] == 20
-    assert exceedances(res, readme_gap_table()) == []
+    assert exceedances(res, recorded_gap_table()) == []
     assert all(r["orbit"]["failure_agrees"] == 1.0 for r in res["per_run"])

@@ -139,14 +139,22 @@ def test_cli_basilisk_grid_on_stationkeeping_is_one_clear_error(
     assert not (tmp_path / "r" / "agents").exists()  # refused before training anything
 
 
-def test_readme_basilisk_table_is_consistent() -> None:
-    """README's measured surrogate-vs-Basilisk table: each difference is its two rewards' and
-    the stated bound is the table's largest difference."""
+def test_recorded_basilisk_table_is_consistent() -> None:
+    """The measured surrogate-vs-Basilisk table (``bench/results/basilisk_robustness.json``,
+    which the docs' Studies page renders): each difference is its two rewards' and the stated
+    bound is the table's largest difference."""
+    import json
     import re
+    import sys
 
-    readme = (Path(__file__).parents[2] / "README.md").read_text()
-    start = readme.index("LEO surrogate vs Basilisk on the coarse grid")
-    table = readme[start : readme.index("\n\n", readme.index("| mass kg", start))]
+    root = Path(__file__).parents[2]
+    sys.path.insert(0, str(root / "docs"))
+    try:
+        import hooks  # the docs' renderer of the table: the cells checked are the page's
+    finally:
+        sys.path.remove(str(root / "docs"))
+    doc = json.loads((root / "bench" / "results" / "basilisk_robustness.json").read_text())
+    table = hooks.basilisk_robustness_table()
     cells = re.findall(r"(-?\d\.\d{4}) / (-?\d\.\d{4}) \((0\.0000|[+-]\d\.\d{4})\)", table)
     assert len(cells) == 9 * 4
     points = {(m, w) for m, w in re.findall(r"^\| (\d+) \| (\d) \|", table, re.M)}
@@ -155,5 +163,6 @@ def test_readme_basilisk_table_is_consistent() -> None:
     for s, b, d in cells:
         assert abs(float(b) - float(s) - float(d)) <= 1.01e-4, (s, b, d)
         diffs.append(abs(float(d)))
-    bound = re.search(r"gap stays within (\d\.\d{4})", readme)
+    bound = re.search(r"(\d\.\d{4})", hooks.render("basilisk_robustness_bound", None))
     assert bound is not None and float(bound.group(1)) == max(diffs)
+    assert doc["stated_bound"] == max(diffs)
