@@ -1,0 +1,79 @@
+"""The file formats' JSON Schemas (docs: Reference, File formats) hold for files opsrl writes.
+
+``status.json`` (``opsrl-run/1``) and ``results.json`` (``opsrl-results/2``) of run directories
+written by both trainers just now, the marker of the stored runs of ``tests/agents/old_runs``,
+and the GA's ``timeline.json`` (``opsrl-timeline/1``); each schema also rejects a damaged file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+
+from opsrl.agents import trainers
+from opsrl.agents.timeline_ga import GAConfig, run_ga
+from opsrl.config import TrainConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+AGENTS = ROOT / "src" / "opsrl" / "agents"
+SMALL = {"task": "stationkeep", "timesteps": 1024, "n_envs": 8, "n_steps": 64,
+         "checkpoint_every": 0}  # fmt: skip
+
+
+def schema(name: str) -> dict[str, Any]:
+    doc = json.loads((AGENTS / name).read_text())
+    jsonschema.Draft202012Validator.check_schema(doc)
+    return doc
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A finished stable-baselines3 run and a two-seed jax run (tiny budgets)."""
+    home = tmp_path_factory.mktemp("formats")
+    trainers.train(TrainConfig(**SMALL), home / "sb3", progress=False)
+    trainers.train(TrainConfig(**SMALL, trainer="jax"), home / "jax", seeds=[0, 1], progress=False)
+    return {"sb3": home / "sb3", "jax": home / "jax"}
+
+
+@pytest.mark.parametrize("trainer", ["sb3", "jax"])
+def test_status_and_results_of_a_new_run_follow_their_schemas(
+    runs: dict[str, Path], trainer: str
+) -> None:
+    run = runs[trainer]
+    status = json.loads((run / "status.json").read_text())
+    jsonschema.validate(status, schema("status.schema.json"))
+    assert status["status"] == "done" and status["num_timesteps"] >= SMALL["timesteps"]
+    results = json.loads((run / "results.json").read_text())
+    jsonschema.validate(results, schema("results.schema.json"))
+    assert results["trainer"] == trainer
+    assert len(results["members"]) == (2 if trainer == "jax" else 1)
+
+
+def test_the_stored_runs_markers_follow_the_schema() -> None:
+    found = sorted((ROOT / "tests" / "agents" / "old_runs").rglob("status.json"))
+    assert len(found) >= 4
+    for path in found:
+        jsonschema.validate(json.loads(path.read_text()), schema("status.schema.json"))
+
+
+def test_status_schema_rejects_what_is_no_marker(runs: dict[str, Path]) -> None:
+    status = json.loads((runs["sb3"] / "status.json").read_text())
+    for bad in ({**status, "status": "finished"}, {**status, "num_timesteps": -1},
+                {k: v for k, v in status.items() if k != "schema"}, {**status, "extra": 1}):  # fmt: skip
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(bad, schema("status.schema.json"))
+
+
+def test_the_ga_timeline_follows_its_schema(tmp_path: Path) -> None:
+    cfg = GAConfig(task="stationkeep", population=4, generations=1, noise_seeds=1, seed=0)
+    policy = run_ga(cfg, tmp_path)
+    doc = json.loads((tmp_path / "timeline.json").read_text())
+    jsonschema.validate(doc, schema("timeline.schema.json"))
+    assert doc["modes"] == policy.modes.tolist() and doc["task"] == "stationkeep"
+    assert len(doc["history"]) == 2  # generation 0 and 1
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({**doc, "modes": [0, -1]}, schema("timeline.schema.json"))
