@@ -25,9 +25,9 @@ theme:
     - navigation.top
     - search.highlight
     - content.code.copy
+    - search.share
 plugins:
   - search
-  - offline
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -43,6 +43,8 @@ plugins:
             heading_level: 2
             show_signature_annotations: true
             separate_signature: true
+extra_javascript:
+  - js/render-check.js
 markdown_extensions:
   - admonition
   - pymdownx.details

@@ -7,7 +7,6 @@ import importlib.util
 import json
 import re
 import shutil
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +15,9 @@ import pytest
 from opsrl.report import write_report
 from opsrl.studies.robustness import signed
 from opsrl.tasks.base import ConfigError
+from tests.browser import CHROMIUM
+from tests.browser import chromium as _chromium
 from tests.studies.test_compare import compare_dir  # noqa: F401  (session fixture)
-
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.fixture(scope="module")
@@ -47,12 +46,6 @@ def test_report_of_a_non_compare_dir_is_a_config_error(tmp_path: Path) -> None:
     (tmp_path / "results.json").write_text("{}")
     with pytest.raises(ConfigError, match="not an opsrl compare result"):
         write_report(tmp_path)
-
-
-def _chromium(*args: str) -> str:
-    assert CHROMIUM is not None
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=90, check=True).stdout
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
