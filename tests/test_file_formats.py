@@ -62,8 +62,10 @@ def test_the_stored_runs_markers_follow_the_schema() -> None:
 
 def test_status_schema_rejects_what_is_no_marker(runs: dict[str, Path]) -> None:
     status = json.loads((runs["sb3"] / "status.json").read_text())
-    for bad in ({**status, "status": "finished"}, {**status, "num_timesteps": -1},
-                {k: v for k, v in status.items() if k != "schema"}, {**status, "extra": 1}):  # fmt: skip
+    unmarked = {k: v for k, v in status.items() if k != "schema"}
+    bad_ones = [{**status, "status": "finished"}, {**status, "num_timesteps": -1}, unmarked,
+                {**status, "extra": 1}]  # fmt: skip
+    for bad in bad_ones:
         with pytest.raises(jsonschema.ValidationError):
             jsonschema.validate(bad, schema("status.schema.json"))
 

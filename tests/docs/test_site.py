@@ -27,7 +27,7 @@ from tests.docs.examples import ROOT
 
 pytestmark = [
     pytest.mark.docs,
-    pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)"),
+    pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install it)"),
 ]
 SHOTS = ROOT / "build" / "docs-screenshots"
 SEARCH = """(() => {
