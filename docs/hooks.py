@@ -94,9 +94,13 @@ def basilisk_robustness_table() -> str:
 def _flat(prefix: str, value: Any, out: dict[str, str]) -> None:
     if isinstance(value, dict):
         for k, v in value.items():
-            _flat(f"{prefix}.{k}" if prefix else str(k), v, out)
+            _flat(f"{prefix}: {k}" if prefix else str(k), v, out)
     elif isinstance(value, list):
-        out[prefix] = f"{len(value)} values" if len(value) > 3 else json.dumps(value)
+        out[prefix] = (
+            json.dumps(value)
+            if len(value) <= 3 and len(json.dumps(value)) < 60
+            else (f"{len(value)} values")
+        )
     elif isinstance(value, float):
         out[prefix] = f"{value:.4g}"
     else:
@@ -104,21 +108,26 @@ def _flat(prefix: str, value: Any, out: dict[str, str]) -> None:
 
 
 def bench_table(name: str, doc: dict[str, Any]) -> str:
-    """One recorded benchmark: its provenance, then a row per entry of its ``rows``."""
-    parts = [f"### `bench/results/{name}`\n", _provenance(doc)]
+    """One recorded benchmark: its provenance, then per entry of its ``rows`` their figures.
+
+    A row's plain settings (task, trainer, timesteps, ...) label it; its nested figures
+    (medians, summaries) are listed one per line; per-run figures stay in the file.
+    """
+    parts = [f"### `bench/results/{name}`\n\n", _provenance(doc)]
     if "note" in doc:
         parts.append(f"\n\n{doc['note']}")
-    rows = []
+    lines = []
     for r in doc.get("rows", []):
+        label = ", ".join(
+            f"{k} {v}" for k, v in r.items() if not isinstance(v, dict | list) and k != "command"
+        )
         flat: dict[str, str] = {}
-        _flat("", {k: v for k, v in r.items() if k != "runs"}, flat)
-        rows.append(flat)
-    if rows:
-        keys = list(dict.fromkeys(k for r in rows for k in r))
-        parts.append("\n\n| " + " | ".join(_cell(k) for k in keys) + " |\n")
-        parts.append("|---" * len(keys) + "|\n")
-        for r in rows:
-            parts.append("| " + " | ".join(_cell(r.get(k, "")) for k in keys) + " |\n")
+        _flat("", {k: v for k, v in r.items() if isinstance(v, dict) and k != "runs"}, flat)
+        if "command" in r:
+            flat = {"command": f"`{r['command']}`", **flat}
+        lines += [f"| {_cell(label)} | {_cell(k)} | {_cell(v)} |" for k, v in flat.items()]
+    if lines:
+        parts.append("\n\n| row | figure | value |\n|---|---|---|\n" + "\n".join(lines) + "\n")
     return "".join(parts) + "\n"
 
 
