@@ -30,20 +30,24 @@ def schema(name: str) -> dict[str, Any]:
     return doc
 
 
+def _train(trainer: str, out: Path) -> Path:
+    seeds = [0, 1] if trainer == "jax" else None
+    trainers.train(TrainConfig(**SMALL, trainer=trainer), out, seeds=seeds, progress=False)
+    return out
+
+
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """A finished stable-baselines3 run and a two-seed jax run (tiny budgets)."""
-    home = tmp_path_factory.mktemp("formats")
-    trainers.train(TrainConfig(**SMALL), home / "sb3", progress=False)
-    trainers.train(TrainConfig(**SMALL, trainer="jax"), home / "jax", seeds=[0, 1], progress=False)
-    return {"sb3": home / "sb3", "jax": home / "jax"}
+def sb3_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished stable-baselines3 run (tiny budget)."""
+    return _train("sb3", tmp_path_factory.mktemp("formats") / "sb3")
 
 
-@pytest.mark.parametrize("trainer", ["sb3", "jax"])
+# the jax run compiles its program (~10 s): slow, so the default run keeps the sb3 case
+@pytest.mark.parametrize("trainer", ["sb3", pytest.param("jax", marks=pytest.mark.slow)])
 def test_status_and_results_of_a_new_run_follow_their_schemas(
-    runs: dict[str, Path], trainer: str
+    sb3_run: Path, tmp_path: Path, trainer: str
 ) -> None:
-    run = runs[trainer]
+    run = sb3_run if trainer == "sb3" else _train("jax", tmp_path / "jax")
     status = json.loads((run / "status.json").read_text())
     jsonschema.validate(status, schema("status.schema.json"))
     assert status["status"] == "done" and status["num_timesteps"] >= SMALL["timesteps"]
@@ -60,8 +64,8 @@ def test_the_stored_runs_markers_follow_the_schema() -> None:
         jsonschema.validate(json.loads(path.read_text()), schema("status.schema.json"))
 
 
-def test_status_schema_rejects_what_is_no_marker(runs: dict[str, Path]) -> None:
-    status = json.loads((runs["sb3"] / "status.json").read_text())
+def test_status_schema_rejects_what_is_no_marker(sb3_run: Path) -> None:
+    status = json.loads((sb3_run / "status.json").read_text())
     unmarked = {k: v for k, v in status.items() if k != "schema"}
     bad_ones = [{**status, "status": "finished"}, {**status, "num_timesteps": -1}, unmarked,
                 {**status, "extra": 1}]  # fmt: skip
