@@ -11,6 +11,9 @@ hook replaces it at build time, so no figure, option or schema field is ever typ
 * ``bench_tables``: one table per other ``bench/results/*.json`` (machine, date, command).
 * ``schema PATH``: a file format from its JSON Schema (a table of fields, then the schema).
 * ``include PATH``: a file of the repository, verbatim (the changelog).
+* ``table4 NAME``: paper Table 4 of ``bench/results/table4/NAME.json`` (written by
+  ``bench/table4.py``), as :class:`opsrl.results.compare.CompareResult` renders ``table4.md``,
+  with the command, machine, date and wall time that produced it.
 
 An unknown placeholder is an error, so ``mkdocs build --strict`` fails on a typo.
 """
@@ -26,10 +29,11 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
-PLACEHOLDER = re.compile(r"<!-- opsrl: ([a-z_]+)(?: ([^ ]+))? -->")
+PLACEHOLDER = re.compile(r"<!-- opsrl: ([a-z0-9_]+)(?: ([^ ]+))? -->")
 AGENTS = ("heuristic", "GA timeline", "PPO", "shielded PPO")
 # files rendered by their own placeholder rather than by bench_tables
 OWN_PLACE = {"leo_gap.json", "basilisk_robustness.json"}
+TABLE4 = RESULTS / "table4"
 
 
 def _cell(text: object) -> str:
@@ -207,6 +211,31 @@ def schema_section(rel: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def table4(name: str) -> str:
+    """A recorded comparison's Table 4, verdicts and Fig. 9 line, with its provenance."""
+    from opsrl.results.compare import CompareResult
+
+    doc = json.loads((TABLE4 / f"{name}.json").read_text())
+    res = CompareResult.from_json(doc["results"])
+    if doc.get("command") is None:
+        doc = {k: v for k, v in doc.items() if k != "command"}
+    wall = doc.get("wall_s")
+    timing = (
+        "wall time not recorded"
+        if wall is None
+        else (
+            f"{wall / 60:.1f} min wall, {doc['cpu_s'] / 60:.1f} min CPU, load average "
+            f"{doc['load_1min_before']:.1f} before / {doc['load_1min_after']:.1f} after"
+            + (" (this call resumed an earlier one)" if doc.get("resumed") else "")
+        )
+    )
+    note = f" {doc['note']}" if doc.get("note") else ""
+    return (
+        f"{_provenance(doc)} {timing}.{note} From `bench/results/table4/{name}.json`.\n\n"
+        + res.table4().to_markdown()
+    )
+
+
 def render(name: str, arg: str | None) -> str:
     """The markdown a placeholder stands for (ValueError for an unknown one)."""
     simple = {
@@ -222,6 +251,8 @@ def render(name: str, arg: str | None) -> str:
         return simple[name]()
     if name == "schema" and arg is not None:
         return schema_section(arg)
+    if name == "table4" and arg is not None:
+        return table4(arg)
     if name == "include" and arg is not None:
         text = (ROOT / arg).read_text()
         return re.sub(r"^# .*\n", "", text, count=1)  # the page carries its own title
@@ -230,7 +261,11 @@ def render(name: str, arg: str | None) -> str:
 
 def expand(markdown: str) -> str:
     """Every placeholder of a page replaced by what it stands for."""
-    return PLACEHOLDER.sub(lambda m: render(m.group(1), m.group(2)), markdown)
+    out = PLACEHOLDER.sub(lambda m: render(m.group(1), m.group(2)), markdown)
+    if "<!-- opsrl:" in out:  # a placeholder the pattern does not read would vanish silently
+        bad = out[out.index("<!-- opsrl:") :].split("-->", 1)[0]
+        raise ValueError(f"malformed docs placeholder {bad}-->")
+    return out
 
 
 def on_page_markdown(markdown: str, **kwargs: Any) -> str:
