@@ -8,15 +8,15 @@ writes ``table4.md``), so no figure of a comparison is typed by hand.
     python bench/table4.py NAME --record DIR
 
 The first form runs ``opsrl compare`` with the options after ``--`` (``--no-progress`` added)
-in a subprocess and times it: wall seconds, the process tree's CPU seconds and the load
-average before and after (the machine may be shared: say so where the figure is quoted). A
-compare directory resumes, so a rerun of an interrupted command finishes it; its wall time is
-then that of the last call only, and the file says so. The second form records a finished
-compare directory without running anything (its wall time is unknown: ``null``; its date is
-when its ``results.json`` was written).
+in a subprocess and times it: wall seconds and the load average before and after (the
+machine may be shared: say so where the figure is quoted). A compare directory resumes, so a
+rerun of an interrupted command finishes it; its wall time is then that of the last call
+only, and the file says so. The second form records a finished compare directory without
+running anything (its wall time is unknown: ``null``; its date is when its ``results.json``
+was written).
 
 Writes ``bench/results/table4/NAME.json``: machine (lscpu model, AVX2 / AVX-512), date,
-command, wall and CPU seconds, load, and the directory's ``results.json`` as it is.
+command, wall seconds, load, and the directory's ``results.json`` as it is.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ import argparse
 import datetime
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -46,15 +45,13 @@ def run_compare(options: list[str]) -> tuple[Path, dict[str, Any]]:
     resumed = (out / "compare.json").exists()
     cmd = [OPSRL, "compare", *options, "--no-progress"]
     load0 = os.getloadavg()[0]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
     wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    # no CPU seconds: the compare's pool workers are children of a forkserver that nobody
+    # waits for, so RUSAGE_CHILDREN would miss most of the work
     timing = {
         "wall_s": wall,
-        "cpu_s": cpu,
         "load_1min_before": load0,
         "load_1min_after": os.getloadavg()[0],
         "resumed": resumed,
@@ -75,7 +72,7 @@ def main() -> None:
     if (args.record is None) == (not options):
         raise SystemExit("give compare options after -- or --record DIR (one of them)")
     if args.record is not None:
-        out, timing = Path(args.record), {"command": None, "wall_s": None, "cpu_s": None}
+        out, timing = Path(args.record), {"command": None, "wall_s": None}
     else:
         out, timing = run_compare(options)
     path = out / "results.json"

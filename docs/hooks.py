@@ -224,7 +224,7 @@ def table4(name: str) -> str:
         "wall time not recorded"
         if wall is None
         else (
-            f"{wall / 60:.1f} min wall, {doc['cpu_s'] / 60:.1f} min CPU, load average "
+            f"{wall / 60:.1f} min wall, load average "
             f"{doc['load_1min_before']:.1f} before / {doc['load_1min_after']:.1f} after"
             + (" (this call resumed an earlier one)" if doc.get("resumed") else "")
         )
