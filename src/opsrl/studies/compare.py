@@ -47,7 +47,7 @@ from opsrl.agents.evaluate import evaluate
 from opsrl.agents.policy import Policy, baseline_policy
 from opsrl.agents.timeline_ga import GAConfig, load_timeline, run_ga
 from opsrl.envs.core import BatchCore
-from opsrl.jobs import Job, ResultCache, run_jobs, write_json
+from opsrl.jobs import Job, JobsResult, ResultCache, run_jobs, write_json
 from opsrl.results.compare import SCHEMA as COMPARE_SCHEMA
 from opsrl.results.compare import CompareResult, slug
 from opsrl.studies.specs import agent_spec, agent_specs  # noqa: F401 (cmp.agent_specs)
@@ -310,28 +310,43 @@ def _learning_parts(
     jobs += [Job(GA_JOB, {"config": _ga_cfg(t.name, pr, s, tp).to_dict(), "several": several},
                  context={"out": str(out)}, name=ga_part_name(s, several))
              for s in ga_seeds]  # fmt: skip
+    res = _run_parts(out, jobs, log, lambda d: f"{d['wall_s']:.1f} s",
+                     workers=min(n, len(jobs)), progress=progress)  # fmt: skip
+    trained = {name: dict(res.results[f"train-{slug(name)}"]) for name in cfgs}
+    return trained, {s: res.results[ga_part_name(s, several)] for s in ga_seeds}
+
+
+def _run_parts(
+    out: Path,
+    jobs: list[Job],
+    log: Callable[[str], None],
+    describe: Callable[[dict[str, Any]], str],
+    **run: Any,
+) -> JobsResult:
+    """Run ``jobs`` as parts of the compare in ``out`` (finished ones kept, each logged).
+
+    ``run`` goes to :func:`opsrl.jobs.run_jobs` (workers, fresh_workers, progress); a failed
+    job is one :class:`ConfigError` naming it.
+    """
     cache = parts_cache(out)
     for job in jobs:
         if cache.get(job.key) is not None:
             log(f"{job.key}: kept from {cache.path(job.key)}")
 
     def done(job: Job, d: dict[str, Any]) -> None:
-        log(f"{job.key}: {d['wall_s']:.1f} s")
+        log(f"{job.key}: {describe(d)}")
 
-    res = run_jobs(jobs, cache, workers=min(n, len(jobs)), progress=progress, on_result=done,
-                   log=log)  # fmt: skip
+    res = run_jobs(jobs, cache, on_result=done, log=log, **run)
     res.raise_if_failed("compare")
-    trained = {name: dict(res.results[f"train-{slug(name)}"]) for name in cfgs}
-    return trained, {s: res.results[ga_part_name(s, several)] for s in ga_seeds}
+    return res
 
 
 def training_job(cfg: dict[str, Any]) -> dict[str, Any]:
     """One agent's training part as a job (:func:`_train_part` in a worker process)."""
     from opsrl.config import from_dict
 
-    part = _train_run(Path(cfg["out"]), cfg["run_dir"], from_dict(cfg["config"]), False,
+    return _train_run(Path(cfg["out"]), cfg["run_dir"], from_dict(cfg["config"]), False,
                       lambda _m: None, cfg["seeds"])  # fmt: skip
-    return part
 
 
 def ga_job(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -740,24 +755,9 @@ def process_evaluations(
                     for s, spec in ms
                 ]  # fmt: skip
     flat = [job for js in jobs.values() for _, job in js]
-    cache = parts_cache(out)
-    for job in flat:
-        if cache.get(job.key) is not None:
-            log(f"{job.key}: kept from {cache.path(job.key)}")
-
-    def done(job: Job, d: dict[str, Any]) -> None:
-        log(f"{job.key}: {d['mean']:.4f} ({len(d['returns'])} episodes)")
-
-    res = run_jobs(
-        flat,
-        cache,
-        workers=workers or max(1, min(len(flat), os.cpu_count() or 1)),
-        fresh_workers=True,
-        progress=False,
-        on_result=done,
-        log=log,
-    )
-    res.raise_if_failed("compare")
+    res = _run_parts(out, flat, log, lambda d: f"{d['mean']:.4f} ({len(d['returns'])} episodes)",
+                     workers=workers or max(1, min(len(flat), os.cpu_count() or 1)),
+                     fresh_workers=True, progress=False)  # fmt: skip
     return {ident: [(s, res.results[j.key]) for s, j in js] for ident, js in jobs.items()}
 
 
