@@ -56,14 +56,23 @@ def main() -> None:
         "machine": machine(),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": "git clone . DIR && cd DIR && bash .ci/run",
-        "commit": head,
-        "rc": rc,
-        "wall_s": wall,
-        "pytest": lines,
-        "test_s": seconds[0] if seconds else None,
-        "docs_test_s": seconds[1] if len(seconds) > 1 else None,
-        "load_1min_before": load0,
-        "load_1min_after": os.getloadavg()[0],
+        "rows": [  # the docs' Benchmarks page shows a row's plain fields and its figures
+            {
+                "commit": head,
+                "rc": rc,
+                "figures": {
+                    "CI wall_s": wall,
+                    "make test: pytest s": seconds[0] if seconds else None,
+                    "make docs: pytest s": seconds[1] if len(seconds) > 1 else None,
+                    "load_1min_before": load0,
+                    "load_1min_after": os.getloadavg()[0],
+                },
+                "pytest": {
+                    "make test": lines[0] if lines else None,
+                    "make docs": lines[1] if len(lines) > 1 else None,
+                },
+            }
+        ],
     }
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(json.dumps({k: v for k, v in doc.items() if k != "machine"}, indent=1))
