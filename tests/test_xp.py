@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -41,7 +42,7 @@ import os, sys
 import opsrl.xp as xp
 real = xp._cpu_backend_with_threads
 def spy(jax, n):  # jax's CPU backend starts: the thread count is decided, stop before compiling
-    backend = real(jax, n)
+    real(jax, n)
     print("started", [n], flush=True)
     os._exit(0)
 xp._cpu_backend_with_threads = spy
@@ -52,30 +53,35 @@ print("never started jax", rc)
 """
 
 
+def _train_until_jax(snippet: str, tmp_path: Path, env: dict[str, str]) -> str:
+    """The last stdout line of ``snippet`` run on a tiny `opsrl train --trainer jax` config."""
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text("n_envs: 4\nn_steps: 8\nn_minibatches: 1\nn_epochs: 1\ntimesteps: 32\n"
+                   "task_params: {integrator_dt_s: 300.0}\n")  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", snippet, str(cfg), str(tmp_path / "run")],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.strip().splitlines()[-1]
+
+
 @pytest.mark.parametrize(("given", "want"), [(None, 1), ("2", 2)])
 def test_train_jax_starts_xla_with_one_thread_unless_the_user_chose(tmp_path, given, want):
     """`opsrl train --trainer jax` sets OPSRL_XLA_CPU_THREADS=1 before jax's first use; a
     user's value is kept."""
     pytest.importorskip("jax")
-    cfg = tmp_path / "small.yaml"
-    cfg.write_text("n_envs: 4\nn_steps: 8\nn_minibatches: 1\nn_epochs: 1\ntimesteps: 32\n"
-                   "task_params: {integrator_dt_s: 300.0}\n")  # fmt: skip
     env = {k: v for k, v in os.environ.items() if k != "OPSRL_XLA_CPU_THREADS"}
     if given is not None:
         env["OPSRL_XLA_CPU_THREADS"] = given
-    out = subprocess.run(
-        [sys.executable, "-c", CLI_SNIPPET, str(cfg), str(tmp_path / "run")],
-        env=env, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip().splitlines()[-1] == f"started [{want}]"
+    assert _train_until_jax(CLI_SNIPPET, tmp_path, env) == f"started [{want}]"
 
 
 ISA_SNIPPET = """
 import os, sys
 import opsrl.cli as cli
 def spy(*a, **k):  # where the trainer is about to start jax: record, stop before compiling
-    print(0, "jax" in sys.modules, repr(os.environ.get("XLA_FLAGS")), flush=True)
+    print("jax" in sys.modules, repr(os.environ.get("XLA_FLAGS")), flush=True)
     os._exit(0)
 cli._train = spy
 cfg, out = sys.argv[1], sys.argv[2]
@@ -102,17 +108,9 @@ def test_train_jax_caps_xla_isa_before_jax_starts_unless_the_user_chose(tmp_path
     --xla_cpu_max_isa or OPSRL_XLA_CPU_MAX_ISA wins, OPSRL_XLA_CPU_MAX_ISA="" sets no cap, and
     the user's other XLA flags are kept."""
     pytest.importorskip("jax")
-    cfg = tmp_path / "small.yaml"
-    cfg.write_text("n_envs: 4\nn_steps: 8\nn_minibatches: 1\nn_epochs: 1\ntimesteps: 32\n"
-                   "task_params: {integrator_dt_s: 300.0}\n")  # fmt: skip
     env = {k: v for k, v in os.environ.items() if k not in ("OPSRL_XLA_CPU_MAX_ISA", "XLA_FLAGS")}
     env.update(given, OPSRL_JAX_CACHE="")
-    out = subprocess.run(
-        [sys.executable, "-c", ISA_SNIPPET, str(cfg), str(tmp_path / "run")],
-        env=env, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip().splitlines()[-1] == f"0 False {want!r}"
+    assert _train_until_jax(ISA_SNIPPET, tmp_path, env) == f"False {want!r}"
 
 
 def test_isa_cap_leaves_xla_flags_alone_where_jax_has_started():

@@ -96,11 +96,17 @@ def _part(out: Path, name: str, make: Callable[[], Any], log: Callable[[str], No
     if found is not None:
         log(f"{name}: kept from {cache.path(name)}")
         return found
+    data = _timed(make)
+    cache.put(name, data)
+    log(f"{name}: {data['wall_s']:.1f} s")
+    return data
+
+
+def _timed(make: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """``make()``'s part data with its ``wall_s``."""
     t0 = time.perf_counter()
     data = make()
     data["wall_s"] = time.perf_counter() - t0
-    cache.put(name, data)
-    log(f"{name}: {data['wall_s']:.1f} s")
     return data
 
 
@@ -345,14 +351,15 @@ def training_job(cfg: dict[str, Any]) -> dict[str, Any]:
     """One agent's training part as a job (:func:`_train_part` in a worker process)."""
     from opsrl.config import from_dict
 
-    return _train_run(Path(cfg["out"]), cfg["run_dir"], from_dict(cfg["config"]), False,
-                      lambda _m: None, cfg["seeds"])  # fmt: skip
+    return _timed(functools.partial(_train_run, Path(cfg["out"]), cfg["run_dir"],
+                                    from_dict(cfg["config"]), False, lambda _m: None,
+                                    cfg["seeds"]))  # fmt: skip
 
 
 def ga_job(cfg: dict[str, Any]) -> dict[str, Any]:
     """One GA seed's part as a job (:func:`_ga_part` in a worker process)."""
     ga_cfg = GAConfig(**cfg["config"])
-    return _ga_run(Path(cfg["out"]), ga_cfg, cfg["several"])
+    return _timed(functools.partial(_ga_run, Path(cfg["out"]), ga_cfg, cfg["several"]))
 
 
 def _train_part(
@@ -367,7 +374,7 @@ def _train_part(
 
     Several seeds are members ``out/name/seed_<s>/`` of one run (one jax program).
     """
-    make = functools.partial(_train_run, out, name, cfg, progress, log, seeds, timed=False)
+    make = functools.partial(_train_run, out, name, cfg, progress, log, seeds)
     return dict(_part(out, f"train-{slug(name)}", make, log))
 
 
@@ -378,16 +385,10 @@ def _train_run(
     progress: bool,
     log: Callable[[str], None],
     seeds: Sequence[int] | None = None,
-    *,
-    timed: bool = True,
 ) -> dict[str, Any]:
-    """Train (or resume) ``cfg`` into ``out/name``: the training part's data.
-
-    With its ``wall_s`` when ``timed`` (:func:`_part` adds it otherwise).
-    """
+    """Train (or resume) ``cfg`` into ``out/name``: the training part's data (untimed)."""
     from opsrl.agents import trainers
 
-    t0 = time.perf_counter()
     seeds = [cfg.seed] if seeds is None else list(seeds)
     run_dir = out / name
     res: dict[str, Any] | None = None
@@ -400,10 +401,7 @@ def _train_run(
     if res is None:
         several = list(seeds) if len(seeds) > 1 else None
         res = trainers.train(cfg, run_dir, seeds=several, force=True, progress=progress)
-    part = {"run_dir": name, "timesteps": cfg.timesteps, "seeds": list(seeds), "train": res}
-    if timed:
-        part["wall_s"] = time.perf_counter() - t0
-    return part
+    return {"run_dir": name, "timesteps": cfg.timesteps, "seeds": list(seeds), "train": res}
 
 
 def read_metrics(run_dir: Path) -> dict[str, Any] | None:
@@ -661,7 +659,7 @@ def _ga_part(
     One GA seed: part ``ga`` in ``out/ga``; several: ``ga-s<seed>`` in ``out/ga/seed_<s>``.
     """
     ga_cfg = _ga_cfg(task, pr, seed, task_params)
-    make = functools.partial(_ga_run, out, ga_cfg, several, timed=False)
+    make = functools.partial(_ga_run, out, ga_cfg, several)
     return _part(out, ga_part_name(seed, several), make, log)
 
 
@@ -675,17 +673,13 @@ def _ga_cfg(task: str, pr: Preset, seed: int, task_params: dict[str, Any]) -> GA
                     seed=seed, task_params=dict(task_params))  # fmt: skip
 
 
-def _ga_run(out: Path, ga_cfg: GAConfig, several: bool, *, timed: bool = True) -> dict[str, Any]:
-    """Run (or resume from its state file) one GA seed: its part's data."""
-    t0 = time.perf_counter()
+def _ga_run(out: Path, ga_cfg: GAConfig, several: bool) -> dict[str, Any]:
+    """Run (or resume from its state file) one GA seed: its part's data (untimed)."""
     ga_dir = member_dir(out / "ga", ga_cfg.seed, several)
     resume = (ga_dir / "ga_state.json").exists()
     pol = run_ga(ga_cfg, ga_dir, resume=resume, force=not resume)
-    part = {"fitness": pol.fitness, "interactions": pol.interactions, "history": pol.history,
+    return {"fitness": pol.fitness, "interactions": pol.interactions, "history": pol.history,
             "config": ga_cfg.to_dict()}  # fmt: skip
-    if timed:
-        part["wall_s"] = time.perf_counter() - t0
-    return part
 
 
 Members = dict[str, list[tuple[int | None, dict[str, Any]]]]
